@@ -1,0 +1,22 @@
+# The two promised commands: `make study` and `make test`. Both create .venv if missing.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PROFILE ?= quick
+
+.PHONY: env study test bench clean-runs
+
+env:
+	@VENV=$(VENV) bash scripts/setup-env.sh
+
+study: env
+	SPL_PROGRESS=$${SPL_PROGRESS:-1} $(PY) -m spl reproduce --profile $(PROFILE)
+
+test: env
+	@$(PY) -m pytest; rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; fi; exit $$rc
+
+bench: env
+	$(PY) benchmarks/bench_decode.py
+
+clean-runs:
+	rm -rf runs

@@ -1,0 +1,5 @@
+import sys
+
+from spl.cli import main
+
+sys.exit(main())

@@ -1,0 +1,116 @@
+"""`spl` command line: one sub-command per stage plus synth, config and reproduce.
+
+Every command resolves the same typed configuration (profile < --config YAML < --set) and
+calls the same functions the notebooks call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from spl.config import PROFILES, dump_config, load_config, parse_set_flags
+from spl.errors import SplError
+
+
+def _config_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--profile", choices=PROFILES, default=None, help="named profile (default: quick)")
+    parser.add_argument("--config", dest="config_file", default=None, help="YAML file of overrides")
+    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                        help="override one key, e.g. --set decode.max_scans=100 (repeatable)")
+    parser.add_argument("--root", default=None, help="data root (sets data.root), e.g. an NCLT download")
+    parser.add_argument("--seed", type=int, default=None, help="sets seed")
+    parser.add_argument("--run-id", default=None, help="run folder name under output_root (default: profile)")
+
+
+def _resolve(args: argparse.Namespace):
+    overrides = parse_set_flags(args.sets)
+    if args.root is not None:
+        overrides["data.root"] = args.root
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    if args.run_id is not None:
+        overrides["run_id"] = args.run_id
+    return load_config(args.profile, args.config_file, overrides)
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    print(dump_config(_resolve(args)), end="")
+    return 0
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    from spl import twin
+
+    cfg = _resolve(args)
+    out = Path(args.out) if args.out else cfg.data_root
+    summary = twin.synth(cfg.twin, out, cfg.data.sessions, seed=cfg.seed, workers=cfg.workers, force=args.force)
+    print(f"twin written to {out}: {summary}")
+    return 0
+
+
+def cmd_decode(args: argparse.Namespace) -> int:
+    from spl import decode
+    from spl.artifacts import Run
+
+    cfg = _resolve(args)
+    result = decode.run(cfg, Run(cfg), force=args.force)
+    _report_stage("01_decode", cfg.run_dir, result)
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from spl import reproduce
+
+    cfg = _resolve(args)
+    return reproduce.reproduce(cfg, force=args.force, config_file=args.config_file, sets=args.sets, root=args.root)
+
+
+def _report_stage(stage: str, run_dir: Path, result) -> None:
+    state = "reused (inputs and parameters unchanged)" if result.reused else f"done in {result.seconds:.1f} s"
+    print(f"{stage}: {state} -> {run_dir / stage}")
+    for session, count in result.counts.items():
+        print(f"  {session}: {count} rows")
+    for session, reasons in result.skipped.get("counts", {}).items():
+        for reason, n in reasons.items():
+            print(f"  {session}: skipped {n} ({reason})")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="spl", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("config", help="print the resolved configuration")
+    _config_args(p)
+    p.set_defaults(fn=cmd_config)
+
+    p = sub.add_parser("synth", help="write the NCLT twin (simulated NCLT-layout sessions)")
+    _config_args(p)
+    p.add_argument("--out", default=None, help="output folder (default: the profile's data root)")
+    p.add_argument("--force", action="store_true", help="overwrite a folder that holds other data")
+    p.set_defaults(fn=cmd_synth)
+
+    p = sub.add_parser("decode", help="01_decode: scans and their world poses")
+    _config_args(p)
+    p.add_argument("--force", action="store_true", help="recompute even if inputs are unchanged")
+    p.set_defaults(fn=cmd_decode)
+
+    p = sub.add_parser("reproduce", help="the whole study: twin, notebooks (papermill), report")
+    _config_args(p)
+    p.add_argument("--force", action="store_true", help="recompute every stage")
+    p.set_defaults(fn=cmd_reproduce)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except SplError as exc:
+        print(f"spl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,64 @@
+"""Frames and poses: NCLT ground truth (north-east-down) to the study's z-up world frame W.
+
+Conventions (see the README, "Frames and units"):
+
+- NCLT ground truth gives the body pose in its local frame O (x north, y east, z down) as
+  x, y, z, roll, pitch, yaw with R_o_b = Rz(yaw) @ Ry(pitch) @ Rx(roll) (the dev kit's
+  `ssc_to_homo`). The body frame b is x forward, y right, z down.
+- The world frame W is z-up: p_w = T_W_O @ p_o with T_W_O = [[0,1,0],[1,0,0],[0,0,-1]].
+- The pose the study stores for a scan (scans.parquet: x, y, z, roll, pitch, yaw) is that of
+  the body's z-up twin u (x forward, y left, z up; p_u = FLIP_B_U @ p_b, and the flip is
+  its own inverse) in W, as ZYX Euler angles: R_w_u = Rz(yaw) Ry(pitch) Rx(roll).
+  A level Segway thus has roll = pitch = 0 and yaw = its heading in W, which is what a
+  person reading the table expects. `body_to_world` applies the whole chain.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+#: NCLT local frame O (north-east-down) to the study's world frame W (z-up).
+T_W_O = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+#: Body frame b (x forward, y right, z down) <-> its z-up twin u (x forward, y left, z up).
+FLIP_B_U = np.diag([1.0, -1.0, -1.0])
+
+
+def rotation_from_rpy(rpy: np.ndarray) -> Rotation:
+    """Rotation(s) R = Rz(yaw) Ry(pitch) Rx(roll) from (..., 3) roll, pitch, yaw (rad)."""
+    rpy = np.asarray(rpy, dtype=np.float64)
+    return Rotation.from_euler("ZYX", rpy[..., ::-1])
+
+
+def rpy_from_rotation(rot: Rotation) -> np.ndarray:
+    """(..., 3) roll, pitch, yaw (rad) of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    return rot.as_euler("ZYX")[..., ::-1]
+
+
+def nclt_to_world_pose(xyz_o: np.ndarray, rpy_o: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """NCLT ground-truth poses (N, 3) + (N, 3) -> study poses in W: position (N, 3), rpy (N, 3)."""
+    xyz_w = np.asarray(xyz_o, dtype=np.float64) @ T_W_O.T
+    r_w_u = T_W_O @ rotation_from_rpy(rpy_o).as_matrix() @ FLIP_B_U
+    return xyz_w, rpy_from_rotation(Rotation.from_matrix(r_w_u))
+
+
+def world_to_nclt_pose(xyz_w: np.ndarray, rpy_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of `nclt_to_world_pose` (T_W_O and FLIP_B_U are their own inverses)."""
+    xyz_o = np.asarray(xyz_w, dtype=np.float64) @ T_W_O.T
+    r_o_b = T_W_O @ rotation_from_rpy(rpy_w).as_matrix() @ FLIP_B_U
+    return xyz_o, rpy_from_rotation(Rotation.from_matrix(r_o_b))
+
+
+def body_to_world_matrix(xyz_w: np.ndarray, rpy_w: np.ndarray) -> np.ndarray:
+    """4x4 transform taking body-frame points (x fwd, y right, z down) to W for one pose."""
+    m = np.eye(4)
+    m[:3, :3] = rotation_from_rpy(rpy_w).as_matrix() @ FLIP_B_U
+    m[:3, 3] = xyz_w
+    return m
+
+
+def body_to_world(points_body: np.ndarray, xyz_w: np.ndarray, rpy_w: np.ndarray) -> np.ndarray:
+    """(N, 3) body-frame points -> (N, 3) float64 points in W for one study pose."""
+    m = body_to_world_matrix(xyz_w, rpy_w)
+    return np.asarray(points_body, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]

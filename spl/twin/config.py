@@ -1,0 +1,217 @@
+"""Every parameter of the NCLT twin, as one flat typed dataclass with named profiles.
+
+Fields are plain int/float/str/bool (or lists of those) so that the study's config loader
+can set them with ``--set twin.<field>=value``. Defaults describe a university campus and
+the NCLT HDL-32E as measured on the real scan in `spl/data/nclt_sample` (see
+`spl/twin/sensor_model.py` for the measurements behind the sensor defaults).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from spl import sensor
+from spl.errors import ConfigError
+
+
+@dataclass
+class TwinConfig:
+    """All parameters of the NCLT twin (world, route, sensor, output)."""
+
+    # --- extent: which part of the real path is driven --------------------------------
+    #: first index into `mappos` (the real path, ~0.55 m spacing) of the driven stretch
+    path_start: int = 0
+    #: number of `mappos` positions driven (0 = to the end of the path)
+    path_length: int = 0
+    #: keep every scan_stride-th 10 Hz scan (the others are not cast, only timed)
+    scan_stride: int = 1
+    #: stop after this many written scans per session (0 = no limit)
+    max_scans: int = 0
+
+    # --- route / motion ------------------------------------------------------------
+    #: Segway cruise speed (m/s); NCLT's Segway drives at about 1-1.5 m/s
+    speed_mps: float = 1.2
+    #: relative speed variation along the route (slow sinusoid + noise)
+    speed_variation: float = 0.15
+    #: amplitude of the body's pitch oscillation (deg); the Segway balances in pitch
+    pitch_osc_deg: float = 1.0
+    #: amplitude of the body's roll oscillation (deg)
+    roll_osc_deg: float = 0.4
+    #: period of the pitch/roll oscillation (s)
+    osc_period_s: float = 2.5
+    #: smoothing window of the heading along the path (m), removes the 0.5 m sampling jitter
+    heading_smoothing_m: float = 3.0
+    #: sigma of the smooth ground-truth pose error of each session (m); real NCLT GT has ~cm error
+    gt_noise_m: float = 0.03
+    #: sigma of the ground-truth yaw error (deg)
+    gt_noise_yaw_deg: float = 0.1
+
+    # --- sessions: how the second (test) session differs -----------------------------
+    #: share of the test route driven in reverse direction (a contiguous part)
+    test_reverse_fraction: float = 0.4
+    #: lateral offset of the test route from the train route (m, to the left)
+    test_lateral_offset_m: float = 0.6
+    #: share of poles present in one session only (half removed, half added in the test one)
+    pole_change_fraction: float = 0.04
+    #: foliage scale (crown size factor) per session index (train, test, ...)
+    foliage_scale: list[float] = field(default_factory=lambda: [0.9, 1.1])
+    #: foliage density (share of crown clumps present) per session index
+    foliage_density: list[float] = field(default_factory=lambda: [0.75, 1.0])
+
+    # --- world -------------------------------------------------------------------------
+    #: half-width of the corridor about the driven path in which the world is built (m)
+    corridor_m: float = 80.0
+    #: buildings per 100 m of path (each side considered)
+    building_density: float = 2.2
+    #: minimum distance of a building facade from the path (m)
+    building_setback_m: float = 9.0
+    #: trees per 100 m of path
+    tree_density: float = 9.0
+    #: bushes per 100 m of path
+    bush_density: float = 10.0
+    #: low walls per 100 m of path
+    wall_density: float = 0.8
+    #: fences per 100 m of path
+    fence_density: float = 0.6
+    #: benches per 100 m of path
+    bench_density: float = 0.8
+    #: bike racks per 100 m of path
+    bike_rack_density: float = 0.3
+    #: parked cars per 100 m of path (re-drawn per session)
+    car_density: float = 2.0
+    #: pedestrians per 100 m of path (re-drawn per session)
+    pedestrian_density: float = 1.5
+    #: minimum clearance of any object from the path centre line (m)
+    path_clearance_m: float = 1.8
+    #: minimum clearance of any object from a pole (m)
+    pole_clearance_m: float = 0.8
+    #: terrain grid spacing (m)
+    terrain_cell_m: float = 1.0
+    #: amplitude of small-scale terrain roughness (m)
+    terrain_roughness_m: float = 0.04
+    #: scale the real terrain relief (from the pole map's z column) by this factor
+    terrain_relief_scale: float = 1.0
+    #: pole type shares: utility, lamp, sign, column (normalised)
+    pole_type_shares: list[float] = field(default_factory=lambda: [0.25, 0.4, 0.27, 0.08])
+    #: probability that a pole carries an attachment (box, sign plate, cross-arm)
+    pole_attachment_prob: float = 0.35
+
+    # --- sensor ------------------------------------------------------------------------
+    #: number of lasers used (the HDL-32E has 32; fewer keeps the first ids)
+    n_lasers: int = sensor.N_LASERS
+    #: azimuth step of each laser (deg); 0.122 measured on the real scan
+    azimuth_step_deg: float = 0.122
+    #: maximum range (m)
+    max_range_m: float = 100.0
+    #: near-range blanking (m): the real scan has no return closer than 2.00 m
+    min_range_m: float = 2.0
+    #: range noise sigma (m)
+    range_noise_m: float = 0.02
+    #: random dropout probability of a return
+    dropout_prob: float = 0.03
+    #: returns whose received signal (reflectivity*cos(incidence)*(20 m/r)^2) is below this
+    #: are lost; models the sparse dark/grazing ground of the real scan
+    signal_threshold: float = 0.04
+    #: centre (deg, body azimuth atan2(y_right, x_fwd)) of the rear sector without returns
+    rear_blind_center_deg: float = 183.0
+    #: width (deg) of that sector; 0 disables it (real scan: 173..193 deg has no return)
+    rear_blind_width_deg: float = 20.0
+    #: model the body-fixed object seen 2.0-2.2 m behind the sensor in every real scan
+    rear_fixture: bool = True
+    #: intensity gain: intensity = gain * 255 * reflectivity * (0.35 + 0.65 cos(incidence))
+    intensity_gain: float = 1.25
+    #: intensity noise sigma (counts)
+    intensity_noise: float = 12.0
+
+    # --- output ------------------------------------------------------------------------
+    #: utime of the first scan of each session is derived from the date at this UTC hour
+    start_hour_utc: int = 14
+
+    def validate(self) -> "TwinConfig":
+        """Raise ConfigError naming twin.<field> for impossible values; return self."""
+
+        def bad(name: str, rule: str) -> None:
+            raise ConfigError(f"twin.{name} must be {rule}, got {getattr(self, name)!r}")
+
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.type in ("int", "float") and isinstance(value, bool):
+                bad(f.name, f"a number ({f.type})")
+            if f.type == "int" and not isinstance(value, int):
+                bad(f.name, "an int")
+            if f.type == "float" and not isinstance(value, (int, float)):
+                bad(f.name, "a float")
+            if f.type == "bool" and not isinstance(value, bool):
+                bad(f.name, "a bool")
+            if f.type == "list[float]" and not (
+                isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+            ):
+                bad(f.name, "a list of numbers")
+        positive = ["speed_mps", "osc_period_s", "corridor_m", "terrain_cell_m", "azimuth_step_deg",
+                    "max_range_m", "heading_smoothing_m", "intensity_gain"]
+        for name in positive:
+            if not getattr(self, name) > 0:
+                bad(name, "> 0")
+        non_negative = ["path_start", "path_length", "max_scans", "speed_variation", "pitch_osc_deg",
+                        "roll_osc_deg", "gt_noise_m", "gt_noise_yaw_deg", "test_lateral_offset_m",
+                        "building_density", "building_setback_m", "tree_density", "bush_density",
+                        "wall_density", "fence_density", "bench_density", "bike_rack_density",
+                        "car_density", "pedestrian_density", "path_clearance_m", "pole_clearance_m",
+                        "terrain_roughness_m", "terrain_relief_scale", "min_range_m", "range_noise_m",
+                        "signal_threshold", "rear_blind_width_deg", "intensity_noise"]
+        for name in non_negative:
+            if getattr(self, name) < 0:
+                bad(name, ">= 0")
+        unit = ["test_reverse_fraction", "pole_change_fraction", "dropout_prob",
+                "pole_attachment_prob"]
+        for name in unit:
+            if not 0 <= getattr(self, name) <= 1:
+                bad(name, "in [0, 1]")
+        if self.speed_variation >= 1:
+            bad("speed_variation", "< 1 (the Segway never stops or reverses)")
+        if self.scan_stride < 1:
+            bad("scan_stride", ">= 1")
+        if not 1 <= self.n_lasers <= sensor.N_LASERS:
+            bad("n_lasers", f"in 1..{sensor.N_LASERS}")
+        if self.azimuth_step_deg > 45:
+            bad("azimuth_step_deg", "<= 45")
+        if self.min_range_m >= self.max_range_m:
+            bad("min_range_m", f"< twin.max_range_m ({self.max_range_m})")
+        if self.max_range_m > 160:
+            bad("max_range_m", "<= 160 (the velodyne_sync format holds +-100 m per axis)")
+        if self.rear_blind_width_deg >= 360:
+            bad("rear_blind_width_deg", "< 360")
+        if len(self.pole_type_shares) != 4 or min(self.pole_type_shares) < 0 or sum(self.pole_type_shares) <= 0:
+            bad("pole_type_shares", "4 non-negative shares (utility, lamp, sign, column) with a positive sum")
+        for name in ("foliage_scale", "foliage_density"):
+            values = getattr(self, name)
+            if not values or min(values) <= 0:
+                bad(name, "a non-empty list of values > 0")
+        if max(self.foliage_density) > 1:
+            bad("foliage_density", "values in (0, 1]")
+        if not 0 <= self.start_hour_utc <= 23:
+            bad("start_hour_utc", "in 0..23")
+        return self
+
+    def to_dict(self) -> dict:
+        """Plain-JSON dict of every field (what twin.json records)."""
+        return dataclasses.asdict(self)
+
+
+#: quick: a 200 m stretch of the path (~60 poles within 30 m), 250 scans per session.
+_PROFILES = {
+    "quick": dict(path_start=300, path_length=420, scan_stride=2, max_scans=250),
+    # paper: the whole 6.47 km path; every 10th scan (1 per ~1.2 m) keeps a session ~1.8 GB.
+    "paper": dict(path_start=0, path_length=0, scan_stride=10, max_scans=0),
+}
+
+
+def twin_profile(name: str) -> TwinConfig:
+    """The named profile ("quick" or "paper") as a validated TwinConfig."""
+    if name not in _PROFILES:
+        raise ConfigError(f"unknown twin profile {name!r}; known profiles: {', '.join(sorted(_PROFILES))}")
+    return TwinConfig(**_PROFILES[name]).validate()
+
+
+PROFILES = tuple(sorted(_PROFILES))

@@ -1,0 +1,81 @@
+"""The typed configuration: profiles, YAML, --set flags, errors that name the key."""
+
+from __future__ import annotations
+
+import pytest
+
+from spl.config import PROFILES, config_from_dict, dump_config, load_config, parse_set_flags
+from spl.errors import ConfigError
+
+
+def test_profiles_resolve_and_derive_defaults():
+    quick = load_config("quick")
+    assert quick.profile == "quick" and quick.resolved_run_id == "quick"
+    assert str(quick.data_root) == "data/twin/quick"
+    assert (quick.train_session, quick.test_session) == ("2012-05-26", "2012-08-04")
+    assert load_config("paper").twin != quick.twin
+    assert set(PROFILES) == {"quick", "paper", "nclt"}
+
+
+def test_nclt_profile_needs_a_root():
+    cfg = load_config("nclt")
+    with pytest.raises(ConfigError, match="data.root is required"):
+        cfg.data_root
+    assert str(load_config("nclt", overrides={"data.root": "/data/nclt"}).data_root) == "/data/nclt"
+
+
+def test_precedence_profile_then_file_then_overrides(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("profile: paper\nseed: 5\ndecode:\n  scan_stride: 3\n  max_scans: 7\n")
+    cfg = load_config(config_file=path, overrides={"decode.max_scans": 9})
+    assert cfg.profile == "paper" and cfg.seed == 5
+    assert cfg.decode.scan_stride == 3 and cfg.decode.max_scans == 9
+    assert load_config("quick", config_file=path).profile == "quick"  # the argument wins
+
+
+def test_set_flags_parse_yaml_scalars():
+    assert parse_set_flags(["seed=3", "data.root=/x", "twin.speed_mps=1.5", "data.sessions=[a, b]"]) == {
+        "seed": 3, "data.root": "/x", "twin.speed_mps": 1.5, "data.sessions": ["a", "b"],
+    }
+    with pytest.raises(ConfigError, match="key=value"):
+        parse_set_flags(["seed"])
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"decode.bogus": 1}, "unknown configuration key 'decode.bogus'"),
+        ({"nonsense": 1}, "unknown configuration key 'nonsense'"),
+        ({"decode.max_scans": "many"}, "decode.max_scans: expected int, got 'many'"),
+        ({"seed": True}, "seed: expected int"),
+        ({"data.sessions": "2012-05-26"}, "data.sessions: expected a list"),
+        ({"data.sessions": ["a"]}, "data.sessions must name two different sessions"),
+        ({"decode.scan_stride": 0}, "decode.scan_stride must be >= 1"),
+        ({"decode.on_bad_scan": "ignore"}, "decode.on_bad_scan must be 'skip' or 'raise'"),
+        ({"workers": 0}, "workers must be >= 1"),
+        ({"decode": 3}, "decode: expected a mapping"),
+    ],
+)
+def test_bad_values_name_the_key(overrides, message):
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("(", r"\(")):
+        load_config("quick", overrides=overrides)
+
+
+def test_unknown_profile_and_bad_file(tmp_path):
+    with pytest.raises(ConfigError, match="unknown profile 'fast'"):
+        load_config("fast")
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(config_file=tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("- a list\n")
+    with pytest.raises(ConfigError, match="expected a mapping"):
+        load_config(config_file=bad)
+
+
+def test_ints_widen_to_float_and_dump_round_trips():
+    import yaml
+
+    cfg = load_config("quick", overrides={"twin.speed_mps": 1})
+    assert isinstance(cfg.twin.speed_mps, float)
+    again = config_from_dict(yaml.safe_load(dump_config(cfg)))
+    assert again == cfg

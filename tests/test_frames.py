@@ -1,0 +1,70 @@
+"""Frames: NCLT north-east-down ground truth to the z-up world W, and body points to W."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from spl import frames
+
+angles = st.tuples(
+    st.floats(-np.pi + 1e-3, np.pi - 1e-3),  # roll
+    st.floats(-np.pi / 2 + 1e-2, np.pi / 2 - 1e-2),  # pitch, away from gimbal lock
+    st.floats(-np.pi + 1e-3, np.pi - 1e-3),  # yaw
+)
+positions = st.tuples(*[st.floats(-1e3, 1e3)] * 3)
+
+
+def test_t_w_o_swaps_north_east_and_flips_down():
+    np.testing.assert_array_equal(frames.T_W_O @ [1, 2, 3], [2, 1, -3])
+    assert np.linalg.det(frames.T_W_O) == 1.0
+
+
+def test_a_level_robot_heading_north_faces_plus_y_of_w():
+    # NCLT yaw 0 = heading north (x of O) = +y of W; level: roll = pitch = 0 in W.
+    xyz_w, rpy_w = frames.nclt_to_world_pose(np.array([[10.0, 20.0, -1.0]]), np.zeros((1, 3)))
+    np.testing.assert_allclose(xyz_w, [[20.0, 10.0, 1.0]])
+    np.testing.assert_allclose(rpy_w, [[0.0, 0.0, np.pi / 2]], atol=1e-12)
+    # A point 1 m ahead, 1 m right and 1 m down of the body, in W.
+    p = frames.body_to_world(np.array([[1.0, 1.0, 1.0]]), xyz_w[0], rpy_w[0])
+    # Ahead = +y of W; right of north = east = +x of W; down = -z.
+    np.testing.assert_allclose(p, [[21.0, 11.0, 0.0]], atol=1e-12)
+
+
+def test_nclt_yaw_east_is_w_yaw_zero():
+    _, rpy_w = frames.nclt_to_world_pose(np.zeros((1, 3)), np.array([[0.0, 0.0, np.pi / 2]]))
+    np.testing.assert_allclose(rpy_w, [[0.0, 0.0, 0.0]], atol=1e-12)
+
+
+@settings(max_examples=100, deadline=None)
+@given(positions, angles)
+def test_nclt_world_round_trip(xyz, rpy):
+    xyz_o, rpy_o = np.array([xyz]), np.array([rpy])
+    back_xyz, back_rpy = frames.world_to_nclt_pose(*frames.nclt_to_world_pose(xyz_o, rpy_o))
+    np.testing.assert_allclose(back_xyz, xyz_o, atol=1e-9)
+    r0 = frames.rotation_from_rpy(rpy_o).as_matrix()
+    r1 = frames.rotation_from_rpy(back_rpy).as_matrix()
+    np.testing.assert_allclose(r1, r0, atol=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(positions, angles, st.tuples(*[st.floats(-50, 50)] * 3))
+def test_body_to_world_equals_the_nclt_chain(xyz, rpy, point):
+    """W point = T_W_O (R_o_b p + t_o), with R_o_b = Rz(yaw) Ry(pitch) Rx(roll) written out."""
+    r, p, y = rpy
+    rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    expected = frames.T_W_O @ (rz @ ry @ rx @ np.array(point) + np.array(xyz))
+    xyz_w, rpy_w = frames.nclt_to_world_pose(np.array([xyz]), np.array([rpy]))
+    got = frames.body_to_world(np.array([point]), xyz_w[0], rpy_w[0])[0]
+    np.testing.assert_allclose(got, expected, atol=1e-7)
+
+
+def test_rpy_helpers_are_inverse():
+    rot = Rotation.from_euler("xyz", [0.1, -0.2, 0.3])
+    np.testing.assert_allclose(
+        frames.rotation_from_rpy(frames.rpy_from_rotation(rot)).as_matrix(), rot.as_matrix(), atol=1e-12
+    )
