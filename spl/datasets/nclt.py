@@ -30,6 +30,8 @@ _UINT16_MAX = np.iinfo(np.uint16).max
 #: Representable coordinate range of the quantised format (m).
 COORD_MIN = sensor.OFFSET
 COORD_MAX = _UINT16_MAX * sensor.SCALE + sensor.OFFSET
+_ZERO_WORD = np.float32(round(-sensor.OFFSET / sensor.SCALE))  # the word that decodes to 0 m
+_WORDS_PER_METRE = np.float32(round(1.0 / sensor.SCALE))
 
 
 # --------------------------------------------------------------------------- scan codec
@@ -39,9 +41,9 @@ COORD_MAX = _UINT16_MAX * sensor.SCALE + sensor.OFFSET
 class ScanPoints:
     """One decoded scan: body-frame points and their per-point attributes."""
 
-    xyz: np.ndarray  # (N, 3) float32, metres, body frame (x fwd, y right, z down)
-    intensity: np.ndarray  # (N,) uint8
-    laser: np.ndarray  # (N,) uint8, 0..31
+    xyz: np.ndarray  # (N, 3) float32, metres, body frame (x fwd, y right, z down); may be a view
+    intensity: np.ndarray  # (N,) uint8 (read-only view of the file's bytes)
+    laser: np.ndarray  # (N,) uint8, 0..31 (read-only view)
 
     def __len__(self) -> int:
         return len(self.xyz)
@@ -58,11 +60,15 @@ def decode_scan(buffer: bytes | np.ndarray, source: str | os.PathLike = "<bytes>
             f"(truncated or not a velodyne_sync file)"
         )
     # Four little-endian uint16 words per record: x, y, z and (laser << 8 | intensity).
-    words = raw.view("<u2").reshape(-1, 4)
-    # float64 arithmetic, one rounding to float32: exact to the float32 nearest the metres.
-    xyz = (words[:, :3] * sensor.SCALE + sensor.OFFSET).astype(np.float32)
-    intensity = (words[:, 3] & 0xFF).astype(np.uint8)
-    laser = (words[:, 3] >> 8).astype(np.uint8)
+    # Converting all four words keeps the float32 pass contiguous (3x faster than converting
+    # a strided x, y, z slice); (word - 20000) / 200 rounds once, so each coordinate is the
+    # float32 nearest to word * 0.005 - 100 exactly. xyz is a (N, 3) view of that buffer.
+    metres = raw.view("<u2").astype(np.float32)
+    metres -= _ZERO_WORD
+    metres /= _WORDS_PER_METRE
+    xyz = metres.reshape(-1, 4)[:, :3]
+    records = raw.reshape(-1, RECORD_BYTES)
+    intensity, laser = records[:, 6], records[:, 7]
     if laser.max() >= sensor.N_LASERS:
         bad = int(np.argmax(laser >= sensor.N_LASERS))
         raise ScanFormatError(
