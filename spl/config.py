@@ -44,6 +44,68 @@ class DecodeConfig:
 
 
 @dataclass
+class DetectConfig:
+    """02_detect: local maps and the pole extractor's geometry (m); see spl/detect/extractor.py."""
+
+    window_m: float = 1.5  # travel accumulated into one local map (Polex: ~1.5 m)
+    max_window_scans: int = 12  # a stopped robot still closes its window after this many scans
+    min_return_range: float = 2.5  # returns closer to their sensor are the robot itself
+    max_range: float = 30.0  # poles farther from the map's reference sensor are not reported
+    voxel: float = 0.1  # horizontal grid of the core / free-ring test
+    ground_cell: float = 0.5  # terrain height = lowest return per cell of this size
+    band_low: float = 0.3  # height band (above ground) in which cores are found
+    band_high: float = 2.2
+    max_core_width: float = 0.8  # widest core accepted (bounding box)
+    ring_gap: float = 0.1  # gap between the core's box and its free ring
+    free_ring: float = 0.5  # width of the ring that must be free in the band
+    max_ring_cells: int = 1  # occupied cells tolerated in the free ring
+    min_run: float = 0.8  # vertical extent of returns in the band
+    min_height: float = 1.95  # the core must reach this height (pedestrians do not)
+    canopy_low: float = 1.6  # a cell whose lowest return is this high overhangs open ground
+    canopy_high: float = 8.0  # returns above this are ignored
+    canopy_inner: float = 0.6  # annulus about the core searched for overhanging returns (crowns)
+    canopy_ring: float = 2.5
+    canopy_sectors: int = 16  # azimuth sectors of that annulus
+    max_canopy_sectors: int = 5  # more occupied sectors: a crown around a trunk, not a pole
+    max_crown_cells: int = 40  # more overhanging cells: a crown (a lamp arm or head is ~10-30)
+    min_points: int = 3  # returns in the band
+    radius_min: float = 0.02  # radius estimates are clipped to this range
+    radius_max: float = 0.5
+    score_threshold: float = 0.3  # detections below this score are dropped
+    map_merge_radius: float = 0.5  # merged session map: detections this close are one pole
+    map_min_support: int = 2  # ... seen in at least this many local maps
+    map_min_score: float = 0.4  # ... with at least this mean score
+
+    def validate(self) -> None:
+        positive = ("window_m", "voxel", "ground_cell", "free_ring", "max_range", "radius_min", "radius_max",
+                    "max_core_width", "canopy_ring")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"detect.{name} must be > 0, got {getattr(self, name)}")
+        if self.free_ring < self.voxel:
+            raise ConfigError(
+                f"detect.free_ring ({self.free_ring}) must be at least one voxel (detect.voxel = {self.voxel})"
+            )
+        if self.ground_cell < self.voxel:
+            raise ConfigError(f"detect.ground_cell ({self.ground_cell}) must be >= detect.voxel ({self.voxel})")
+        if not self.band_low < self.band_high:
+            raise ConfigError(f"detect.band_low ({self.band_low}) must be below detect.band_high ({self.band_high})")
+        if not self.radius_min < self.radius_max:
+            raise ConfigError(f"detect.radius_min ({self.radius_min}) must be below detect.radius_max ({self.radius_max})")
+        if self.max_window_scans < 1 or self.min_points < 1 or self.max_ring_cells < 0:
+            raise ConfigError("detect.max_window_scans and detect.min_points must be >= 1, "
+                              "detect.max_ring_cells >= 0")
+        if not 0 <= self.max_canopy_sectors <= self.canopy_sectors:
+            raise ConfigError(f"detect.max_canopy_sectors must be in 0..detect.canopy_sectors ({self.canopy_sectors})")
+        if self.max_crown_cells < 0:
+            raise ConfigError(f"detect.max_crown_cells must be >= 0, got {self.max_crown_cells}")
+        if not 0 < self.canopy_inner < self.canopy_ring:
+            raise ConfigError("detect.canopy_inner must be in (0, detect.canopy_ring)")
+        if not 0 <= self.score_threshold <= 1:
+            raise ConfigError("detect.score_threshold must be in [0, 1]")
+
+
+@dataclass
 class Config:
     """The resolved configuration of one run; saved as `runs/<run_id>/config.yaml`."""
 
@@ -54,6 +116,7 @@ class Config:
     run_id: str = ""  # "" = the profile name, so re-running a profile reuses its stages
     data: DataConfig = field(default_factory=DataConfig)
     decode: DecodeConfig = field(default_factory=DecodeConfig)
+    detect: DetectConfig = field(default_factory=DetectConfig)
     twin: TwinConfig = field(default_factory=TwinConfig)
 
     # ----------------------------------------------------------------- derived values
@@ -102,6 +165,7 @@ class Config:
             raise ConfigError(f"decode.max_scans must be >= 0 (0 = all), got {self.decode.max_scans}")
         if self.decode.on_bad_scan not in ("skip", "raise"):
             raise ConfigError(f"decode.on_bad_scan must be 'skip' or 'raise', got '{self.decode.on_bad_scan}'")
+        self.detect.validate()
         self.twin.validate()
         return self
 

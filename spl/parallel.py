@@ -42,8 +42,11 @@ def imap(
                 yield fn(item)
                 bar.update()
             return
-        # spawn: torch and Open3D keep threads that a fork would copy in a bad state.
-        ctx = multiprocessing.get_context("spawn")
+        # fork where the platform has it: workers start in milliseconds and a plain script
+        # needs no `if __name__ == "__main__"` guard (spawn re-imports the caller's module).
+        # Per-scan stages run numpy/Open3D only, which are fork-safe; elsewhere, spawn.
+        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        ctx = multiprocessing.get_context(method)
         with ctx.Pool(workers) as pool:
             for result in pool.imap(fn, items, chunksize=chunksize):
                 yield result

@@ -1,0 +1,178 @@
+"""Score detections against a pole map: the twin's `poles_gt.csv` or, on real data, a map file.
+
+Two views, both 1:1 (optimal assignment, `scipy.optimize.linear_sum_assignment`) within a
+match radius:
+
+- per local map: each map's detections against the reference poles within `max_range` of
+  its sensor; range bins by the pole's range from that sensor. Occlusion counts against
+  recall here, so this is the pessimistic, per-observation view.
+- merged map: a session's detections clustered (`merge_radius`, single linkage) into one
+  pole map, kept where at least `min_support` local maps saw the pole, against the poles
+  the session's route passes within `max_range`; range bins by that closest approach.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.optimize import linear_sum_assignment
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from spl.errors import InputFormatError
+
+RANGE_BINS = (0.0, 5.0, 10.0, 20.0, 30.0)
+MATCH_RADII = (0.5, 1.0)
+
+
+def load_pole_map(path: str | Path, session: str | None = None) -> pd.DataFrame:
+    """Reference poles: pole_id, x, y, radius, type (and presence per session on the twin).
+
+    `poles_gt.csv` (twin) keeps the poles present in `session` when given; an `.npz` with a
+    `poleparams` array (the public NCLT map) has no radius or type ("unknown").
+    """
+    path = Path(path)
+    if path.suffix == ".npz":
+        with np.load(path) as data:
+            if "poleparams" not in data.files:
+                raise InputFormatError(f"{path}: no 'poleparams' array (found: {', '.join(data.files)})")
+            params = data["poleparams"]
+        return pd.DataFrame({"pole_id": np.arange(len(params)), "x": params[:, 0], "y": params[:, 1],
+                             "radius": np.nan, "type": "unknown"})
+    poles = pd.read_csv(path)
+    missing = {"pole_id", "x", "y"} - set(poles.columns)
+    if missing:
+        raise InputFormatError(f"{path}: missing columns {sorted(missing)}")
+    if session is not None and f"in_{session}" in poles.columns:
+        poles = poles[poles[f"in_{session}"].astype(bool)]
+    if "type" not in poles.columns:
+        poles["type"] = "unknown"
+    if "radius" not in poles.columns:
+        poles["radius"] = np.nan
+    return poles.reset_index(drop=True)
+
+
+def match(det_xy: np.ndarray, ref_xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal 1:1 pairs (det index, ref index) with distance <= radius (min total distance)."""
+    if len(det_xy) == 0 or len(ref_xy) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    pairs = cKDTree(det_xy).sparse_distance_matrix(cKDTree(ref_xy), radius, output_type="coo_matrix")
+    if pairs.nnz == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    rows, inv_r = np.unique(pairs.row, return_inverse=True)
+    cols, inv_c = np.unique(pairs.col, return_inverse=True)
+    big = radius * 10 + 1.0
+    cost = np.full((len(rows), len(cols)), big)
+    cost[inv_r, inv_c] = pairs.data
+    r, c = linear_sum_assignment(cost)
+    ok = cost[r, c] <= radius
+    return rows[r[ok]], cols[c[ok]]
+
+
+def merge_detections(det: pd.DataFrame, merge_radius: float = 0.5, min_support: int = 2,
+                     min_score: float = 0.5) -> pd.DataFrame:
+    """One session's detections clustered into a pole map: x, y (score-weighted), radius
+    (median), support (local maps that saw it), z_min, z_max, score (mean). Kept where at
+    least `min_support` maps saw it with a mean score of at least `min_score`: evidence a
+    single map cannot give (a crown seen edge-on) accumulates over the session."""
+    cols = ["x", "y", "radius", "support", "z_min", "z_max", "score"]
+    if len(det) == 0:
+        return pd.DataFrame({c: pd.Series(dtype=float) for c in cols})
+    xy = det[["x", "y"]].to_numpy()
+    pairs = cKDTree(xy).query_pairs(merge_radius, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(xy), len(xy)))
+    _, cluster = connected_components(graph, directed=False)
+    w = det["score"].to_numpy()
+    frame = det.assign(cluster=cluster, wx=xy[:, 0] * w, wy=xy[:, 1] * w, w=w)
+    g = frame.groupby("cluster")
+    merged = pd.DataFrame({
+        "x": g["wx"].sum() / g["w"].sum(),
+        "y": g["wy"].sum() / g["w"].sum(),
+        "radius": g["radius"].median(),
+        "support": g["utime"].nunique(),
+        "z_min": g["z_min"].min(),
+        "z_max": g["z_max"].max(),
+        "score": g["score"].mean(),
+    }).reset_index(drop=True)
+    return merged[(merged["support"] >= min_support) & (merged["score"] >= min_score)].reset_index(drop=True)
+
+
+def _prf(tp: int, n_det: int, n_ref: int) -> dict[str, float]:
+    precision = tp / n_det if n_det else np.nan
+    recall = tp / n_ref if n_ref else np.nan
+    f1 = 2 * precision * recall / (precision + recall) if n_det and n_ref and (precision + recall) else np.nan
+    return {"tp": tp, "n_det": n_det, "n_ref": n_ref, "precision": precision, "recall": recall, "f1": f1}
+
+
+def _range_bin(r: np.ndarray) -> pd.Categorical:
+    labels = [f"{int(a)}-{int(b)} m" for a, b in zip(RANGE_BINS[:-1], RANGE_BINS[1:])]
+    return pd.cut(r, RANGE_BINS, labels=labels, include_lowest=True)
+
+
+def score_merged(det: pd.DataFrame, poles: pd.DataFrame, route_xy: np.ndarray, max_range: float = 30.0,
+                 merge_radius: float = 0.5, min_support: int = 2, min_score: float = 0.5) -> dict[str, pd.DataFrame]:
+    """Merged-map scores of one session: summary / by_type / by_range tables and matches."""
+    merged = merge_detections(det, merge_radius, min_support, min_score)
+    approach = cKDTree(route_xy).query(poles[["x", "y"]].to_numpy())[0] if len(route_xy) else np.full(len(poles), np.inf)
+    ref = poles.assign(approach=approach)
+    ref = ref[ref["approach"] <= max_range].reset_index(drop=True)
+    rows, by_type, by_range, matches = [], [], [], []
+    for radius in MATCH_RADII:
+        di, ri = match(merged[["x", "y"]].to_numpy(), ref[["x", "y"]].to_numpy(), radius)
+        rows.append({"match_radius": radius, **_prf(len(di), len(merged), len(ref))})
+        hit = np.zeros(len(ref), bool)
+        hit[ri] = True
+        ref_bins = _range_bin(ref["approach"].to_numpy())
+        for kind, group in ref.assign(hit=hit).groupby("type"):
+            by_type.append({"match_radius": radius, "type": kind, "n_ref": len(group), "recall": group["hit"].mean()})
+        det_hit = np.zeros(len(merged), bool)
+        det_hit[di] = True
+        # A merged pole's range bin is that of its closest approach to the route.
+        det_approach = cKDTree(route_xy).query(merged[["x", "y"]].to_numpy())[0] if len(merged) else np.zeros(0)
+        det_bins = _range_bin(det_approach)
+        for label in ref_bins.categories:
+            in_ref, in_det = ref_bins == label, det_bins == label
+            by_range.append({"match_radius": radius, "range_bin": label,
+                             **_prf(int(hit[in_ref].sum()), int(in_det.sum()), int(in_ref.sum()))})
+        if radius == max(MATCH_RADII):
+            matches.append(pd.DataFrame({
+                "pole_id": ref["pole_id"].to_numpy()[ri], "type": ref["type"].to_numpy()[ri],
+                "approach": ref["approach"].to_numpy()[ri],
+                "centre_error": np.hypot(*(merged[["x", "y"]].to_numpy()[di] - ref[["x", "y"]].to_numpy()[ri]).T),
+                "radius_est": merged["radius"].to_numpy()[di], "radius_ref": ref["radius"].to_numpy()[ri],
+            }))
+            state = np.where(det_hit, "true positive", "false positive")
+            merged = merged.assign(state=state, approach=det_approach)
+            ref = ref.assign(state=np.where(hit, "found", "missed"))
+    m = matches[0]
+    m["radius_error"] = (m["radius_est"] - m["radius_ref"]).abs()
+    return {"summary": pd.DataFrame(rows), "by_type": pd.DataFrame(by_type), "by_range": pd.DataFrame(by_range),
+            "matches": m, "merged": merged, "reference": ref}
+
+
+def score_local_maps(det: pd.DataFrame, poles: pd.DataFrame, sensors: pd.DataFrame, max_range: float = 30.0,
+                     radius: float = 1.0) -> pd.DataFrame:
+    """Per-local-map scores by range bin (utime, sensor x, y from `sensors`); occlusion included."""
+    tree = cKDTree(poles[["x", "y"]].to_numpy())
+    pole_xy = poles[["x", "y"]].to_numpy()
+    by_utime = dict(tuple(det.groupby("utime")))
+    rows = []
+    for utime, sx, sy in sensors[["utime", "x", "y"]].itertuples(index=False):
+        d = by_utime.get(utime)
+        near = np.array(tree.query_ball_point([sx, sy], max_range), dtype=np.int64)
+        det_xy = d[["x", "y"]].to_numpy() if d is not None else np.zeros((0, 2))
+        di, ri = match(det_xy, pole_xy[near], radius)
+        ref_range = np.hypot(pole_xy[near, 0] - sx, pole_xy[near, 1] - sy)
+        det_range = np.hypot(det_xy[:, 0] - sx, det_xy[:, 1] - sy)
+        rows.append(pd.DataFrame({"kind": "ref", "range": ref_range, "hit": np.isin(np.arange(len(near)), ri)}))
+        rows.append(pd.DataFrame({"kind": "det", "range": det_range, "hit": np.isin(np.arange(len(det_xy)), di)}))
+    table = pd.concat(rows, ignore_index=True)
+    table["range_bin"] = _range_bin(table["range"].to_numpy())
+    out = []
+    for label, group in table.groupby("range_bin", observed=False):
+        ref, det_ = group[group.kind == "ref"], group[group.kind == "det"]
+        out.append({"range_bin": label, **_prf(int(ref["hit"].sum()), len(det_), len(ref))})
+    return pd.DataFrame(out)
