@@ -19,6 +19,8 @@ from typing import Any
 import yaml
 
 from spl.errors import ConfigError
+from spl.pole_image.config import PoleImageConfig
+from spl.track.config import TrackConfig
 from spl.twin.config import TwinConfig, twin_profile
 
 PROFILES = ("quick", "paper", "nclt")
@@ -117,6 +119,8 @@ class Config:
     data: DataConfig = field(default_factory=DataConfig)
     decode: DecodeConfig = field(default_factory=DecodeConfig)
     detect: DetectConfig = field(default_factory=DetectConfig)
+    track: TrackConfig = field(default_factory=TrackConfig)
+    image: PoleImageConfig = field(default_factory=PoleImageConfig)
     twin: TwinConfig = field(default_factory=TwinConfig)
 
     # ----------------------------------------------------------------- derived values
@@ -166,6 +170,8 @@ class Config:
         if self.decode.on_bad_scan not in ("skip", "raise"):
             raise ConfigError(f"decode.on_bad_scan must be 'skip' or 'raise', got '{self.decode.on_bad_scan}'")
         self.detect.validate()
+        self.track.validate()
+        self.image.validate()
         self.twin.validate()
         return self
 
