@@ -50,13 +50,28 @@ def cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_decode(args: argparse.Namespace) -> int:
-    from spl import decode
+#: Stage commands: name -> (module with `run(config, run, force=...)`, stage folder, help).
+STAGE_COMMANDS = {
+    "decode": ("spl.decode", "01_decode", "01_decode: scans and their world poses"),
+    "detect": ("spl.detect", "02_detect", "02_detect: poles in local maps"),
+    "track": ("spl.track", "03_track", "03_track: tracks, landmarks, SPL observations"),
+    "image": ("spl.pole_image", "04_pole_image", "04_pole_image: one Pole-Image per observation"),
+}
+
+
+def cmd_stage(args: argparse.Namespace) -> int:
+    import importlib
+
     from spl.artifacts import Run
 
+    module_name, stage, _ = STAGE_COMMANDS[args.command]
+    module = importlib.import_module(module_name)
+    if not hasattr(module, "run"):
+        print(f"spl {args.command}: stage {stage} is not built yet", file=sys.stderr)
+        return 3
     cfg = _resolve(args)
-    result = decode.run(cfg, Run(cfg), force=args.force)
-    _report_stage("01_decode", cfg.run_dir, result)
+    result = module.run(cfg, Run(cfg), force=args.force)
+    _report_stage(stage, cfg.run_dir, result)
     return 0
 
 
@@ -71,7 +86,7 @@ def _report_stage(stage: str, run_dir: Path, result) -> None:
     state = "reused (inputs and parameters unchanged)" if result.reused else f"done in {result.seconds:.1f} s"
     print(f"{stage}: {state} -> {run_dir / stage}")
     for session, count in result.counts.items():
-        print(f"  {session}: {count} rows")
+        print(f"  {session}: {count}" + (" rows" if isinstance(count, int) else ""))
     for session, reasons in result.skipped.get("counts", {}).items():
         for reason, n in reasons.items():
             print(f"  {session}: skipped {n} ({reason})")
@@ -91,10 +106,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite a folder that holds other data")
     p.set_defaults(fn=cmd_synth)
 
-    p = sub.add_parser("decode", help="01_decode: scans and their world poses")
-    _config_args(p)
-    p.add_argument("--force", action="store_true", help="recompute even if inputs are unchanged")
-    p.set_defaults(fn=cmd_decode)
+    for name, (_, _, text) in STAGE_COMMANDS.items():
+        p = sub.add_parser(name, help=text)
+        _config_args(p)
+        p.add_argument("--force", action="store_true", help="recompute even if inputs are unchanged")
+        p.set_defaults(fn=cmd_stage)
 
     p = sub.add_parser("reproduce", help="the whole study: twin, notebooks (papermill), report")
     _config_args(p)

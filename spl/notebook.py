@@ -21,17 +21,22 @@ def find_project_root(start: Path | None = None) -> Path:
 
 
 def setup(profile: str | None = "quick", config_file: str = "", overrides: dict[str, Any] | None = None,
-          run_id: str = "", from_run: str = "") -> tuple[Config, Run]:
+          run_id: str = "", from_run: str = "runs/latest") -> tuple[Config, Run]:
     """chdir to the project root; config from a profile (+file, overrides) or from a run folder.
 
-    `from_run` (e.g. "runs/latest") reuses that run's saved config.yaml, so a later stage's
-    notebook runs on the last study without editing.
+    With an empty `profile`, the configuration saved in `from_run` (default `runs/latest`)
+    is reused, so a later stage's notebook runs on the last study without editing.
     """
     os.chdir(find_project_root())
+    if not profile and not (Path(from_run) / "config.yaml").exists():
+        raise FileNotFoundError(
+            f"no run to continue: {from_run}/config.yaml does not exist; run the earlier stages "
+            "first (e.g. `spl reproduce --profile quick`) or set the notebook's `profile` parameter"
+        )
     overrides = dict(overrides or {})
     if run_id:
         overrides["run_id"] = run_id
-    if from_run and not profile:
+    if not profile:
         import yaml
 
         saved = yaml.safe_load((Path(from_run) / "config.yaml").read_text())
