@@ -71,12 +71,14 @@ class DetectConfig:
     max_canopy_sectors: int = 5  # more occupied sectors: a crown around a trunk, not a pole
     max_crown_cells: int = 40  # more overhanging cells: a crown (a lamp arm or head is ~10-30)
     min_points: int = 3  # returns in the band
+    fit_high: float = 1.5  # centre and radius from returns up to this height (below attachments)
     radius_min: float = 0.02  # radius estimates are clipped to this range
     radius_max: float = 0.5
     score_threshold: float = 0.3  # detections below this score are dropped
     map_merge_radius: float = 0.5  # merged session map: detections this close are one pole
     map_min_support: int = 2  # ... seen in at least this many local maps
     map_min_score: float = 0.4  # ... with at least this mean score
+    reference_map: str = ""  # pole map to score against; "" = the twin's poles_gt.csv (or the public NCLT map)
 
     def validate(self) -> None:
         positive = ("window_m", "voxel", "ground_cell", "free_ring", "max_range", "radius_min", "radius_max",
@@ -90,6 +92,8 @@ class DetectConfig:
             )
         if self.ground_cell < self.voxel:
             raise ConfigError(f"detect.ground_cell ({self.ground_cell}) must be >= detect.voxel ({self.voxel})")
+        if not self.band_low < self.fit_high <= self.band_high:
+            raise ConfigError(f"detect.fit_high ({self.fit_high}) must be in (detect.band_low, detect.band_high]")
         if not self.band_low < self.band_high:
             raise ConfigError(f"detect.band_low ({self.band_low}) must be below detect.band_high ({self.band_high})")
         if not self.radius_min < self.radius_max:

@@ -7,16 +7,19 @@ the utime and sensor position of the map's middle scan (`range` is measured from
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 
-from spl import parallel, sensor
+from spl import DATA_DIR, parallel, sensor
 from spl.artifacts import Run, StageResult, fingerprint, timed, write_parquet
 from spl.config import Config, DetectConfig
 from spl.datasets.nclt import read_scan
 from spl.decode import STAGE as DECODE_STAGE
 from spl.decode import load_scans
 from spl.detect.extractor import DETECTION_COLUMNS, extract_poles
+from spl.detect import scoring
 from spl.errors import ScanFormatError
 from spl.frames import body_to_world_matrix
 
@@ -104,10 +107,52 @@ def run(config: Config, run: Run, force: bool = False, progress: bool | None = N
         detections = pd.concat(frames, ignore_index=True)
         detections = detections.astype({"utime": "int64", "det_id": "int64", "n_points": "int64"})
         write_parquet(run.stage_dir(STAGE) / "detections.parquet", detections)
-    result = StageResult(outputs=["detections.parquet"], counts=counts,
+        outputs = ["detections.parquet"]
+        reference = reference_map(config)
+        if reference is not None:
+            for name, table in evaluate(config, detections, scans, reference).items():
+                write_parquet(run.stage_dir(STAGE) / f"score_{name}.parquet", table)
+                outputs.append(f"score_{name}.parquet")
+    result = StageResult(outputs=outputs, counts=counts,
                          skipped={"counts": skipped}, cache_key=key, seconds=clock["seconds"])
     run.record(STAGE, result)
     return result
+
+
+def reference_map(config: Config):
+    """The pole map detections are scored against: `detect.reference_map`, else the twin's
+    `poles_gt.csv`, else (real NCLT) the public NCLT ground-truth pole map; None if absent."""
+    if config.detect.reference_map:
+        return Path(config.detect.reference_map)
+    twin_gt = config.data_root / "poles_gt.csv"
+    if twin_gt.exists():
+        return twin_gt
+    if config.data.source == "nclt":
+        return DATA_DIR / "nclt_polemap" / "globalmap_gt_cluster.npz"
+    return None
+
+
+def evaluate(config: Config, detections: pd.DataFrame, scans: pd.DataFrame, reference: Path) -> dict[str, pd.DataFrame]:
+    """Merged-map and per-local-map scores of every session against `reference`."""
+    p = config.detect
+    tables: dict[str, list[pd.DataFrame]] = {}
+    for date in config.data.sessions:
+        poles = scoring.load_pole_map(reference, date)
+        det = detections[detections["session"] == date]
+        route = scans.loc[scans["session"] == date, ["x", "y"]].to_numpy()
+        merged = scoring.score_merged(det, poles, route, p.max_range, p.map_merge_radius, p.map_min_support,
+                                      p.map_min_score)
+        ref_scans = scans[(scans["session"] == date) & scans["utime"].isin(det["utime"].unique())]
+        merged["local_maps"] = scoring.score_local_maps(det, poles, ref_scans, p.max_range)
+        for name, table in merged.items():
+            tables.setdefault(name, []).append(table.assign(session=date))
+    return {name: pd.concat(parts, ignore_index=True) for name, parts in tables.items()}
+
+
+def load_scores(run: Run) -> dict[str, pd.DataFrame]:
+    """The score tables the stage wrote (empty dict when there was no reference map)."""
+    folder = run.dir / STAGE
+    return {p.stem.removeprefix("score_"): pd.read_parquet(p) for p in sorted(folder.glob("score_*.parquet"))}
 
 
 def load_detections(run: Run) -> pd.DataFrame:

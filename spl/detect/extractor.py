@@ -19,8 +19,9 @@ what made Polex slow, biased or blind to thin, distant poles:
    in the annulus `canopy_inner`..`canopy_ring` about the core at most `max_crown_cells` of
    them, in at most `max_canopy_sectors` of `canopy_sectors` azimuth sectors (a crown
    surrounds its trunk; a lamp arm, lamp head or cross-arm is a thin line on one side).
-5. Centre and radius without Polex's width bias: each return is on the pole's visible
-   surface. With u the horizontal unit ray from the return's own sensor position and l its
+5. Centre and radius without Polex's width bias, from the returns below `fit_high` (sign
+   plates and boxes hang higher and would widen the section): each return is on the visible
+   surface of the pole. With u the horizontal unit ray from the return's own sensor position and l its
    lateral offset from the sensor-centre line, a return at lateral offset l lies
    sqrt(r^2 - l^2) in front of the centre; returns of a circle seen from afar have lateral
    offsets uniform on [-r, r], so r = sqrt(3) * std(l). Two fixed-point iterations of both,
@@ -157,8 +158,12 @@ def extract_poles(points: np.ndarray, sensors: np.ndarray, centre: np.ndarray, p
     if not ok.any():
         return empty
 
-    # Centre and radius from the band returns of the accepted candidates.
-    sel = ok[cand] & banded
+    # Centre and radius from the lower band: attachments (sign plates, boxes) hang higher and
+    # would widen the cross-section. A core with too few low returns uses its whole band.
+    low = h <= p.fit_high
+    low_count = np.bincount(cand[low & banded], minlength=m)
+    use_low = low_count >= 2
+    sel = ok[cand] & banded & (low | ~use_low[cand])
     idx = np.cumsum(ok) - 1
     k = idx[cand[sel]]
     cx, cy, radius = fit_centre_radius(pts[sel, :2], sens[sel], k, int(ok.sum()), p.radius_min, p.radius_max)
