@@ -142,7 +142,9 @@ def evaluate(config: Config, detections: pd.DataFrame, scans: pd.DataFrame, refe
         route = scans.loc[scans["session"] == date, ["x", "y"]].to_numpy()
         merged = scoring.score_merged(det, poles, route, p.max_range, p.map_merge_radius, p.map_min_support,
                                       p.map_min_score)
-        ref_scans = scans[(scans["session"] == date) & scans["utime"].isin(det["utime"].unique())]
+        session = scans[scans["session"] == date].reset_index(drop=True)
+        middles = [m[len(m) // 2] for m in local_maps(session, p.window_m, p.max_window_scans)]
+        ref_scans = session.iloc[middles]  # every local map, with or without detections
         merged["local_maps"] = scoring.score_local_maps(det, poles, ref_scans, p.max_range)
         for name, table in merged.items():
             tables.setdefault(name, []).append(table.assign(session=date))

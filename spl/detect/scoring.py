@@ -169,7 +169,7 @@ def score_local_maps(det: pd.DataFrame, poles: pd.DataFrame, sensors: pd.DataFra
         det_range = np.hypot(det_xy[:, 0] - sx, det_xy[:, 1] - sy)
         rows.append(pd.DataFrame({"kind": "ref", "range": ref_range, "hit": np.isin(np.arange(len(near)), ri)}))
         rows.append(pd.DataFrame({"kind": "det", "range": det_range, "hit": np.isin(np.arange(len(det_xy)), di)}))
-    table = pd.concat(rows, ignore_index=True)
+    table = pd.concat(rows, ignore_index=True) if rows else pd.DataFrame({"kind": [], "range": [], "hit": []})
     table["range_bin"] = _range_bin(table["range"].to_numpy())
     out = []
     for label, group in table.groupby("range_bin", observed=False):
