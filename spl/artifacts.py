@@ -21,13 +21,15 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
 import spl
-from spl.config import Config, dump_config
+
+if TYPE_CHECKING:  # spl.config imports the stage packages, which import this module
+    from spl.config import Config
 
 MANIFEST = "manifest.json"
 STAGE_RECORD = "_stage.json"
@@ -156,6 +158,8 @@ class Run:
     """One run folder: `config.yaml`, `manifest.json`, stage folders, `runs/latest`."""
 
     def __init__(self, config: Config):
+        from spl.config import dump_config
+
         self.config = config
         self.dir = config.run_dir
         self.dir.mkdir(parents=True, exist_ok=True)

@@ -19,9 +19,6 @@ from typing import Any
 import yaml
 
 from spl.errors import ConfigError
-from spl.pole_image.config import PoleImageConfig
-from spl.track.config import TrackConfig
-from spl.twin.config import TwinConfig, twin_profile
 
 PROFILES = ("quick", "paper", "nclt")
 DEFAULT_SESSIONS = ["2012-05-26", "2012-08-04"]  # the paper's train and test sessions
@@ -123,9 +120,11 @@ class Config:
     data: DataConfig = field(default_factory=DataConfig)
     decode: DecodeConfig = field(default_factory=DecodeConfig)
     detect: DetectConfig = field(default_factory=DetectConfig)
-    track: TrackConfig = field(default_factory=TrackConfig)
-    image: PoleImageConfig = field(default_factory=PoleImageConfig)
-    twin: TwinConfig = field(default_factory=TwinConfig)
+    track: TrackConfig = field(default_factory=lambda: TrackConfig())
+    image: PoleImageConfig = field(default_factory=lambda: PoleImageConfig())
+    train: TrainConfig = field(default_factory=lambda: TrainConfig())
+    evaluate: EvaluateConfig = field(default_factory=lambda: EvaluateConfig())
+    twin: TwinConfig = field(default_factory=lambda: TwinConfig())
 
     # ----------------------------------------------------------------- derived values
 
@@ -176,6 +175,8 @@ class Config:
         self.detect.validate()
         self.track.validate()
         self.image.validate()
+        self.train.validate()
+        self.evaluate.validate()
         self.twin.validate()
         return self
 
@@ -339,3 +340,12 @@ def config_from_dict(values: dict[str, Any]) -> Config:
 
 def dump_config(cfg: Config) -> str:
     return yaml.safe_dump(cfg.to_dict(), sort_keys=False)
+
+
+# The stage sections live beside their stages. They are imported last because those stage
+# packages import this module; by now everything they need from it is defined.
+from spl.pole_image.config import PoleImageConfig  # noqa: E402
+from spl.evaluate.config import EvaluateConfig  # noqa: E402
+from spl.track.config import TrackConfig  # noqa: E402
+from spl.train.config import TrainConfig  # noqa: E402
+from spl.twin.config import TwinConfig, twin_profile  # noqa: E402

@@ -1,0 +1,97 @@
+"""The retrieval protocol of the paper, and its statistics.
+
+Database: for each landmark common to both sessions, one observation of its training-session
+track, drawn at random. Queries: for each common landmark, one SPL observation (is_spl) of
+its test-session track, drawn at random; a landmark without one has no query. Retrieval by
+cosine similarity; Recall@K is the share of queries whose landmark is among the K most
+similar database entries. Ties are broken against the query (an entry scoring the same as
+the correct one ranks before it), so an empty image, equally similar to everything, counts
+as a miss rather than a lucky hit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+DRAW_COLUMNS = ["obs_id", "row", "landmark_id", "range", "n_points", "seed"]
+
+
+def draw(observations: pd.DataFrame, train_session: str, test_session: str, seed: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(database, queries) for one seed; `row` is the observation's row (= its image/embedding)."""
+    obs = observations.reset_index(drop=True).assign(row=lambda f: np.arange(len(f)))
+    common = obs[obs["landmark_id"] >= 0]
+    rng = np.random.default_rng(seed)
+
+    def one_per_landmark(frame: pd.DataFrame) -> pd.DataFrame:
+        if frame.empty:
+            return pd.DataFrame({c: pd.Series(dtype="int64") for c in DRAW_COLUMNS}).astype({"range": float})
+        frame = frame.sort_values(["landmark_id", "obs_id"], kind="stable")
+        key = rng.random(len(frame))  # a uniform random pick within each landmark
+        picked = frame.assign(key=key).sort_values(["landmark_id", "key"], kind="stable").drop_duplicates("landmark_id")
+        return picked.assign(seed=seed)[DRAW_COLUMNS].reset_index(drop=True)
+
+    database = one_per_landmark(common[common["session"] == train_session])
+    queries = one_per_landmark(common[(common["session"] == test_session) & common["is_spl"].astype(bool)])
+    queries = queries[queries["landmark_id"].isin(database["landmark_id"])].reset_index(drop=True)
+    check_draw(database, queries)
+    return database, queries
+
+
+def check_draw(database: pd.DataFrame, queries: pd.DataFrame) -> None:
+    """The protocol's invariants; a violation is a bug, never data."""
+    if database["landmark_id"].duplicated().any():
+        raise AssertionError("a landmark has more than one database entry")
+    if queries["landmark_id"].duplicated().any():
+        raise AssertionError("a landmark has more than one query")
+    if set(database["obs_id"]) & set(queries["obs_id"]):
+        raise AssertionError("an observation is both a database entry and a query")
+
+
+def correct_ranks(query_emb: np.ndarray, db_emb: np.ndarray, query_landmark: np.ndarray,
+                  db_landmark: np.ndarray) -> np.ndarray:
+    """0-based rank of each query's own landmark among the database entries (ties pessimistic)."""
+    sim = query_emb @ db_emb.T  # (Q, D) cosine similarity of unit vectors
+    column = {lm: j for j, lm in enumerate(db_landmark)}
+    correct = np.array([column[lm] for lm in query_landmark], dtype=np.int64)
+    correct_sim = sim[np.arange(len(sim)), correct]
+    # Entries at least as similar as the correct one, other than itself, rank before it.
+    return (sim >= correct_sim[:, None]).sum(axis=1) - 1
+
+
+def recall_at(ranks: np.ndarray, ks) -> np.ndarray:
+    """Recall@K (in %) for each K."""
+    ks = np.asarray(ks)
+    if len(ranks) == 0:
+        return np.full(len(ks), np.nan)
+    return (ranks[:, None] < ks[None, :]).mean(axis=0) * 100.0
+
+
+def bootstrap_interval(ranks_per_seed: list[np.ndarray], ks, n_resamples: int, level: float,
+                       seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Percentile interval of the seed-averaged Recall@K, resampling each seed's queries."""
+    rng = np.random.default_rng(seed)
+    ks = np.asarray(ks)
+    usable = [r for r in ranks_per_seed if len(r)]
+    if not usable:
+        return np.full(len(ks), np.nan), np.full(len(ks), np.nan)
+    stats = np.zeros((n_resamples, len(ks)))
+    for ranks in usable:
+        pick = rng.integers(0, len(ranks), size=(n_resamples, len(ranks)))
+        stats += (ranks[pick][:, :, None] < ks[None, None, :]).mean(axis=1) * 100.0
+    stats /= len(usable)
+    alpha = (1 - level) / 2
+    return np.quantile(stats, alpha, axis=0), np.quantile(stats, 1 - alpha, axis=0)
+
+
+def range_bin_labels(edges) -> list[str]:
+    edges = list(edges)
+    labels = [f"<= {edges[0]:g} m"]
+    labels += [f"({a:g}, {b:g}] m" for a, b in zip(edges[:-1], edges[1:])]
+    return labels + [f"> {edges[-1]:g} m"]
+
+
+def range_bins(ranges: np.ndarray, edges) -> np.ndarray:
+    """Bin label of each range: <= e0, (e0, e1], ..., > e_last."""
+    labels = np.array(range_bin_labels(edges))
+    return labels[np.searchsorted(np.asarray(edges), ranges, side="left")]

@@ -1,0 +1,72 @@
+"""A lightweight ResNet encoder for 80 x 360 Pole-Images (He et al., CVPR 2016, BasicBlocks).
+
+The image is periodic in theta (columns), so every convolution pads circularly along the
+columns and with zeros along the radius. A stride-2 stem and a max-pool bring 80 x 360 to
+20 x 90 before the first stage, which keeps a forward pass at ~0.05 GFLOP with the default
+widths (ResNet-18 at full resolution: ~2 GFLOP).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+class RingConv(nn.Conv2d):
+    """Conv2d with circular padding along the width (theta) and zero padding along the height (r)."""
+
+    def __init__(self, cin: int, cout: int, kernel: int = 3, stride: int = 1):
+        super().__init__(cin, cout, kernel, stride=stride, padding=0, bias=False)
+        self.pad = kernel // 2
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = F.pad(x, (self.pad, self.pad, 0, 0), mode="circular")
+        x = F.pad(x, (0, 0, self.pad, self.pad))
+        return super().forward(x)
+
+
+class BasicBlock(nn.Module):
+    """Two 3x3 ring convolutions with a residual connection."""
+
+    def __init__(self, cin: int, cout: int, stride: int = 1):
+        super().__init__()
+        self.conv1, self.bn1 = RingConv(cin, cout, 3, stride), nn.BatchNorm2d(cout)
+        self.conv2, self.bn2 = RingConv(cout, cout, 3, 1), nn.BatchNorm2d(cout)
+        self.shortcut = nn.Identity()
+        if stride != 1 or cin != cout:
+            self.shortcut = nn.Sequential(nn.Conv2d(cin, cout, 1, stride=stride, bias=False), nn.BatchNorm2d(cout))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = F.relu(self.bn1(self.conv1(x)))
+        out = self.bn2(self.conv2(out))
+        return F.relu(out + self.shortcut(x))
+
+
+class PoleEncoder(nn.Module):
+    """Pole-Image (B, 1, 80, 360) -> L2-normalised embedding (B, dim)."""
+
+    def __init__(self, widths: list[int] = (16, 32, 64, 128), dim: int = 128):
+        super().__init__()
+        w = list(widths)
+        self.stem = nn.Sequential(RingConv(1, w[0], 3, stride=2), nn.BatchNorm2d(w[0]), nn.ReLU(inplace=True))
+        self.stages = nn.Sequential(
+            BasicBlock(w[0], w[0]),  # (B, w0, 20, 90) after the pool below
+            BasicBlock(w[0], w[1], stride=2),  # (B, w1, 10, 45)
+            BasicBlock(w[1], w[2], stride=2),  # (B, w2, 5, 23)
+            BasicBlock(w[2], w[3], stride=2),  # (B, w3, 3, 12)
+        )
+        self.head = nn.Linear(w[3], dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self.stem(x)  # (B, w0, 40, 180)
+        x = F.max_pool2d(F.pad(x, (1, 1, 0, 0), mode="circular"), 3, stride=2, padding=(1, 0))  # (B, w0, 20, 90)
+        x = self.stages(x)
+        x = x.mean(dim=(2, 3))  # global average pool: (B, w3)
+        return F.normalize(self.head(x), dim=1)
+
+
+def images_to_tensor(images, device: torch.device | str = "cpu") -> torch.Tensor:
+    """uint8 (B, 80, 360) array -> float (B, 1, 80, 360) in [0, 1]."""
+    t = torch.as_tensor(images)
+    return t.to(device=device, dtype=torch.float32).unsqueeze(1).div_(255.0)

@@ -1,0 +1,165 @@
+"""05_train: the loss against its formula, the ring convolution, overfitting, resuming, the stage."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from spl.artifacts import Run, write_parquet
+from spl.config import load_config
+from spl.errors import ConfigError
+from spl.train import (
+    Classifier, embed, epoch_batches, load_encoder, load_embeddings, raw_embeddings, train_encoder, training_set,
+)
+from spl.train import run as train_run
+from spl.train.config import TrainConfig
+from spl.train.losses import nt_xent
+from spl.train.model import PoleEncoder, RingConv, images_to_tensor
+
+
+def nt_xent_numpy(z1: np.ndarray, z2: np.ndarray, tau: float) -> float:
+    """The formula written out: mean over 2B anchors of -log softmax at the partner."""
+    z = np.concatenate([z1, z2])
+    n, total = len(z1), 0.0
+    for i in range(2 * n):
+        partner = (i + n) % (2 * n)
+        logits = np.array([z[i] @ z[k] / tau for k in range(2 * n) if k != i])
+        others = [k for k in range(2 * n) if k != i]
+        total += -(z[i] @ z[partner] / tau) + np.log(np.sum(np.exp(logits)))
+        assert partner in others
+    return total / (2 * n)
+
+
+def test_nt_xent_matches_the_formula():
+    rng = np.random.default_rng(0)
+    z1 = rng.normal(size=(5, 8))
+    z2 = rng.normal(size=(5, 8))
+    z1 /= np.linalg.norm(z1, axis=1, keepdims=True)
+    z2 /= np.linalg.norm(z2, axis=1, keepdims=True)
+    for tau in (0.07, 0.5):
+        got = nt_xent(torch.tensor(z1), torch.tensor(z2), tau).item()
+        assert got == pytest.approx(nt_xent_numpy(z1, z2, tau), rel=1e-9)
+
+
+def test_ring_convolution_is_periodic_in_theta():
+    torch.manual_seed(0)
+    conv = RingConv(1, 4, 3)
+    x = torch.rand(2, 1, 8, 36)
+    for k in (1, 5, 35):
+        assert torch.allclose(conv(torch.roll(x, k, dims=3)), torch.roll(conv(x), k, dims=3), atol=1e-6)
+
+
+def test_encoder_gives_unit_norm_128d_embeddings():
+    encoder = PoleEncoder().eval()
+    with torch.no_grad():
+        z = encoder(images_to_tensor(np.random.default_rng(0).integers(0, 256, (3, 80, 360), dtype=np.uint8)))
+    assert z.shape == (3, 128)
+    assert torch.allclose(z.norm(dim=1), torch.ones(3), atol=1e-6)
+
+
+def synthetic_tracks(n_tracks=6, per_track=4, seed=0):
+    """Each track: a fixed random pattern of occupied pixels; its views lose and gain a few."""
+    rng = np.random.default_rng(seed)
+    images = np.zeros((n_tracks * per_track, 80, 360), np.uint8)
+    rows = []
+    for t in range(n_tracks):
+        pattern = rng.random((80, 360)) < 0.03
+        for v in range(per_track):
+            view = pattern & (rng.random((80, 360)) > 0.2)
+            images[t * per_track + v] = np.where(view, 200, 0)
+            rows.append({"session": "train", "utime": 1000 * v + t, "track_id": 10 + t})
+    obs = pd.DataFrame(rows)
+    obs.insert(0, "obs_id", np.arange(len(obs)))
+    return images, obs
+
+
+FAST = dict(epochs=25, batch_tracks=6, widths=[8, 8, 16, 16], embedding_dim=16, augment_shift_deg=0,
+            augment_dropout=0.0, threads=1)
+
+
+def test_epoch_visits_every_track_once_with_two_distinct_views():
+    _, obs = synthetic_tracks(n_tracks=7)
+    ts = training_set(obs, "train", 2)
+    batches = epoch_batches(ts, 3, np.random.default_rng(1))
+    assert [len(b) for b in batches] == [6, 6]  # 7 tracks: 3 + 3, the lone last one dropped
+    for b in batches:
+        n = len(b) // 2
+        assert (ts.labels[b[:n]] == ts.labels[b[n:]]).all()
+        assert (ts.rows[b[:n]] != ts.rows[b[n:]]).all()
+        assert len(set(ts.labels[b[:n]])) == n
+
+
+@pytest.mark.parametrize("method", ["sl", "cl"])
+def test_each_objective_overfits_a_handful_of_tracks(tmp_path, method):
+    images, obs = synthetic_tracks()
+    ts = training_set(obs, "train", 2)
+    cfg = TrainConfig(**FAST)
+    history = train_encoder(method, images, ts, cfg, seed=0, out_dir=tmp_path)
+    assert history["loss"].iloc[-5:].mean() < history["loss"].iloc[:5].mean()  # the loss decreases
+    encoder = load_encoder(tmp_path / "model.pt")
+    embed(encoder, images, tmp_path / "e.npy")
+    z = np.load(tmp_path / "e.npy")
+    labels = ts.labels[np.argsort(ts.rows)]
+    if method == "sl":  # top-1 of the classifier on its own training images
+        state = torch.load(tmp_path / "model.pt", weights_only=False)
+        head = Classifier(cfg.embedding_dim, ts.n_classes)
+        head.load_state_dict(state["head"])
+        with torch.no_grad():
+            predicted = head(torch.as_tensor(z)).argmax(1).numpy()
+        assert (predicted == labels).mean() == 1.0
+    else:  # top-1 retrieval among its own training images
+        sim = z @ z.T
+        np.fill_diagonal(sim, -np.inf)
+        assert (labels[sim.argmax(1)] == labels).mean() == 1.0
+
+
+def test_resumed_training_equals_uninterrupted(tmp_path):
+    images, obs = synthetic_tracks()
+    ts = training_set(obs, "train", 2)
+    cfg = TrainConfig(**{**FAST, "epochs": 4})
+    train_encoder("cl", images, ts, cfg, seed=3, out_dir=tmp_path / "straight")
+    train_encoder("cl", images, ts, cfg, seed=3, out_dir=tmp_path / "resumed", stop_after=2)
+    history = train_encoder("cl", images, ts, cfg, seed=3, out_dir=tmp_path / "resumed")
+    assert history["epoch"].tolist() == [1, 2, 3, 4]
+    a = torch.load(tmp_path / "straight" / "model.pt", weights_only=False)["encoder"]
+    b = torch.load(tmp_path / "resumed" / "model.pt", weights_only=False)["encoder"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_raw_baseline_is_the_normalised_flat_image():
+    images, _ = synthetic_tracks(n_tracks=2, per_track=2)
+    z = raw_embeddings(images, np.array([3, 0]))
+    flat = images[3].astype(np.float32).ravel()
+    np.testing.assert_allclose(z[0], flat / np.linalg.norm(flat), rtol=1e-6)
+    assert z.shape == (2, 80 * 360)
+
+
+def test_stage_trains_only_on_the_training_session(tmp_path):
+    images, obs = synthetic_tracks(n_tracks=4, per_track=3)
+    test_images, test_obs = synthetic_tracks(n_tracks=2, per_track=3, seed=5)
+    test_obs = test_obs.assign(session="test", obs_id=test_obs["obs_id"] + len(obs))
+    cfg = load_config("quick", overrides={"output_root": str(tmp_path), "data.sessions": ["train", "test"],
+                                          **{f"train.{k}": v for k, v in FAST.items()}, "train.epochs": 2,
+                                          "train.batch_tracks": 4})
+    run = Run(cfg)
+    write_parquet(run.stage_dir("03_track") / "observations.parquet", pd.concat([obs, test_obs], ignore_index=True))
+    np.save(run.stage_dir("04_pole_image") / "images.npy", np.concatenate([images, test_images]))
+    result = train_run(cfg, run, progress=False)
+    assert result.counts["training_tracks"] == 4
+    for method in ("sl", "cl", "random"):
+        z = load_embeddings(run, method)
+        assert z.shape == (18, 16)
+        np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, atol=1e-5)
+        history = pd.read_csv(run.dir / "05_train" / method / "history.csv")
+        assert len(history) == (0 if method == "random" else 2)
+    assert (run.dir / "05_train" / "raw" / "method.json").exists()
+    assert train_run(cfg, run, progress=False).reused
+
+
+def test_bad_parameters_name_the_key():
+    with pytest.raises(ConfigError, match="train.methods"):
+        load_config("quick", overrides={"train.methods": ["sl", "svm"]})
+    with pytest.raises(ConfigError, match="train.batch_tracks"):
+        load_config("quick", overrides={"train.batch_tracks": 1})
