@@ -56,6 +56,8 @@ STAGE_COMMANDS = {
     "detect": ("spl.detect", "02_detect", "02_detect: poles in local maps"),
     "track": ("spl.track", "03_track", "03_track: tracks, landmarks, SPL observations"),
     "image": ("spl.pole_image", "04_pole_image", "04_pole_image: one Pole-Image per observation"),
+    "train": ("spl.train", "05_train", "05_train: SL and CL encoders, baselines, embeddings"),
+    "evaluate": ("spl.evaluate", "06_range_analysis", "06_range_analysis: Recall@K overall and by range"),
 }
 
 
@@ -80,6 +82,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     cfg = _resolve(args)
     return reproduce.reproduce(cfg, force=args.force, config_file=args.config_file, sets=args.sets, root=args.root)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from spl.report import build_report
+
+    index = build_report(args.run_dir, args.out)
+    print(f"report: {index}")
+    return 0
 
 
 def _report_stage(stage: str, run_dir: Path, result) -> None:
@@ -111,6 +121,11 @@ def build_parser() -> argparse.ArgumentParser:
         _config_args(p)
         p.add_argument("--force", action="store_true", help="recompute even if inputs are unchanged")
         p.set_defaults(fn=cmd_stage)
+
+    p = sub.add_parser("report", help="build reports/<run_id>/index.html from a run folder")
+    p.add_argument("run_dir", help="a run folder, e.g. runs/quick or runs/latest")
+    p.add_argument("--out", default="reports", help="folder of reports (default: reports)")
+    p.set_defaults(fn=cmd_report)
 
     p = sub.add_parser("reproduce", help="the whole study: twin, notebooks (papermill), report")
     _config_args(p)

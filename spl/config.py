@@ -67,6 +67,7 @@ class DetectConfig:
     canopy_sectors: int = 16  # azimuth sectors of that annulus
     max_canopy_sectors: int = 5  # more occupied sectors: a crown around a trunk, not a pole
     max_crown_cells: int = 40  # more overhanging cells: a crown (a lamp arm or head is ~10-30)
+    max_canopied_share: float = 0.5  # a pole canopied in more of its local maps is a tree
     min_points: int = 3  # returns in the band
     fit_high: float = 1.5  # centre and radius from returns up to this height (below attachments)
     radius_min: float = 0.02  # radius estimates are clipped to this range
@@ -104,6 +105,8 @@ class DetectConfig:
             raise ConfigError(f"detect.max_crown_cells must be >= 0, got {self.max_crown_cells}")
         if not 0 < self.canopy_inner < self.canopy_ring:
             raise ConfigError("detect.canopy_inner must be in (0, detect.canopy_ring)")
+        if not 0 <= self.max_canopied_share <= 1:
+            raise ConfigError(f"detect.max_canopied_share must be in [0, 1], got {self.max_canopied_share}")
         if not 0 <= self.score_threshold <= 1:
             raise ConfigError("detect.score_threshold must be in [0, 1]")
 

@@ -38,7 +38,7 @@ def ensure_twin(config: Config) -> None:
 
 
 def reproduce(config: Config, force: bool = False, config_file: str | None = None,
-              sets: list[str] | None = None, root: str | None = None) -> int:
+              sets: list[str] | None = None, root: str | None = None, report_root: str | Path = "reports") -> int:
     import papermill
     from papermill.exceptions import PapermillExecutionError
 
@@ -71,7 +71,10 @@ def reproduce(config: Config, force: bool = False, config_file: str | None = Non
             print(f"[{stage}] FAILED in cell {exc.exec_count} ({exc.ename}: {exc.evalue}); "
                   f"the executed notebook is kept at {target}")
             return 1
+    from spl.report import build_report
+
     print(f"run folder: {config.run_dir}")
+    print(f"report: {build_report(config.run_dir, report_root)}")
     if missing:
         print("not built yet (no notebook, so not run): " + ", ".join(missing))
     return 0

@@ -73,8 +73,11 @@ def test_finds_a_pole_among_a_wall_a_pedestrian_and_a_tree():
         box((5.0, -12.0), (5.0, 5.0), 2.5, 5.0, step=0.25),  # ... under its crown
     ])
     found = detect_in(scene)
-    assert len(found) == 1
-    pole = found.iloc[0]
+    # The tree's trunk passes the column tests but is flagged as canopied; the stage drops it.
+    assert len(found) == 2
+    tree = found[found.canopied]
+    assert len(tree) == 1 and np.hypot(tree.x.iloc[0] - 5.0, tree.y.iloc[0] + 12.0) < 0.2
+    pole = found[~found.canopied].iloc[0]
     assert np.hypot(pole.x - 10.0, pole.y) < 0.02
     assert abs(pole.radius - 0.12) < 0.02
     assert pole.z_min == pytest.approx(0.3, abs=0.11) and pole.z_max == pytest.approx(5.9, abs=0.11)
@@ -184,6 +187,19 @@ def test_stage_on_sessions_without_poles_writes_an_empty_table(tmp_path, nclt_ro
     assert found["utime"].dtype == np.int64
     assert result.counts["2012-05-26"]["local_maps"] >= 1
     assert detect.run(cfg, run, progress=False).reused
+
+
+def test_poles_canopied_in_most_of_their_maps_are_rejected_as_trees():
+    found = pd.DataFrame({
+        "x": [0.0, 0.05, 0.02, 10.0, 10.03, 10.01, 20.0],
+        "y": 0.0,
+        "canopied": [True, True, False, False, True, False, True],
+    })
+    kept, trees = detect.reject_canopied(found, merge_radius=0.5, max_share=0.5)
+    # Pole at 0: 2 of 3 maps canopied -> a tree; pole at 10: 1 of 3 -> kept, without that map;
+    # the lone canopied detection at 20 is a tree as well.
+    assert trees == 2
+    assert kept["x"].tolist() == [10.0, 10.01]
 
 
 def test_local_maps_split_by_travel_and_by_count():

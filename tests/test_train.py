@@ -75,7 +75,7 @@ def synthetic_tracks(n_tracks=6, per_track=4, seed=0):
     return images, obs
 
 
-FAST = dict(epochs=25, batch_tracks=6, widths=[8, 8, 16, 16], embedding_dim=16, augment_shift_deg=0,
+FAST = dict(epochs=40, batch_tracks=6, widths=[8, 8, 16, 16], embedding_dim=16, augment_shift_deg=0,
             augment_dropout=0.0, threads=1)
 
 

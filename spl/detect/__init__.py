@@ -73,6 +73,26 @@ def detect_local_map(task: tuple[pd.DataFrame, DetectConfig]) -> tuple[pd.DataFr
     return found, bad
 
 
+def reject_canopied(found: pd.DataFrame, merge_radius: float, max_share: float) -> tuple[pd.DataFrame, int]:
+    """Drop the canopied detections, and every detection of a pole (detections within
+    `merge_radius`, single linkage) whose share of canopied local maps exceeds `max_share`:
+    a tree seen from many places. Returns the kept rows and the number of trees removed."""
+    if found.empty:
+        return found, 0
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    xy = found[["x", "y"]].to_numpy()
+    pairs = cKDTree(xy).query_pairs(merge_radius, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(xy), len(xy)))
+    _, cluster = connected_components(graph, directed=False)
+    share = pd.Series(found["canopied"].to_numpy(float)).groupby(cluster).transform("mean").to_numpy()
+    trees = share > max_share
+    keep = ~trees & ~found["canopied"].to_numpy(bool)
+    return found[keep].reset_index(drop=True), int(len(np.unique(cluster[trees])))
+
+
 def empty_detections() -> pd.DataFrame:
     frame = pd.DataFrame({c: pd.Series(dtype="float64") for c in COLUMNS})
     return frame.astype({"session": "object", "utime": "int64", "det_id": "int64", "n_points": "int64"})
@@ -96,12 +116,15 @@ def run(config: Config, run: Run, force: bool = False, progress: bool | None = N
             results = list(parallel.imap(detect_local_map, tasks, workers=config.workers, total=len(maps),
                                          desc=f"detect {date}", chunksize=4, progress=progress))
             found = [f for f, _ in results if len(f)]
-            frame = pd.concat(found, ignore_index=True) if found else empty_detections().drop(columns=["session", "det_id"])
+            frame = (pd.concat(found, ignore_index=True) if found else
+                     empty_detections().drop(columns=["session", "det_id"]).assign(canopied=pd.Series(dtype=bool)))
+            frame, n_trees = reject_canopied(frame, config.detect.map_merge_radius, config.detect.max_canopied_share)
             frame.insert(0, "session", date)
             frame.insert(2, "det_id", np.arange(len(frame), dtype=np.int64))
             frames.append(frame[COLUMNS])
             empty_maps = sum(1 for f, _ in results if not len(f))
-            counts[date] = {"local_maps": len(maps), "detections": len(frame), "maps_without_poles": empty_maps}
+            counts[date] = {"local_maps": len(maps), "detections": len(frame), "maps_without_poles": empty_maps,
+                            "canopied_poles_rejected": n_trees}
             bad = sum(b for _, b in results)
             skipped[date] = {"unreadable scan file": bad} if bad else {}
         detections = pd.concat(frames, ignore_index=True)

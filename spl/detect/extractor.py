@@ -16,9 +16,12 @@ what made Polex slow, biased or blind to thin, distant poles:
 4. Vertical evidence: the core must span at least `min_run` within the band, reach
    `min_height` above the ground (pedestrians do not), and must not sit under a canopy:
    cells whose lowest return is `canopy_low` or more above the ground overhang open ground;
-   in the annulus `canopy_inner`..`canopy_ring` about the core at most `max_crown_cells` of
-   them, in at most `max_canopy_sectors` of `canopy_sectors` azimuth sectors (a crown
-   surrounds its trunk; a lamp arm, lamp head or cross-arm is a thin line on one side).
+   a core with more than `max_crown_cells` of them in the annulus `canopy_inner`..
+   `canopy_ring`, or in more than `max_canopy_sectors` of `canopy_sectors` azimuth sectors,
+   is `canopied` (a crown surrounds its trunk; a lamp arm, lamp head or cross-arm is a thin
+   line on one side). One sparse, distant view of a crown is ambiguous, so the stage
+   decides over all local maps of a session: a pole whose maps are mostly canopied is a
+   tree (`spl.detect.reject_canopied`).
 5. Centre and radius without Polex's width bias, from the returns below `fit_high` (sign
    plates and boxes hang higher and would widen the section): each return is on the visible
    surface of the pole. With u the horizontal unit ray from the return's own sensor position and l its
@@ -37,7 +40,7 @@ from scipy import ndimage
 
 from spl.config import DetectConfig
 
-DETECTION_COLUMNS = ["x", "y", "z_min", "z_max", "radius", "n_points", "score"]
+DETECTION_COLUMNS = ["x", "y", "z_min", "z_max", "radius", "n_points", "score", "canopied"]
 
 
 def ground_height(points: np.ndarray, origin: np.ndarray, shape: tuple[int, int], cell: float) -> np.ndarray:
@@ -78,7 +81,8 @@ def extract_poles(points: np.ndarray, sensors: np.ndarray, centre: np.ndarray, p
     are ignored). Returns a dict of equal-length arrays, one entry per pole, with
     DETECTION_COLUMNS (z in W; radius in m; score in [0, 1]).
     """
-    empty = {k: np.zeros(0, dtype=np.int64 if k == "n_points" else np.float64) for k in DETECTION_COLUMNS}
+    dtypes = {"n_points": np.int64, "canopied": bool}
+    empty = {k: np.zeros(0, dtype=dtypes.get(k, np.float64)) for k in DETECTION_COLUMNS}
     if len(points) == 0:
         return empty
     near = np.hypot(points[:, 0] - centre[0], points[:, 1] - centre[1]) <= p.max_range + p.canopy_ring
@@ -128,8 +132,10 @@ def extract_poles(points: np.ndarray, sensors: np.ndarray, centre: np.ndarray, p
     crown_cells = np.zeros(n_components, dtype=np.int64)
     sectors[keep], crown_cells[keep] = canopy_sectors(overhang, (r0[keep] + r1[keep] - 1) / 2, (c0[keep] + c1[keep] - 1) / 2,
                                    p.canopy_inner / p.voxel, p.canopy_ring / p.voxel, p.canopy_sectors)
-    keep &= (sectors <= p.max_canopy_sectors) & (crown_cells <= p.max_crown_cells)
-    canopy = np.maximum(sectors / max(p.max_canopy_sectors, 1), crown_cells / max(p.max_crown_cells, 1))
+    # Canopy evidence is kept, not acted on: one sparse view of a crown is ambiguous, so the
+    # stage decides per pole over all its local maps (see spl.detect.reject_canopied).
+    canopied = (sectors > p.max_canopy_sectors) | (crown_cells > p.max_crown_cells)
+    canopy = np.minimum(np.maximum(sectors / max(p.max_canopy_sectors, 1), crown_cells / max(p.max_crown_cells, 1)), 1.0)
     if not keep.any():
         return empty
 
@@ -181,6 +187,7 @@ def extract_poles(points: np.ndarray, sensors: np.ndarray, centre: np.ndarray, p
         "x": cx, "y": cy, "z_min": z_lo[ok], "z_max": z_hi[ok], "radius": radius,
         "n_points": np.bincount(cand[ok[cand]], minlength=m)[ok].astype(np.int64), "score": score,
         # Diagnostics (not part of detections.parquet): the evidence behind each pole.
+        "canopied": canopied[keep][ok],
         "run": run_ok, "top": top[ok], "ring_cells": ring_ok, "canopy_sectors": sectors[keep][ok],
         "crown_cells": crown_cells[keep][ok],
     }

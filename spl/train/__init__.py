@@ -192,6 +192,8 @@ def train_encoder(method: str, images: np.ndarray, ts: TrainingSet, cfg: TrainCo
             loss.backward()
             optimizer.step()
             losses.append(loss.detach().item())
+        if epoch == cfg.epochs:
+            recalibrate_batchnorm(encoder, images, ts.rows, cfg.eval_batch)
         history.append({"epoch": epoch, "loss": float(np.mean(losses)) if losses else np.nan,
                         "accuracy": correct / seen if seen else np.nan,
                         "seconds": time.perf_counter() - start})
@@ -201,6 +203,28 @@ def train_encoder(method: str, images: np.ndarray, ts: TrainingSet, cfg: TrainCo
         with atomic_path(checkpoint_path) as tmp:
             torch.save(state, tmp)
     return pd.DataFrame(history, columns=["epoch", "loss", "accuracy", "seconds"])
+
+
+@torch.no_grad()
+def recalibrate_batchnorm(encoder: PoleEncoder, images: np.ndarray, rows: np.ndarray, batch: int = 256) -> None:
+    """Recompute BatchNorm statistics as exact averages over the training images.
+
+    Running averages from a few hundred small training batches lag the final weights, and
+    embeddings are computed in eval mode, so they are re-estimated once training ends.
+    """
+    norms = [m for m in encoder.modules() if isinstance(m, nn.BatchNorm2d)]
+    saved = [m.momentum for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative average over all batches below
+    device = next(encoder.parameters()).device
+    encoder.train()
+    rows = np.sort(rows)
+    for start in range(0, len(rows), batch):
+        encoder(images_to_tensor(images[rows[start:start + batch]], device))
+    for m, momentum in zip(norms, saved):
+        m.momentum = momentum
+    encoder.eval()
 
 
 def load_encoder(path: Path, device: torch.device | str = "cpu") -> PoleEncoder:
@@ -278,6 +302,8 @@ def run(config: Config, run: Run, force: bool = False, progress: bool | None = N
             start = time.perf_counter()
             if method == "random":
                 encoder, _ = build(method, cfg, ts.n_classes, config.seed)
+                encoder.to(pick_device(cfg.device))
+                recalibrate_batchnorm(encoder, images, ts.rows, cfg.eval_batch)  # as the trained ones
                 state = {"method": method, "config": dataclasses.asdict(cfg), "seed": config.seed, "epoch": 0,
                          "encoder": encoder.state_dict(), "history": []}
                 with atomic_path(method_dir / "model.pt") as tmp:

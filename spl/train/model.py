@@ -8,6 +8,7 @@ widths (ResNet-18 at full resolution: ~2 GFLOP).
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -68,5 +69,8 @@ class PoleEncoder(nn.Module):
 
 def images_to_tensor(images, device: torch.device | str = "cpu") -> torch.Tensor:
     """uint8 (B, 80, 360) array -> float (B, 1, 80, 360) in [0, 1]."""
-    t = torch.as_tensor(images)
+    array = np.asarray(images)
+    if not array.flags.writeable:  # a slice of the read-only memmap: torch wants its own copy
+        array = array.copy()
+    t = torch.from_numpy(array)
     return t.to(device=device, dtype=torch.float32).unsqueeze(1).div_(255.0)

@@ -19,6 +19,12 @@ from spl.errors import ConfigError
 class TwinConfig:
     """All parameters of the NCLT twin (world, route, sensor, output)."""
 
+    # --- real geometry ---------------------------------------------------------------
+    #: pole map .npz with array `poleparams` (N, 3); "" = the shipped NCLT ground-truth map
+    pole_map: str = ""
+    #: path .npz with array `mappos` (N, 2); "" = the shipped real NCLT path
+    path_map: str = ""
+
     # --- extent: which part of the real path is driven --------------------------------
     #: first index into `mappos` (the real path, ~0.55 m spacing) of the driven stretch
     path_start: int = 0
@@ -59,29 +65,33 @@ class TwinConfig:
     #: foliage density (share of crown clumps present) per session index
     foliage_density: list[float] = field(default_factory=lambda: [0.75, 1.0])
 
+    #: probability that a beam goes through one crown clump (leaf gaps); a crown has up to 10
+    #: overlapping clumps; real leafy crowns let a good part of the beams through
+    foliage_transmission: float = 0.5
+
     # --- world -------------------------------------------------------------------------
     #: half-width of the corridor about the driven path in which the world is built (m)
     corridor_m: float = 80.0
     #: buildings per 100 m of path (each side considered)
-    building_density: float = 2.2
+    building_density: float = 3.0
     #: minimum distance of a building facade from the path (m)
     building_setback_m: float = 9.0
     #: trees per 100 m of path
-    tree_density: float = 9.0
+    tree_density: float = 20.0
     #: bushes per 100 m of path
-    bush_density: float = 10.0
+    bush_density: float = 20.0
     #: low walls per 100 m of path
-    wall_density: float = 0.8
+    wall_density: float = 2.0
     #: fences per 100 m of path
-    fence_density: float = 0.6
+    fence_density: float = 1.5
     #: benches per 100 m of path
-    bench_density: float = 0.8
+    bench_density: float = 1.5
     #: bike racks per 100 m of path
-    bike_rack_density: float = 0.3
+    bike_rack_density: float = 0.6
     #: parked cars per 100 m of path (re-drawn per session)
-    car_density: float = 2.0
+    car_density: float = 4.0
     #: pedestrians per 100 m of path (re-drawn per session)
-    pedestrian_density: float = 1.5
+    pedestrian_density: float = 3.0
     #: minimum clearance of any object from the path centre line (m)
     path_clearance_m: float = 1.8
     #: minimum clearance of any object from a pole (m)
@@ -109,18 +119,21 @@ class TwinConfig:
     #: range noise sigma (m)
     range_noise_m: float = 0.02
     #: random dropout probability of a return
-    dropout_prob: float = 0.03
+    dropout_prob: float = 0.05
     #: returns whose received signal (reflectivity*cos(incidence)*(20 m/r)^2) is below this
     #: are lost; models the sparse dark/grazing ground of the real scan
-    signal_threshold: float = 0.04
+    signal_threshold: float = 0.08
     #: centre (deg, body azimuth atan2(y_right, x_fwd)) of the rear sector without returns
     rear_blind_center_deg: float = 183.0
     #: width (deg) of that sector; 0 disables it (real scan: 173..193 deg has no return)
     rear_blind_width_deg: float = 20.0
     #: model the body-fixed object seen 2.0-2.2 m behind the sensor in every real scan
     rear_fixture: bool = True
-    #: intensity gain: intensity = gain * 255 * reflectivity * (0.35 + 0.65 cos(incidence))
-    intensity_gain: float = 1.25
+    #: intensity = 255 * gain * reflectivity * ((1 - w) + w cos(incidence)), clipped to 1..255;
+    #: the real scan is mostly saturated (median 255, 5th percentile 155), even on the ground
+    intensity_gain: float = 2.2
+    #: w above: how much intensity falls with incidence (real ground at grazing angles stays bright)
+    intensity_incidence_weight: float = 0.4
     #: intensity noise sigma (counts)
     intensity_noise: float = 12.0
 
@@ -142,6 +155,8 @@ class TwinConfig:
                 bad(f.name, "an int")
             if f.type == "float" and not isinstance(value, (int, float)):
                 bad(f.name, "a float")
+            if f.type == "str" and not isinstance(value, str):
+                bad(f.name, "a str")
             if f.type == "bool" and not isinstance(value, bool):
                 bad(f.name, "a bool")
             if f.type == "list[float]" and not (
@@ -164,7 +179,7 @@ class TwinConfig:
             if getattr(self, name) < 0:
                 bad(name, ">= 0")
         unit = ["test_reverse_fraction", "pole_change_fraction", "dropout_prob",
-                "pole_attachment_prob"]
+                "pole_attachment_prob", "intensity_incidence_weight", "foliage_transmission"]
         for name in unit:
             if not 0 <= getattr(self, name) <= 1:
                 bad(name, "in [0, 1]")
@@ -199,11 +214,11 @@ class TwinConfig:
         return dataclasses.asdict(self)
 
 
-#: quick: a 200 m stretch of the path (~60 poles within 30 m), 250 scans per session.
+#: quick: a 130 m stretch of the path (67 poles within 30 m of the route), ~235 scans per session.
 _PROFILES = {
-    "quick": dict(path_start=300, path_length=420, scan_stride=2, max_scans=250),
-    # paper: the whole 6.47 km path; every 10th scan (1 per ~1.2 m) keeps a session ~1.8 GB.
-    "paper": dict(path_start=0, path_length=0, scan_stride=10, max_scans=0),
+    "quick": dict(path_start=730, path_length=240, scan_stride=4, max_scans=0),
+    # paper: the whole 6.47 km path; every 20th scan (2 s, ~2.4 m apart) keeps a session < 2 GB.
+    "paper": dict(path_start=0, path_length=0, scan_stride=20, max_scans=0),
 }
 
 

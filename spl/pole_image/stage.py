@@ -1,0 +1,241 @@
+"""04_pole_image stage: ground levels, one pool task per scan, images streamed into a memmap.
+
+Every observation is imaged from its own scan: the scans are the tasks of the process pool,
+each decoded once per pass, and all of a scan's observations are imaged together
+(`imaging.pole_images`). Results stream, in order, into a memory-mapped `images.npy` opened
+under a temporary name and renamed when complete.
+
+The pole's ground level (`image.ground`), which the source leaves open:
+
+- `track` (default): one level per track (session, track_id), shared by all of its images so
+  they are comparable: the `ground_quantile` quantile of its observations' lowest points within
+  `radius`. Close observations see the ground around the pole; far ones (the HDL-32E's
+  lowest beams reach the ground 5.5 m from the sensor) see the pole from ~0.1-0.8 m up, so
+  a low quantile follows the close ones, and a stray low return in one scan does not decide.
+  Costs a first pass over the scans (decode + lowest point per observation, no images).
+- `scan`: the observation's own lowest point within `radius` (one pass; drifts with range).
+- `sensor`: the ground under the robot (the body origin, scans.parquet z; one pass; off by the
+  slope times the range on sloping ground).
+A track whose observations have no point at all falls back to the ground under the robot.
+Measured on the quick twin against its true pole bases (13,816 landmark observations): track
+within 10 cm for 94 % (median -3.5 cm, 95th percentile of |error| 14 cm), scan 74 % (37 cm),
+sensor 36 % (1.2 m).
+Returns within `min_return_range` of the sensor (the robot itself) are dropped first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from spl import parallel, sensor
+from spl.artifacts import Run, StageResult, atomic_path, file_sha256, fingerprint, timed, write_parquet
+from spl.config import Config
+from spl.datasets.nclt import read_scan
+from spl.decode import STAGE as DECODE_STAGE
+from spl.decode import load_scans
+from spl.errors import InputFormatError, MissingInputError, ScanFormatError
+from spl.frames import body_to_world_matrix
+from spl.pole_image.config import PoleImageConfig
+from spl.pole_image.imaging import PoleImageBatch, lowest_points, pole_images
+
+STAGE = "04_pole_image"
+TRACK_STAGE = "03_track"
+OBSERVATIONS = "observations.parquet"
+STATS_COLUMNS = ["obs_id", "occupied_cells", "points_used", "ground_z"]
+REQUIRED = ["obs_id", "session", "utime", "track_id", "x", "y", "bearing"]
+
+
+@dataclass
+class ScanTask:
+    """One scan and the observations to image from it (picklable: one pool task)."""
+
+    path: str
+    pose: np.ndarray  # (6,) x, y, z, roll, pitch, yaw of the scan (scans.parquet)
+    centres: np.ndarray  # (K, 2) pole centres in W
+    theta0: np.ndarray  # (K,) reference directions (rad)
+    ground: np.ndarray | None  # (K,) ground levels; None: "lowest" / "scan" modes find them here
+    params: PoleImageConfig
+    mode: str = "image"  # image: with `ground` | scan: ground = own lowest point | lowest: no images
+
+
+def scan_points_world(path: str, pose: np.ndarray, min_return_range: float) -> np.ndarray:
+    """(N, 3) float32 points of one scan in W relative to the scan's position pose[:3], robot returns dropped."""
+    body = read_scan(path).xyz
+    x, y, z = body[:, 0], body[:, 1], body[:, 2] - np.float32(sensor.SENSOR_ORIGIN_BODY[2])
+    keep = x * x + y * y + z * z >= np.float32(min_return_range**2)
+    # float32 about the scan's own position: +-100 m at 10 um, 500x finer than the data's 5 mm
+    # grid, and 6x faster than transforming the strided float32 view in float64.
+    rot = body_to_world_matrix(pose[:3], pose[3:])[:3, :3].astype(np.float32)
+    return body[keep] @ rot.T
+
+
+def image_scan(task: ScanTask) -> tuple[PoleImageBatch | None, np.ndarray | None, int]:
+    """(images or None, the ground levels used or the lowest points found, 1 if the scan is unreadable)."""
+    try:
+        points = scan_points_world(task.path, task.pose, task.params.min_return_range)
+    except (ScanFormatError, OSError):
+        return None, None, 1
+    origin = task.pose[:3]  # images do not change when the scan and the poles move together
+    centres = task.centres - origin[:2]
+    if task.mode in ("lowest", "scan"):
+        low = lowest_points(points, centres, task.params.radius)[0] + origin[2]
+        if task.mode == "lowest":
+            return None, low, 0
+        ground = np.where(np.isfinite(low), low, origin[2])  # no point: nothing to image anyway
+    else:
+        ground = task.ground
+    return pole_images(points, centres, ground - origin[2], task.theta0, task.params), ground, 0
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+def read_observations(path: Path) -> pd.DataFrame:
+    """The observations table, checked: required columns present, centres and bearings finite."""
+    if not path.exists():
+        raise MissingInputError(f"{path} does not exist: run 03_track first (spl track)")
+    obs = pd.read_parquet(path)
+    missing = [c for c in REQUIRED if c not in obs.columns]
+    if missing:
+        raise InputFormatError(f"{path}: missing column(s) {', '.join(missing)} (expected {', '.join(REQUIRED)})")
+    for col in ("x", "y", "bearing"):
+        values = pd.to_numeric(obs[col], errors="coerce").to_numpy(dtype=np.float64)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise InputFormatError(f"{path}: row {row} (obs_id {obs['obs_id'].iloc[row]}): column '{col}' is "
+                                   f"{obs[col].iloc[row]!r}, expected a finite number")
+    return obs.reset_index(drop=True)
+
+
+def scan_groups(obs: pd.DataFrame, scans: pd.DataFrame, obs_path: Path) -> tuple[pd.DataFrame, list[np.ndarray]]:
+    """(one scans row per distinct (session, utime) of `obs`, in order of appearance; its observation rows)."""
+    if obs.empty:
+        return scans.iloc[:0], []
+    keys = obs[["session", "utime"]].astype({"utime": "int64"})
+    codes, uniques = pd.MultiIndex.from_frame(keys).factorize()
+    index = pd.MultiIndex.from_frame(scans[["session", "utime"]].astype({"utime": "int64"}))
+    where = index.get_indexer(uniques)
+    if (where < 0).any():
+        g = int(np.argmax(where < 0))
+        row = int(np.argmax(codes == g))
+        raise InputFormatError(f"{obs_path}: row {row}: no scan ({uniques[g][0]}, utime {uniques[g][1]}) in "
+                               f"01_decode/scans.parquet; re-run the earlier stages of this run")
+    order = np.argsort(codes, kind="stable")
+    bounds = np.cumsum(np.bincount(codes, minlength=len(uniques)))[:-1]
+    return scans.iloc[where].reset_index(drop=True), np.split(order, bounds)
+
+
+def _tasks(rows: pd.DataFrame, groups: list[np.ndarray], centres, theta0, ground, params, mode):
+    poses = rows[["x", "y", "z", "roll", "pitch", "yaw"]].to_numpy(np.float64)
+    for path, pose, idx in zip(rows["path"], poses, groups):
+        yield ScanTask(path, pose, centres[idx], theta0[idx], None if ground is None else ground[idx], params, mode)
+
+
+def ground_levels(obs: pd.DataFrame, lowest: np.ndarray, fallback: np.ndarray, quantile: float) -> np.ndarray:
+    """(N,) ground level per observation: a quantile of its track's lowest points, else `fallback`."""
+    frame = pd.DataFrame({"session": obs["session"].to_numpy(), "track": obs["track_id"].to_numpy(), "low": lowest})
+    per_track = frame.groupby(["session", "track"], sort=False)["low"].transform("quantile", quantile)
+    level = per_track.to_numpy(dtype=np.float64)
+    return np.where(np.isfinite(level), level, fallback)
+
+
+def _cache_key(config: Config, run: Run, obs_path: Path) -> str:
+    stages = run.manifest().get("stages", {})
+    track = stages.get(TRACK_STAGE, {}).get("cache_key") or {"observations_sha256": file_sha256(obs_path)}
+    return fingerprint({"stage": STAGE, "params": config.section("image"),
+                        "decode": stages.get(DECODE_STAGE, {}).get("cache_key", ""), "track": track})
+
+
+# --------------------------------------------------------------------------- the stage
+
+
+def run(config: Config, run: Run, force: bool = False, progress: bool | None = None) -> StageResult:
+    """Image every observation of 03_track into `04_pole_image/images.npy` and `image_stats.parquet`."""
+    params = config.image
+    obs_path = run.dir / TRACK_STAGE / OBSERVATIONS
+    obs = read_observations(obs_path)
+    key = _cache_key(config, run, obs_path)
+    if not force and (cached := run.cached(STAGE, key)):
+        run.record(STAGE, cached)
+        return cached
+
+    out_dir = run.stage_dir(STAGE)
+    n = len(obs)
+    with timed() as clock:
+        rows, groups = scan_groups(obs, load_scans(run), obs_path)
+        centres = obs[["x", "y"]].to_numpy(np.float64)
+        # theta = 0 towards the sensor: the direction from the pole back along the bearing.
+        theta0 = (obs["bearing"].to_numpy(np.float64) + np.pi if params.theta_ref == "sensor" else np.zeros(n))
+        sensor_ground = np.empty(n)
+        for i, idx in enumerate(groups):
+            sensor_ground[idx] = rows["z"].iat[i]
+        unreadable = np.zeros(len(groups), dtype=np.int64)
+
+        def pool(ground, mode, desc):
+            return parallel.imap(image_scan, _tasks(rows, groups, centres, theta0, ground, params, mode),
+                                 workers=config.workers, total=len(groups), desc=desc, chunksize=4,
+                                 progress=progress)
+
+        ground = sensor_ground.copy() if params.ground != "scan" else np.full(n, np.nan)
+        if params.ground == "track":  # a first pass: every observation's lowest point
+            lowest = np.full(n, np.nan)
+            for i, (_, low, bad) in enumerate(pool(None, "lowest", "image: ground")):
+                unreadable[i] |= bad
+                if low is not None:
+                    lowest[groups[i]] = low
+            ground = ground_levels(obs, lowest, sensor_ground, params.ground_quantile)
+
+        used = np.zeros(n, dtype=np.int64)
+        occupied = np.zeros(n, dtype=np.int64)
+        with atomic_path(out_dir / "images.npy") as tmp:
+            images = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=(n, params.rows, params.cols))
+            since_flush = 0
+            mode = "scan" if params.ground == "scan" else "image"
+            for i, (batch, used_ground, bad) in enumerate(pool(None if mode == "scan" else ground, mode, "image")):
+                unreadable[i] |= bad
+                if batch is None:
+                    continue  # the memmap is zero-filled: an unreadable scan's images stay empty (counted)
+                idx = groups[i]
+                ground[idx] = used_ground
+                if idx[-1] - idx[0] + 1 == len(idx):  # rows sorted by (session, utime): one slice
+                    images[idx[0]: idx[-1] + 1] = batch.images
+                else:
+                    images[idx] = batch.images
+                used[idx], occupied[idx] = batch.points_used, batch.occupied_cells
+                since_flush += len(idx)
+                if since_flush >= params.chunk_size:  # hand the written chunk to the OS
+                    images.flush()
+                    since_flush = 0
+            images.flush()
+            del images
+        ground = np.where(np.isfinite(ground), ground, sensor_ground)  # scan mode, unreadable scans
+        stats = pd.DataFrame({"obs_id": obs["obs_id"].to_numpy(dtype=np.int64), "occupied_cells": occupied,
+                              "points_used": used, "ground_z": ground.astype(np.float64)})
+        write_parquet(out_dir / "image_stats.parquet", stats[STATS_COLUMNS])
+
+    counts, skipped = {}, {}
+    session_of_group = rows["session"].to_numpy()
+    for date in config.data.sessions:
+        mine = (obs["session"] == date).to_numpy()
+        counts[date] = {"images": int(mine.sum()), "empty_images": int((mine & (occupied == 0)).sum()),
+                        "scans": int((session_of_group == date).sum())}
+        bad = int(unreadable[session_of_group == date].sum())
+        skipped[date] = {"unreadable scan file (images left empty)": bad} if bad else {}
+    result = StageResult(outputs=["images.npy", "image_stats.parquet"], counts=counts,
+                         skipped={"counts": skipped}, cache_key=key, seconds=clock["seconds"])
+    run.record(STAGE, result)
+    return result
+
+
+def load_images(run: Run) -> np.ndarray:
+    """images.npy memory-mapped read-only (never loaded whole)."""
+    return np.load(run.dir / STAGE / "images.npy", mmap_mode="r")
+
+
+def load_stats(run: Run) -> pd.DataFrame:
+    return pd.read_parquet(run.dir / STAGE / "image_stats.parquet")
