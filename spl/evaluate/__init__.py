@@ -52,20 +52,23 @@ def summarise(ranks: pd.DataFrame, config: Config, group: str) -> pd.DataFrame:
     ks = list(ev.ks)
     rows = []
     keys = ["method"] + ([group] if group else [])
+    seeds = sorted(ranks["seed"].unique())
     for key, frame in ranks.groupby(keys, sort=False):
         key = key if isinstance(key, tuple) else (key,)
-        per_seed = [g["rank"].to_numpy() for _, g in frame.groupby("seed")]
-        recalls = np.array([protocol.recall_at(r, ks) for r in per_seed])
-        low, high = protocol.bootstrap_interval(per_seed, ks, ev.bootstrap, ev.ci, seed=config.seed)
+        # Every seed counts, also those whose draw put no query in this bin (0 queries).
+        per_seed = [frame.loc[frame["seed"] == s, "rank"].to_numpy() for s in seeds]
+        with_queries = [r for r in per_seed if len(r)]
+        recalls = np.array([protocol.recall_at(r, ks) for r in with_queries])
+        low, high = protocol.bootstrap_interval(with_queries, ks, ev.bootstrap, ev.ci, seed=config.seed)
         row = dict(zip(keys, key))
         row["range_bin"] = row.get("range_bin", "all")
         row["n_query"] = float(np.mean([len(r) for r in per_seed]))
         for i, k in enumerate(ks):
             row[f"R@{k}"] = recalls[:, i].mean()
         for i, k in enumerate(ks):
-            row[f"R@{k}_std"] = recalls[:, i].std(ddof=1) if len(per_seed) > 1 else 0.0
+            row[f"R@{k}_std"] = recalls[:, i].std(ddof=1) if len(with_queries) > 1 else np.nan
             row[f"R@{k}_ci_low"], row[f"R@{k}_ci_high"] = low[i], high[i]
-        row["seeds"] = len(per_seed)
+        row["seeds"] = len(with_queries)
         rows.append(row)
     columns = ["method", "range_bin", "n_query"] + [f"R@{k}" for k in ks]
     out = pd.DataFrame(rows)
@@ -139,12 +142,15 @@ def paper_style(table: pd.DataFrame, ks=(1, 5, 10)) -> pd.DataFrame:
     """Our recalls as 'mean ± std [CI]' strings, next to the paper's numbers (NCLT)."""
     rows = []
     for _, r in table.iterrows():
-        row = {"data": "ours", "method": r["method"].upper(), "range": r["range_bin"], "#query": f"{r['n_query']:.0f}"}
+        row = {"data": "ours", "method": r["method"].upper(), "range": r["range_bin"], "#query": f"{r['n_query']:.1f}",
+               "draws": f"{r['seeds']}"}
         for k in ks:
-            row[f"R@{k}"] = f"{r[f'R@{k}']:.2f} ± {r[f'R@{k}_std']:.2f} [{r[f'R@{k}_ci_low']:.1f}, {r[f'R@{k}_ci_high']:.1f}]"
+            std = f" ± {r[f'R@{k}_std']:.2f}" if pd.notna(r[f"R@{k}_std"]) else ""
+            row[f"R@{k}"] = f"{r[f'R@{k}']:.2f}{std} [{r[f'R@{k}_ci_low']:.1f}, {r[f'R@{k}_ci_high']:.1f}]"
         rows.append(row)
     for _, r in PAPER[PAPER["range_bin"].isin(table["range_bin"].unique())].iterrows():
-        row = {"data": "paper (NCLT)", "method": r["method"].upper(), "range": r["range_bin"], "#query": str(r["n_query"])}
+        row = {"data": "paper (NCLT)", "method": r["method"].upper(), "range": r["range_bin"], "#query": str(r["n_query"]),
+               "draws": "1"}
         for k in ks:
             row[f"R@{k}"] = f"{r[f'R@{k}']:.2f}"
         rows.append(row)

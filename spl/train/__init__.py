@@ -193,7 +193,7 @@ def train_encoder(method: str, images: np.ndarray, ts: TrainingSet, cfg: TrainCo
             optimizer.step()
             losses.append(loss.detach().item())
         if epoch == cfg.epochs:
-            recalibrate_batchnorm(encoder, images, ts.rows, cfg.eval_batch)
+            recalibrate_batchnorm(encoder, images, ts.rows, cfg.eval_batch, seed=seed)
         history.append({"epoch": epoch, "loss": float(np.mean(losses)) if losses else np.nan,
                         "accuracy": correct / seen if seen else np.nan,
                         "seconds": time.perf_counter() - start})
@@ -206,12 +206,16 @@ def train_encoder(method: str, images: np.ndarray, ts: TrainingSet, cfg: TrainCo
 
 
 @torch.no_grad()
-def recalibrate_batchnorm(encoder: PoleEncoder, images: np.ndarray, rows: np.ndarray, batch: int = 256) -> None:
-    """Recompute BatchNorm statistics as exact averages over the training images.
+def recalibrate_batchnorm(encoder: PoleEncoder, images: np.ndarray, rows: np.ndarray, batch: int = 256,
+                          max_images: int = 4096, seed: int = 0) -> None:
+    """Recompute BatchNorm statistics as exact averages over (at most `max_images`, drawn
+    with `seed`) training images.
 
     Running averages from a few hundred small training batches lag the final weights, and
     embeddings are computed in eval mode, so they are re-estimated once training ends.
     """
+    if len(rows) > max_images:
+        rows = np.random.default_rng(seed).choice(rows, max_images, replace=False)
     norms = [m for m in encoder.modules() if isinstance(m, nn.BatchNorm2d)]
     saved = [m.momentum for m in norms]
     for m in norms:
@@ -303,7 +307,7 @@ def run(config: Config, run: Run, force: bool = False, progress: bool | None = N
             if method == "random":
                 encoder, _ = build(method, cfg, ts.n_classes, config.seed)
                 encoder.to(pick_device(cfg.device))
-                recalibrate_batchnorm(encoder, images, ts.rows, cfg.eval_batch)  # as the trained ones
+                recalibrate_batchnorm(encoder, images, ts.rows, cfg.eval_batch, seed=config.seed)  # as trained ones
                 state = {"method": method, "config": dataclasses.asdict(cfg), "seed": config.seed, "epoch": 0,
                          "encoder": encoder.state_dict(), "history": []}
                 with atomic_path(method_dir / "model.pt") as tmp:

@@ -1,9 +1,10 @@
 """A lightweight ResNet encoder for 80 x 360 Pole-Images (He et al., CVPR 2016, BasicBlocks).
 
 The image is periodic in theta (columns), so every convolution pads circularly along the
-columns and with zeros along the radius. A stride-2 stem and a max-pool bring 80 x 360 to
-20 x 90 before the first stage, which keeps a forward pass at ~0.05 GFLOP with the default
-widths (ResNet-18 at full resolution: ~2 GFLOP).
+columns and with zeros along the radius. The image is first max-pooled 2 x 2 (a sparse
+return survives a max-pool, unlike an average), then a stride-2 stem and a max-pool bring it
+to 10 x 45 before the first stage: ~9 M multiply-adds per image with the default widths
+(ResNet-18 at full resolution: ~2 G), which is what a 2-core CPU can train in minutes.
 """
 
 from __future__ import annotations
@@ -18,13 +19,12 @@ class RingConv(nn.Conv2d):
     """Conv2d with circular padding along the width (theta) and zero padding along the height (r)."""
 
     def __init__(self, cin: int, cout: int, kernel: int = 3, stride: int = 1):
-        super().__init__(cin, cout, kernel, stride=stride, padding=0, bias=False)
+        # The convolution zero-pads the rows itself; only the columns are padded by hand.
+        super().__init__(cin, cout, kernel, stride=stride, padding=(kernel // 2, 0), bias=False)
         self.pad = kernel // 2
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = F.pad(x, (self.pad, self.pad, 0, 0), mode="circular")
-        x = F.pad(x, (0, 0, self.pad, self.pad))
-        return super().forward(x)
+        return super().forward(F.pad(x, (self.pad, self.pad, 0, 0), mode="circular"))
 
 
 class BasicBlock(nn.Module):
@@ -52,16 +52,17 @@ class PoleEncoder(nn.Module):
         w = list(widths)
         self.stem = nn.Sequential(RingConv(1, w[0], 3, stride=2), nn.BatchNorm2d(w[0]), nn.ReLU(inplace=True))
         self.stages = nn.Sequential(
-            BasicBlock(w[0], w[0]),  # (B, w0, 20, 90) after the pool below
-            BasicBlock(w[0], w[1], stride=2),  # (B, w1, 10, 45)
-            BasicBlock(w[1], w[2], stride=2),  # (B, w2, 5, 23)
-            BasicBlock(w[2], w[3], stride=2),  # (B, w3, 3, 12)
+            BasicBlock(w[0], w[0]),  # (B, w0, 10, 45) after the pools below
+            BasicBlock(w[0], w[1], stride=2),  # (B, w1, 5, 23)
+            BasicBlock(w[1], w[2], stride=2),  # (B, w2, 3, 12)
+            BasicBlock(w[2], w[3], stride=2),  # (B, w3, 2, 6)
         )
         self.head = nn.Linear(w[3], dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = self.stem(x)  # (B, w0, 40, 180)
-        x = F.max_pool2d(F.pad(x, (1, 1, 0, 0), mode="circular"), 3, stride=2, padding=(1, 0))  # (B, w0, 20, 90)
+        x = F.max_pool2d(x, 2)  # (B, 1, 40, 180)
+        x = self.stem(x)  # (B, w0, 20, 90)
+        x = F.max_pool2d(F.pad(x, (1, 1, 0, 0), mode="circular"), 3, stride=2, padding=(1, 0))  # (B, w0, 10, 45)
         x = self.stages(x)
         x = x.mean(dim=(2, 3))  # global average pool: (B, w3)
         return F.normalize(self.head(x), dim=1)
