@@ -113,6 +113,32 @@ def folder_fingerprint(folder: str | os.PathLike, suffix: str = "") -> dict[str,
     return {"n_files": len(entries), "sha256": fingerprint(entries)}
 
 
+#: The source of each stage: a change to it invalidates the stage's cached outputs (and,
+#: through the chained cache keys, every later stage's).
+STAGE_CODE = {
+    "01_decode": ("decode.py", "datasets", "frames.py", "sensor.py"),
+    "02_detect": ("detect",),
+    "03_track": ("track",),
+    "04_pole_image": ("pole_image",),
+    "05_train": ("train",),
+    "06_range_analysis": ("evaluate",),
+}
+
+
+def code_fingerprint(stage: str) -> str:
+    """sha256 of the source files a stage is computed by ('' for an unknown stage)."""
+    root = Path(spl.__file__).resolve().parent
+    files = []
+    for part in STAGE_CODE.get(stage, ()):
+        path = root / part
+        files += sorted(path.rglob("*.py")) if path.is_dir() else [path]
+    digest = hashlib.sha256()
+    for f in files:
+        digest.update(f.relative_to(root).as_posix().encode())
+        digest.update(f.read_bytes())
+    return digest.hexdigest() if files else ""
+
+
 # --------------------------------------------------------------------------- provenance
 
 
@@ -197,8 +223,14 @@ class Run:
             return json.loads(path.read_text())
         return {}
 
+    @staticmethod
+    def stage_key(stage: str, cache_key: str) -> str:
+        """A stage's parameters-and-inputs key combined with the fingerprint of its code."""
+        return fingerprint([cache_key, code_fingerprint(stage)])
+
     def cached(self, stage: str, cache_key: str) -> StageResult | None:
-        """The recorded result of `stage` if its key matches and its outputs all exist."""
+        """The recorded result of `stage` if its key (and code) match and its outputs all exist."""
+        cache_key = self.stage_key(stage, cache_key)
         record_path = self.dir / stage / STAGE_RECORD
         if not record_path.exists():
             return None
@@ -218,6 +250,8 @@ class Run:
 
     def record(self, stage: str, result: StageResult) -> None:
         """Write the stage record (last, so a crash mid-stage leaves no valid record)."""
+        if not result.reused:
+            result.cache_key = self.stage_key(stage, result.cache_key)
         entry = {
             "cache_key": result.cache_key,
             "outputs": result.outputs,

@@ -35,7 +35,7 @@ def test_reproduce_runs_every_built_stage(study):
     cfg, status = study
     assert status == 0
     built, missing = reproduce.built_stages()
-    assert built[:2] == ["01_decode", "02_detect"]
+    assert built == list(reproduce.STAGES) and not missing
     for stage in built:
         executed = cfg.run_dir / "notebooks" / f"{stage}.ipynb"
         nb = nbformat.read(executed, as_version=4)
@@ -57,6 +57,19 @@ def test_run_folder_holds_config_manifest_and_artifacts(study):
     for figure in ("trajectories.png", "scan_birdseye.png"):
         assert (cfg.run_dir / "01_decode" / "figures" / figure).stat().st_size > 10_000
     assert (Path(cfg.output_root) / "latest").resolve() == cfg.run_dir.resolve()
+
+
+def test_report_is_self_contained_and_has_both_tables(study):
+    cfg, _ = study
+    index = Path(cfg.output_root).parent / "reports" / cfg.resolved_run_id / "index.html"
+    page = index.read_text()
+    assert "Table I: Recall@K of SPL queries" in page and "Table II: Recall@K by query range" in page
+    assert "paper (NCLT)" in page and "data:image/png;base64," in page
+    assert "src=\"http" not in page and "href=\"http" not in page  # opens from disk
+    for stage in reproduce.STAGES:
+        assert (index.parent / f"{stage}.html").exists()
+    overall = pd.read_csv(cfg.run_dir / "06_range_analysis" / "recall_overall.csv")
+    assert set(overall["method"]) == {"sl", "cl", "raw", "random"}
 
 
 def test_detection_on_the_quick_twin(study):
