@@ -90,3 +90,17 @@ def test_second_run_reuses_every_stage(study):
     assert reproduce.reproduce(cfg, sets=sets, report_root=Path(cfg.output_root).parent / "reports") == 0
     manifest = json.loads((cfg.run_dir / "manifest.json").read_text())
     assert all(stage["reused"] for stage in manifest["stages"].values())
+
+
+def test_a_failing_stage_stops_the_run_and_keeps_its_notebook(tmp_path, capsys):
+    """Real data that is not there: 01_decode fails, later notebooks are not run."""
+    (tmp_path / "nclt").mkdir()
+    sets = [f"output_root={tmp_path / 'runs'}", f"data.root={tmp_path / 'nclt'}"]
+    from spl.config import parse_set_flags
+
+    cfg = load_config("nclt", overrides=parse_set_flags(sets))
+    assert reproduce.reproduce(cfg, sets=sets, report_root=tmp_path / "reports") == 1
+    out = capsys.readouterr().out
+    assert "[01_decode] FAILED in cell" in out and "MissingInputError" in out
+    executed = sorted(p.name for p in (cfg.run_dir / "notebooks").iterdir())
+    assert executed == ["01_decode.ipynb"]  # kept, and nothing after it ran
