@@ -79,14 +79,7 @@ def reject_canopied(found: pd.DataFrame, merge_radius: float, max_share: float) 
     a tree seen from many places. Returns the kept rows and the number of trees removed."""
     if found.empty:
         return found, 0
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
-    xy = found[["x", "y"]].to_numpy()
-    pairs = cKDTree(xy).query_pairs(merge_radius, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(xy), len(xy)))
-    _, cluster = connected_components(graph, directed=False)
+    cluster = scoring.single_linkage(found[["x", "y"]].to_numpy(), merge_radius)
     share = pd.Series(found["canopied"].to_numpy(float)).groupby(cluster).transform("mean").to_numpy()
     trees = share > max_share
     keep = ~trees & ~found["canopied"].to_numpy(bool)

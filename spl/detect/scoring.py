@@ -72,6 +72,13 @@ def match(det_xy: np.ndarray, ref_xy: np.ndarray, radius: float) -> tuple[np.nda
     return rows[r[ok]], cols[c[ok]]
 
 
+def single_linkage(xy: np.ndarray, radius: float) -> np.ndarray:
+    """Cluster label of each point: points closer than `radius` share a cluster, transitively."""
+    pairs = cKDTree(xy).query_pairs(radius, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(xy), len(xy)))
+    return connected_components(graph, directed=False)[1]
+
+
 def merge_detections(det: pd.DataFrame, merge_radius: float = 0.5, min_support: int = 2,
                      min_score: float = 0.5) -> pd.DataFrame:
     """One session's detections clustered into a pole map: x, y (score-weighted), radius
@@ -82,9 +89,7 @@ def merge_detections(det: pd.DataFrame, merge_radius: float = 0.5, min_support: 
     if len(det) == 0:
         return pd.DataFrame({c: pd.Series(dtype=float) for c in cols})
     xy = det[["x", "y"]].to_numpy()
-    pairs = cKDTree(xy).query_pairs(merge_radius, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(xy), len(xy)))
-    _, cluster = connected_components(graph, directed=False)
+    cluster = single_linkage(xy, merge_radius)
     w = det["score"].to_numpy()
     frame = det.assign(cluster=cluster, wx=xy[:, 0] * w, wy=xy[:, 1] * w, w=w)
     g = frame.groupby("cluster")

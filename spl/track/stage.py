@@ -30,10 +30,10 @@ from spl.detect import STAGE as DETECT_STAGE
 from spl.detect import local_maps
 from spl.detect.scoring import load_pole_map
 from spl.errors import InputFormatError, MissingInputError
-from spl.track.landmarks import LANDMARK_COLUMNS, landmark_of_track, match_landmarks
+from spl.track.landmarks import landmark_of_track, match_landmarks
 from spl.track.observations import OBS_COLUMNS, empty_observations, extract_observations, sensor_positions
 from spl.track.scoring import score_tracks, true_pole_of
-from spl.track.tracker import TRACK_COLUMNS, empty_tracks, summarise_tracks, track_detections
+from spl.track.tracker import summarise_tracks, track_detections
 
 from spl.track import STAGE
 
