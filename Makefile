@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 PROFILE ?= quick
 
-.PHONY: env study test bench clean-runs
+.PHONY: env study test lint bench clean-runs
 
 env:
 	@VENV=$(VENV) bash scripts/setup-env.sh
@@ -14,6 +14,9 @@ study: env
 test: env
 	@$(PY) -m pytest; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; fi; exit $$rc
+
+lint: env
+	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .
 
 bench: env
 	$(PY) benchmarks/bench_decode.py

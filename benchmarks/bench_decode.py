@@ -19,7 +19,9 @@ import numpy as np
 
 from spl.datasets.nclt import read_scan
 
-REAL_SCAN = Path(__file__).resolve().parent.parent / "spl/data/nclt_sample/2012-01-15/velodyne_sync/1326652795280148.bin"
+REAL_SCAN = (
+    Path(__file__).resolve().parent.parent / "spl/data/nclt_sample/2012-01-15/velodyne_sync/1326652795280148.bin"
+)
 
 
 def read_raw(path: Path) -> int:

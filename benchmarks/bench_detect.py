@@ -14,7 +14,8 @@ import time
 from spl import parallel
 from spl.config import load_config
 from spl.datasets.nclt import NCLTSession, read_scan
-from spl.detect import detect_local_map, local_maps
+from spl.detect.maps import local_maps
+from spl.detect.stage import LocalMapTask, detect_local_map
 
 
 def main() -> None:
@@ -32,7 +33,7 @@ def main() -> None:
         read_scan(path)
     decode_rate = len(scans) / (time.perf_counter() - start)
     maps = local_maps(scans, cfg.detect.window_m, cfg.detect.max_window_scans)
-    tasks = [(scans.iloc[m], cfg.detect) for m in maps]
+    tasks = [LocalMapTask(scans.iloc[m], cfg.detect, cfg.robot.min_return_range) for m in maps]
     rates = {}
     for workers in (1, 2):
         start = time.perf_counter()

@@ -7,13 +7,13 @@ intensity, labels) costs on top of Open3D's RaycastingScene.
 
 from __future__ import annotations
 
-import sys
+import argparse
 import time
 
 import numpy as np
 import open3d as o3d
 
-from spl.twin import twin_profile
+from spl.config import twin_profile
 from spl.twin.route import build_route, select_path, session_pieces
 from spl.twin.sensor_model import Caster
 from spl.twin.world import build_world, load_path, load_poles
@@ -46,9 +46,12 @@ def main(n_scans: int = 50) -> dict:
         caster.scene.cast_rays(o3d.core.Tensor(rays))
     t_cast = time.perf_counter() - t0
     result = {
-        "triangles": int(len(arrays["triangles"])), "world_s": round(t_world, 2),
-        "raw_cast_rays_per_s": round(n_rays / t_cast), "scan_model_rays_per_s": round(n_rays / t_scan),
-        "scans_per_s": round(n_scans / t_scan, 2), "points_per_scan": n_points // n_scans,
+        "triangles": int(len(arrays["triangles"])),
+        "world_s": round(t_world, 2),
+        "raw_cast_rays_per_s": round(n_rays / t_cast),
+        "scan_model_rays_per_s": round(n_rays / t_scan),
+        "scans_per_s": round(n_scans / t_scan, 2),
+        "points_per_scan": n_points // n_scans,
         "scan_model_over_raw_cast_time": round(t_scan / t_cast, 2),
     }
     print(result)
@@ -56,4 +59,6 @@ def main(n_scans: int = 50) -> dict:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 50)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("n_scans", type=int, nargs="?", default=50, help="scans to cast (default 50)")
+    main(parser.parse_args().n_scans)

@@ -13,11 +13,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
-import yaml
 
-from spl import parallel
-from spl.config import config_from_dict
+from spl import catalog, parallel
+from spl.artifacts import Run
 from spl.datasets.nclt import read_scan
 from spl.track.observations import cut_scan, scan_tasks, sensor_positions
 from spl.track.stage import session_windows
@@ -41,11 +39,11 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=1, help="processes for the pooled timing (1 = in-process only)")
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    run_dir = Path(args.run)
-    cfg = config_from_dict(yaml.safe_load((run_dir / "config.yaml").read_text()))
-    scans_all = pd.read_parquet(run_dir / "01_decode" / "scans.parquet")
-    detections = pd.read_parquet(run_dir / "02_detect" / "detections.parquet")
-    tracks = pd.read_parquet(run_dir / "03_track" / "tracks.parquet")
+    run = Run.open(Path(args.run))
+    cfg = run.config
+    scans_all = catalog.scans(run)
+    detections = catalog.detections(run)
+    tracks = catalog.tracks(run)
     date = cfg.train_session
 
     # Tracking: the whole session, detections per second.
@@ -53,11 +51,13 @@ def main() -> None:
     s_det = detections[detections["session"] == date].sort_values(["utime", "det_id"]).reset_index(drop=True)
     windows = session_windows(s_scans, s_det, cfg.detect.window_m, cfg.detect.max_window_scans, "detections")
     t_track = best_of(lambda: track_detections(s_det, windows, cfg.track, cfg.detect.max_range), args.repeats)
-    print(f"tracking {date}: {len(s_det)} detections in {len(windows)} windows: {t_track * 1e3:.0f} ms "
-          f"({len(s_det) / t_track:,.0f} detections/s)")
+    print(
+        f"tracking {date}: {len(s_det)} detections in {len(windows)} windows: {t_track * 1e3:.0f} ms "
+        f"({len(s_det) / t_track:,.0f} detections/s)"
+    )
 
     # Observations: the same scans decoded only, then decoded and cut, one process.
-    scans = s_scans.iloc[:args.scans].reset_index(drop=True)
+    scans = s_scans.iloc[: args.scans].reset_index(drop=True)
     s_tracks = tracks[tracks["session"] == date]
     sensors = sensor_positions(scans)
     paths = scans["path"].tolist()
@@ -69,8 +69,9 @@ def main() -> None:
             read_scan(p)
 
     def observe():
-        tasks = scan_tasks(scans, sensors, s_tracks, cfg.track.max_range, cfg.track.cut_margin,
-                           cfg.detect.min_return_range)
+        tasks = scan_tasks(
+            scans, sensors, s_tracks, cfg.track.max_range, cfg.track.cut_margin, cfg.robot.min_return_range
+        )
         for task in tasks:
             cut_scan(task)
 
@@ -80,18 +81,24 @@ def main() -> None:
     points = scans["n_points"].mean()
     print(f"scans: {n} of {date}, {points:,.0f} points each, {len(s_tracks)} tracks in the session")
     print(f"decode only (read_scan):       {n / t_decode:8.1f} scans/s")
-    print(f"observation extraction:        {n / t_observe:8.1f} scans/s  "
-          f"(ratio to decode-only: {t_decode / t_observe:.2f})")
+    print(
+        f"observation extraction:        {n / t_observe:8.1f} scans/s  "
+        f"(ratio to decode-only: {t_decode / t_observe:.2f})"
+    )
     if args.workers > 1:
+
         def pooled():
-            tasks = scan_tasks(scans, sensors, s_tracks, cfg.track.max_range, cfg.track.cut_margin,
-                               cfg.detect.min_return_range)
+            tasks = scan_tasks(
+                scans, sensors, s_tracks, cfg.track.max_range, cfg.track.cut_margin, cfg.robot.min_return_range
+            )
             for _ in parallel.imap(cut_scan, tasks, workers=args.workers, total=n, chunksize=8, progress=False):
                 pass
 
         t_pool = best_of(pooled, args.repeats)
-        print(f"observation extraction, {args.workers} workers: {n / t_pool:8.1f} scans/s "
-              f"(speed-up {t_observe / t_pool:.2f})")
+        print(
+            f"observation extraction, {args.workers} workers: {n / t_pool:8.1f} scans/s "
+            f"(speed-up {t_observe / t_pool:.2f})"
+        )
 
 
 if __name__ == "__main__":

@@ -14,10 +14,11 @@ import time
 import numpy as np
 import torch
 
-from spl.train import Classifier, pick_device, set_threads
-from spl.train.config import TrainConfig
+from spl.config import TrainConfig
+from spl.train.loop import pick_device, set_threads
 from spl.train.losses import classification, nt_xent
 from spl.train.model import PoleEncoder, images_to_tensor
+from spl.train.objectives import SupervisedObjective
 
 
 def main() -> None:
@@ -36,7 +37,7 @@ def main() -> None:
     for method in ("sl", "cl"):
         torch.manual_seed(0)
         encoder = PoleEncoder(cfg.widths, cfg.embedding_dim).to(device)
-        head = Classifier(cfg.embedding_dim, 1000).to(device)
+        head = SupervisedObjective(cfg.embedding_dim, 1000).to(device)
         params = list(encoder.parameters()) + (list(head.parameters()) if method == "sl" else [])
         optimizer = torch.optim.Adam(params, lr=cfg.lr)
         labels = torch.arange(n, device=device) % args.batch_tracks
@@ -44,7 +45,11 @@ def main() -> None:
             if step == 2:
                 start = time.perf_counter()  # two warm-up steps
             z = encoder(x)
-            loss = classification(head(z), labels) if method == "sl" else nt_xent(z[: n // 2], z[n // 2:], cfg.temperature)
+            loss = (
+                classification(head.logits(z), labels)
+                if method == "sl"
+                else nt_xent(z[: n // 2], z[n // 2 :], cfg.temperature)
+            )
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()

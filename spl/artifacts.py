@@ -1,9 +1,9 @@
-"""Run folders, atomic writes, the manifest and stage caching.
+"""Run folders, atomic writes, the manifest and stage records.
 
-A run is `runs/<run_id>/` with `config.yaml`, `manifest.json` and one folder per stage.
-Every file is written under a temporary name and renamed when complete. A stage records a
-cache key (hash of its parameters and its inputs' fingerprints) in `<stage>/_stage.json`
-together with its outputs; when the key and the outputs are unchanged the stage is reused.
+A run is `runs/<run_id>/` with `config.yaml` (the resolved configuration, paths absolute),
+`manifest.json` and one folder per stage. Every file is written under a temporary name and
+renamed when complete. A stage records its cache key and outputs in `<stage>/_stage.json`;
+`spl.pipeline` decides from it whether a stage is reused.
 """
 
 from __future__ import annotations
@@ -19,23 +19,31 @@ import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 import spl
-
-if TYPE_CHECKING:  # spl.config imports the stage packages, which import this module
-    from spl.config import Config
+from spl.config import Config, dump_config, read_config
+from spl.errors import MissingInputError
+from spl.stages import Stage
 
 MANIFEST = "manifest.json"
 STAGE_RECORD = "_stage.json"
 TRACKED_PACKAGES = (
-    "numpy", "pandas", "pyarrow", "scipy", "open3d-cpu", "open3d", "torch",
-    "matplotlib", "papermill", "scikit-learn",
+    "numpy",
+    "pandas",
+    "pyarrow",
+    "scipy",
+    "open3d-cpu",
+    "open3d",
+    "torch",
+    "matplotlib",
+    "papermill",
+    "scikit-learn",
 )
 
 
@@ -113,30 +121,25 @@ def folder_fingerprint(folder: str | os.PathLike, suffix: str = "") -> dict[str,
     return {"n_files": len(entries), "sha256": fingerprint(entries)}
 
 
-#: The source of each stage: a change to it invalidates the stage's cached outputs (and,
-#: through the chained cache keys, every later stage's).
-STAGE_CODE = {
-    "01_decode": ("decode.py", "datasets", "frames.py", "sensor.py"),
-    "02_detect": ("detect",),
-    "03_track": ("track",),
-    "04_pole_image": ("pole_image",),
-    "05_train": ("train",),
-    "06_range_analysis": ("evaluate",),
-}
+def code_fingerprint(paths: tuple[str, ...], exclude: tuple[str, ...] = ("figures.py",)) -> str:
+    """sha256 of the source files under `paths` (relative to spl/), less those named in `exclude`.
 
-
-def code_fingerprint(stage: str) -> str:
-    """sha256 of the source files a stage is computed by ('' for an unknown stage)."""
+    Figures are excluded from a stage's computation: redrawing a plot never recomputes data.
+    """
     root = Path(spl.__file__).resolve().parent
     files = []
-    for part in STAGE_CODE.get(stage, ()):
+    for part in paths:
         path = root / part
+        if not path.exists():
+            raise FileNotFoundError(f"stage code {path} does not exist (spl/stages.py names it)")
         files += sorted(path.rglob("*.py")) if path.is_dir() else [path]
     digest = hashlib.sha256()
     for f in files:
+        if f.name in exclude:
+            continue
         digest.update(f.relative_to(root).as_posix().encode())
         digest.update(f.read_bytes())
-    return digest.hexdigest() if files else ""
+    return digest.hexdigest()
 
 
 # --------------------------------------------------------------------------- provenance
@@ -150,7 +153,10 @@ def git_commit() -> dict[str, Any]:
         ).stdout.strip()
         dirty = subprocess.run(
             ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=root, capture_output=True, text=True, timeout=10,
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
         ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None}
@@ -178,31 +184,53 @@ class StageResult:
     cache_key: str = ""
     reused: bool = False
     seconds: float = 0.0
+    figures: list[str] = field(default_factory=list)  # paths relative to the stage folder
+    figure_seconds: float = 0.0
 
 
 class Run:
-    """One run folder: `config.yaml`, `manifest.json`, stage folders, `runs/latest`."""
+    """One run folder: `config.yaml`, `manifest.json`, stage folders.
 
-    def __init__(self, config: Config):
-        from spl.config import dump_config
+    `Run.create(config)` starts (or continues) a run and points `runs/latest` at it: what the
+    CLI and `spl reproduce` do. `Run.open(run_dir)` opens an existing run read-mostly, with the
+    configuration saved in it: what notebooks do (they never re-resolve the configuration).
+    """
 
+    def __init__(self, config: Config, run_dir: Path):
         self.config = config
-        self.dir = config.run_dir
-        self.dir.mkdir(parents=True, exist_ok=True)
-        write_text(self.dir / "config.yaml", dump_config(config))
-        manifest = self.manifest()
+        self.dir = Path(run_dir)
+
+    @classmethod
+    def create(cls, config: Config) -> Run:
+        config = config.with_absolute_paths()
+        run = cls(config, config.run_dir)
+        run.dir.mkdir(parents=True, exist_ok=True)
+        write_text(run.dir / "config.yaml", dump_config(config))
+        manifest = run.manifest()
         manifest.update(
             run_id=config.resolved_run_id,
             profile=config.profile,
             seed=config.seed,
-            updated=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            updated=datetime.now(UTC).isoformat(timespec="seconds"),
             git=git_commit(),
             versions=package_versions(),
             command=" ".join(sys.argv),
         )
         manifest.setdefault("stages", {})
-        write_json(self.dir / MANIFEST, manifest)
-        self._link_latest()
+        write_json(run.dir / MANIFEST, manifest)
+        run._link_latest()
+        return run
+
+    @classmethod
+    def open(cls, run_dir: str | os.PathLike) -> Run:
+        run_dir = Path(run_dir)
+        path = run_dir / "config.yaml"
+        if not path.exists():
+            raise MissingInputError(
+                f"{path} does not exist: {run_dir} is not a run folder "
+                "(start one with `spl reproduce` or a stage command, e.g. `spl decode`)"
+            )
+        return cls(read_config(path), run_dir)
 
     def _link_latest(self) -> None:
         latest = self.dir.parent / "latest"
@@ -212,10 +240,33 @@ class Run:
         tmp.symlink_to(self.dir.name, target_is_directory=True)
         os.replace(tmp, latest)
 
-    def stage_dir(self, stage: str) -> Path:
-        path = self.dir / stage
+    # ------------------------------------------------------------------ artifacts
+
+    def stage_dir(self, stage: Stage) -> Path:
+        path = self.dir / stage.name
         path.mkdir(parents=True, exist_ok=True)
         return path
+
+    def path(self, stage: Stage, name: str) -> Path:
+        """Where `stage` keeps `name` (declared in spl/stages.py; nothing is created)."""
+        if name not in stage.writes and name not in stage.extra and not _per_method_output(stage, name):
+            raise KeyError(
+                f"{stage.name} does not write '{name}' (spl/stages.py declares: "
+                f"{', '.join(stage.writes + tuple(stage.extra))})"
+            )
+        return self.dir / stage.name / name
+
+    def input(self, stage: Stage, name: str) -> Path:
+        """An upstream file that must exist; a missing one names the command that writes it."""
+        path = self.path(stage, name)
+        if not path.exists():
+            raise MissingInputError(f"{path} does not exist: run `spl {stage.verb}` (stage {stage.name}) first")
+        return path
+
+    def figure(self, stage: Stage, name: str) -> Path:
+        return self.dir / stage.name / "figures" / name
+
+    # ------------------------------------------------------------------ records
 
     def manifest(self) -> dict[str, Any]:
         path = self.dir / MANIFEST
@@ -223,52 +274,59 @@ class Run:
             return json.loads(path.read_text())
         return {}
 
-    @staticmethod
-    def stage_key(stage: str, cache_key: str) -> str:
-        """A stage's parameters-and-inputs key combined with the fingerprint of its code."""
-        return fingerprint([cache_key, code_fingerprint(stage)])
-
-    def cached(self, stage: str, cache_key: str) -> StageResult | None:
-        """The recorded result of `stage` if its key (and code) match and its outputs all exist."""
-        cache_key = self.stage_key(stage, cache_key)
-        record_path = self.dir / stage / STAGE_RECORD
-        if not record_path.exists():
-            return None
+    def recorded(self, stage: Stage) -> dict[str, Any] | None:
+        """The stage's record (`<stage>/_stage.json`), None if it has none or it is unreadable."""
+        path = self.dir / stage.name / STAGE_RECORD
         try:
-            record = json.loads(record_path.read_text())
-        except json.JSONDecodeError:
+            return json.loads(path.read_text())
+        except (FileNotFoundError, json.JSONDecodeError):
             return None
-        if record.get("cache_key") != cache_key:
+
+    def cached(self, stage: Stage, cache_key: str) -> StageResult | None:
+        """The recorded result of `stage` if its key matches and its outputs all exist."""
+        record = self.recorded(stage)
+        if record is None or record.get("cache_key") != cache_key:
             return None
-        if not all((self.dir / stage / out).exists() for out in record.get("outputs", [])):
+        if not all((self.dir / stage.name / out).exists() for out in record.get("outputs", [])):
             return None
         return StageResult(
-            outputs=record["outputs"], counts=record.get("counts", {}),
-            skipped=record.get("skipped", {}), cache_key=cache_key, reused=True,
+            outputs=record["outputs"],
+            counts=record.get("counts", {}),
+            skipped=record.get("skipped", {}),
+            cache_key=cache_key,
+            reused=True,
             seconds=record.get("seconds", 0.0),
+            figures=record.get("figures", []),
+            figure_seconds=record.get("figure_seconds", 0.0),
         )
 
-    def record(self, stage: str, result: StageResult) -> None:
-        """Write the stage record (last, so a crash mid-stage leaves no valid record)."""
-        if not result.reused:
-            result.cache_key = self.stage_key(stage, result.cache_key)
+    def record(self, stage: Stage, result: StageResult) -> None:
+        """Write the stage record (after its outputs, so a crash mid-stage leaves no valid record)."""
         entry = {
             "cache_key": result.cache_key,
             "outputs": result.outputs,
+            "figures": result.figures,
             "counts": result.counts,
             "skipped": result.skipped,
             "seconds": round(result.seconds, 3),
-            "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "figure_seconds": round(result.figure_seconds, 3),
+            "finished": datetime.now(UTC).isoformat(timespec="seconds"),
         }
         if not result.reused:
-            write_json(self.dir / stage / STAGE_RECORD, entry)
+            write_json(self.dir / stage.name / STAGE_RECORD, entry)
         manifest = self.manifest()
-        manifest.setdefault("stages", {})[stage] = {**entry, "reused": result.reused}
+        manifest.setdefault("stages", {})[stage.name] = {**entry, "reused": result.reused}
         write_json(self.dir / MANIFEST, manifest)
 
-    def invalidate(self, stage: str) -> None:
+    def invalidate(self, stage: Stage) -> None:
         with contextlib.suppress(FileNotFoundError):
-            (self.dir / stage / STAGE_RECORD).unlink()
+            (self.dir / stage.name / STAGE_RECORD).unlink()
+
+
+def _per_method_output(stage: Stage, name: str) -> bool:
+    """`<method>/<file>` of a stage that writes one folder per method (05_train)."""
+    method, _, file = name.partition("/")
+    return bool(method) and file in stage.method_files
 
 
 @contextlib.contextmanager

@@ -12,13 +12,20 @@ from pathlib import Path
 
 from spl.config import PROFILES, dump_config, load_config, parse_set_flags
 from spl.errors import SplError
+from spl.stages import STAGES
 
 
 def _config_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--profile", choices=PROFILES, default=None, help="named profile (default: quick)")
     parser.add_argument("--config", dest="config_file", default=None, help="YAML file of overrides")
-    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                        help="override one key, e.g. --set decode.max_scans=100 (repeatable)")
+    parser.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one key, e.g. --set decode.max_scans=100 (repeatable)",
+    )
     parser.add_argument("--root", default=None, help="data root (sets data.root), e.g. an NCLT download")
     parser.add_argument("--seed", type=int, default=None, help="sets seed")
     parser.add_argument("--run-id", default=None, help="run folder name under output_root (default: profile)")
@@ -50,38 +57,22 @@ def cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
-#: Stage commands: name -> (module with `run(config, run, force=...)`, stage folder, help).
-STAGE_COMMANDS = {
-    "decode": ("spl.decode", "01_decode", "01_decode: scans and their world poses"),
-    "detect": ("spl.detect", "02_detect", "02_detect: poles in local maps"),
-    "track": ("spl.track", "03_track", "03_track: tracks, landmarks, SPL observations"),
-    "image": ("spl.pole_image", "04_pole_image", "04_pole_image: one Pole-Image per observation"),
-    "train": ("spl.train", "05_train", "05_train: SL and CL encoders, baselines, embeddings"),
-    "evaluate": ("spl.evaluate", "06_range_analysis", "06_range_analysis: Recall@K overall and by range"),
-}
-
-
 def cmd_stage(args: argparse.Namespace) -> int:
-    import importlib
-
+    from spl import stages
     from spl.artifacts import Run
+    from spl.pipeline import run_stage
 
-    module_name, stage, _ = STAGE_COMMANDS[args.command]
-    module = importlib.import_module(module_name)
-    if not hasattr(module, "run"):
-        print(f"spl {args.command}: stage {stage} is not built yet", file=sys.stderr)
-        return 3
-    cfg = _resolve(args)
-    result = module.run(cfg, Run(cfg), force=args.force)
-    _report_stage(stage, cfg.run_dir, result)
+    stage = stages.BY_VERB[args.command]
+    run = Run.create(_resolve(args))
+    result = run_stage(stage, run, force=args.force)
+    _report_stage(stage.name, run.dir, result)
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from spl import reproduce
 
-    cfg = _resolve(args)
-    return reproduce.reproduce(cfg, force=args.force, config_file=args.config_file, sets=args.sets, root=args.root)
+    return reproduce.reproduce(_resolve(args), force=args.force)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -94,6 +85,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def _report_stage(stage: str, run_dir: Path, result) -> None:
     state = "reused (inputs and parameters unchanged)" if result.reused else f"done in {result.seconds:.1f} s"
+    for text in result.counts.get("warnings", []):
+        print(f"  warning: {text}")
     print(f"{stage}: {state} -> {run_dir / stage}")
     for session, count in result.counts.items():
         print(f"  {session}: {count}" + (" rows" if isinstance(count, int) else ""))
@@ -116,8 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite a folder that holds other data")
     p.set_defaults(fn=cmd_synth)
 
-    for name, (_, _, text) in STAGE_COMMANDS.items():
-        p = sub.add_parser(name, help=text)
+    for stage in STAGES:
+        p = sub.add_parser(stage.verb, help=f"{stage.name}: {stage.summary}")
         _config_args(p)
         p.add_argument("--force", action="store_true", help="recompute even if inputs are unchanged")
         p.set_defaults(fn=cmd_stage)

@@ -18,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from spl import sensor
+
 #: NCLT local frame O (north-east-down) to the study's world frame W (z-up).
 T_W_O = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
@@ -62,3 +64,29 @@ def body_to_world(points_body: np.ndarray, xyz_w: np.ndarray, rpy_w: np.ndarray)
     """(N, 3) body-frame points -> (N, 3) float64 points in W for one study pose."""
     m = body_to_world_matrix(xyz_w, rpy_w)
     return np.asarray(points_body, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]
+
+
+# --------------------------------------------------------------------------- the sensor on the robot
+# Every stage places the sensor and drops the robot's own returns through these two
+# functions, so the three stages that read scans agree on both to the last bit.
+
+
+def body_rotations(rpy_w: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotations taking body-frame vectors (x fwd, y right, z down) to W, one per pose."""
+    rpy = np.asarray(rpy_w, dtype=np.float64).reshape(-1, 3)
+    if not len(rpy):
+        return np.zeros((0, 3, 3))
+    return rotation_from_rpy(rpy).as_matrix().reshape(-1, 3, 3) @ FLIP_B_U
+
+
+def sensor_positions(xyz_w: np.ndarray, rpy_w: np.ndarray) -> np.ndarray:
+    """(N, 3) the sensor apex (`spl.sensor.SENSOR_ORIGIN_BODY`) in W for N study poses."""
+    xyz = np.asarray(xyz_w, dtype=np.float64).reshape(-1, 3)
+    return body_rotations(rpy_w) @ sensor.SENSOR_ORIGIN_BODY + xyz
+
+
+def robot_returns(points_body: np.ndarray, min_return_range: float) -> np.ndarray:
+    """(N,) True for returns closer than `min_return_range` to the sensor apex: the robot itself
+    (its mast and fixture; `robot.min_return_range` in the configuration)."""
+    d = np.asarray(points_body, dtype=np.float64) - sensor.SENSOR_ORIGIN_BODY
+    return (d * d).sum(axis=1) < min_return_range**2

@@ -1,13 +1,19 @@
-"""What every stage notebook does first: find the project, resolve the config, open the run."""
+"""What every stage notebook does first: open the run folder it was given, and show figures.
+
+A notebook never resolves a configuration itself: it reads the one saved in the run folder
+(`config.yaml`), so a run made from the CLI, by `spl reproduce` or by hand in JupyterLab has
+one configuration for all of its stages. It neither changes directory nor re-points
+`runs/latest`.
+"""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
-from typing import Any
 
 from spl.artifacts import Run
-from spl.config import Config, config_from_dict, load_config
+from spl.config import Config
+from spl.errors import MissingInputError
+from spl.stages import Stage
 
 
 def find_project_root(start: Path | None = None) -> Path:
@@ -20,39 +26,26 @@ def find_project_root(start: Path | None = None) -> Path:
     return here
 
 
-def setup(profile: str | None = "quick", config_file: str = "", overrides: dict[str, Any] | None = None,
-          run_id: str = "", from_run: str = "runs/latest") -> tuple[Config, Run]:
-    """chdir to the project root; config from a profile (+file, overrides) or from a run folder.
-
-    With an empty `profile`, the configuration saved in `from_run` (default `runs/latest`)
-    is reused, so a later stage's notebook runs on the last study without editing.
-    """
-    os.chdir(find_project_root())
-    if not profile and not (Path(from_run) / "config.yaml").exists():
-        raise FileNotFoundError(
-            f"no run to continue: {from_run}/config.yaml does not exist; run the earlier stages "
-            "first (e.g. `spl reproduce --profile quick`) or set the notebook's `profile` parameter"
+def open_run(run_dir: str = "") -> tuple[Config, Run]:
+    """(configuration, run) of `run_dir`; "" = the project's `runs/latest`."""
+    path = Path(run_dir) if run_dir else find_project_root() / "runs" / "latest"
+    if not (path / "config.yaml").exists():
+        raise MissingInputError(
+            f"no run folder at {path} ({path / 'config.yaml'} does not exist): start one first, e.g. "
+            "`spl reproduce --profile quick` or `spl decode --profile quick`, or set the notebook's `run_dir`"
         )
-    overrides = dict(overrides or {})
-    if run_id:
-        overrides["run_id"] = run_id
-    if not profile:
-        import yaml
-
-        saved = yaml.safe_load((Path(from_run) / "config.yaml").read_text())
-        cfg = config_from_dict(saved)
-        if overrides:
-            cfg = load_config(cfg.profile, None, {**_flatten(cfg.to_dict()), **overrides})
-    else:
-        cfg = load_config(profile or None, config_file or None, overrides)
-    return cfg, Run(cfg)
+    run = Run.open(path)
+    return run.config, run
 
 
-def _flatten(values: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in values.items():
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
+def show_figures(run: Run, stage: Stage, names: list[str] | None = None) -> None:
+    """Display the stage's figures (all it declares and wrote, or the named ones)."""
+    from IPython.display import Image, Markdown, display
+
+    for figure in stage.figures:
+        if names is not None and figure.file not in names:
+            continue
+        path = run.figure(stage, figure.file)
+        if path.exists():
+            display(Markdown(f"**{figure.caption}** (`{stage.name}/figures/{figure.file}`)"))
+            display(Image(filename=str(path)))

@@ -11,22 +11,20 @@ from __future__ import annotations
 import base64
 import html
 import json
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import pandas as pd
 
-from spl.artifacts import write_text
+from spl import stages
+from spl.artifacts import Run, write_text
+from spl.errors import SplError
+from spl.evaluate.tables import paper_style
 
-KEY_FIGURES = [
-    ("06_range_analysis", "recall_by_range.png", "Recall@1 by query range"),
-    ("06_range_analysis", "recall_curves.png", "Recall@K curves"),
-    ("06_range_analysis", "retrieval_examples_cl.png", "CL: queries and their top-5 retrievals"),
-    ("04_pole_image", "gallery.png", "Pole-Images of one landmark, close to far"),
-    ("03_track", "landmark_map.png", "Common landmarks"),
-    ("02_detect", "scored_map.png", "Detections against the reference map"),
-    ("01_decode", "trajectories.png", "Trajectories"),
-]
+
+class ReportError(SplError):
+    """A run folder the report cannot be built from (a key figure missing, say)."""
+
 
 STYLE = """
 body { font-family: system-ui, -apple-system, Segoe UI, Helvetica, Arial, sans-serif; margin: 2em auto;
@@ -74,11 +72,32 @@ def render_notebook(notebook: Path, target: Path) -> None:
     write_text(target, body)
 
 
+def key_figures(run: Run, manifest: dict) -> list[tuple[Path, str]]:
+    """(path, caption) of every key figure of the stages this run has recorded, last stage first.
+
+    A stage that ran must have written its key figures; one that is missing is an error naming
+    it (never a report that silently lacks it).
+    """
+    found = []
+    for stage in reversed(stages.STAGES):
+        entry = manifest.get("stages", {}).get(stage.name)
+        if entry is None:
+            continue
+        written = set(entry.get("figures", []))
+        for figure in stage.key_figures:
+            path = run.figure(stage, figure.file)
+            if f"figures/{figure.file}" not in written:
+                continue  # its condition does not hold for this run (no reference map, say)
+            if not path.exists():
+                raise ReportError(f"key figure {path} is missing: rerun `spl {stage.verb}` for {run.dir}")
+            found.append((path, figure.caption))
+    return found
+
+
 def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
     """Write reports/<run_id>/index.html (+ one HTML page per executed notebook)."""
-    from spl.evaluate import paper_style
-
     run_dir = Path(run_dir).resolve()
+    run = Run.open(run_dir)
     manifest = json.loads((run_dir / "manifest.json").read_text())
     config_text = (run_dir / "config.yaml").read_text()
     out = Path(out_root) / manifest.get("run_id", run_dir.name)
@@ -95,38 +114,56 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
         f"<p>Profile <b>{html.escape(manifest.get('profile', ''))}</b> on {source}: sessions "
         f"{html.escape(', '.join(data['sessions']))} (train, test); seed {manifest.get('seed')}; "
         f"code {html.escape(str(git.get('commit')))}{' (uncommitted changes)' if git.get('dirty') else ''}; "
-        f"report written {datetime.now(timezone.utc).isoformat(timespec='seconds')}.</p>"
+        f"report written {datetime.now(UTC).isoformat(timespec='seconds')}.</p>"
     )
-    analysis = run_dir / "06_range_analysis"
+    analysis = run_dir / stages.EVALUATE.name
     if (analysis / "recall_overall.csv").exists():
-        parts.append('<p class="note">Our rows were measured on the data named above; the grey rows are the '
-                     "source paper's numbers on real NCLT (2012-05-26 / 2012-08-04, 359 landmarks), for "
-                     "reference only: different data, not a like-for-like comparison. Ours: mean ± std over "
-                     "the draws [95% bootstrap interval].</p>")
-        for name, title in (("recall_overall", "Table I: Recall@K of SPL queries"),
-                            ("recall_by_range", "Table II: Recall@K by query range")):
+        parts.append(
+            '<p class="note">Our rows were measured on the data named above; the grey rows are the '
+            "source paper's numbers on real NCLT (2012-05-26 / 2012-08-04, 359 landmarks), for "
+            "reference only: different data, not a like-for-like comparison. Ours: mean ± std over "
+            "the draws [95% bootstrap interval].</p>"
+        )
+        for name, title in (
+            ("recall_overall", "Table I: Recall@K of SPL queries"),
+            ("recall_by_range", "Table II: Recall@K by query range"),
+        ):
             styled = paper_style(pd.read_csv(analysis / f"{name}.csv"))
             parts.append(f"<h2>{title}</h2>" + _table(styled, styled["data"] != "ours"))
     else:
-        parts.append('<p class="note">This run has no 06_range_analysis results yet: the recall tables '
-                     "appear once every stage has run.</p>")
-    detect_summary = run_dir / "02_detect" / "score_summary.parquet"
+        parts.append(
+            f'<p class="note">This run has no {stages.EVALUATE.name} results yet: the recall tables '
+            "appear once every stage has run.</p>"
+        )
+    detect_summary = run.path(stages.DETECT, "score_summary.parquet")
     if detect_summary.exists():
         parts.append("<h2>Pole detection against the reference map</h2>" + _table(pd.read_parquet(detect_summary)))
-    figures = [(run_dir / stage / "figures" / name, caption) for stage, name, caption in KEY_FIGURES]
-    figures = [(p, c) for p, c in figures if p.exists()]
+    figures = key_figures(run, manifest)
     if figures:
         parts.append("<h2>Key figures</h2>")
         parts += [f"<figure>{_img(p)}<figcaption>{html.escape(c)}</figcaption></figure>" for p, c in figures]
-    stages = manifest.get("stages", {})
-    if stages:
-        timing = pd.DataFrame([{"stage": s, "seconds": v.get("seconds"), "reused": v.get("reused"),
-                                "finished": v.get("finished")} for s, v in stages.items()])
+    recorded = manifest.get("stages", {})
+    if recorded:
+        timing = pd.DataFrame(
+            [
+                {
+                    "stage": s,
+                    "seconds": v.get("seconds"),
+                    "figure seconds": v.get("figure_seconds"),
+                    "reused": v.get("reused"),
+                    "finished": v.get("finished"),
+                }
+                for s, v in recorded.items()
+            ]
+        )
         parts.append("<h2>Stages</h2>" + _table(timing))
-        skipped = {s: v.get("skipped", {}).get("counts") for s, v in stages.items() if v.get("skipped", {}).get("counts")}
+        skipped = {
+            s: v.get("skipped", {}).get("counts") for s, v in recorded.items() if v.get("skipped", {}).get("counts")
+        }
         skipped = {s: c for s, c in skipped.items() if any(c.values())}
         if skipped:
-            parts.append(f"<p>Skipped inputs (counted, not silently dropped):</p><pre>{html.escape(json.dumps(skipped, indent=1))}</pre>")
+            listing = html.escape(json.dumps(skipped, indent=1))
+            parts.append(f"<p>Skipped inputs (counted, not silently dropped):</p><pre>{listing}</pre>")
     notebooks = sorted((run_dir / "notebooks").glob("*.ipynb"))
     if notebooks:
         links = []
@@ -137,8 +174,10 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
     parts.append(f"<h2>Configuration</h2><pre>{html.escape(config_text)}</pre>")
     versions = manifest.get("versions", {})
     parts.append("<h2>Environment</h2><pre>" + html.escape(json.dumps(versions, indent=1)) + "</pre>")
-    page = (f"<!doctype html><html><head><meta charset='utf-8'><title>SPL study report</title>"
-            f"<style>{STYLE}</style></head><body>{''.join(parts)}</body></html>")
+    page = (
+        f"<!doctype html><html><head><meta charset='utf-8'><title>SPL study report</title>"
+        f"<style>{STYLE}</style></head><body>{''.join(parts)}</body></html>"
+    )
     index = out / "index.html"
     write_text(index, page)
     return index

@@ -1,8 +1,10 @@
 """`spl reproduce`: the twin if needed, then the stage notebooks in order through papermill.
 
-Executed notebooks land in `runs/<run_id>/notebooks/`, each with its parameters recorded by
-papermill. A failing notebook stops the run; it is kept, and the failing cell is named.
-Stages whose notebook does not exist yet are listed as not built, never faked.
+The run folder is created once, here, with the resolved configuration; each notebook
+receives the run folder (`run_dir`) and reads that configuration, so every notebook of a
+run sees the same one. Executed notebooks land in `runs/<run_id>/notebooks/`, each with its
+parameters recorded by papermill. A failing notebook stops the run; it is kept, and the
+failing cell is named.
 """
 
 from __future__ import annotations
@@ -10,20 +12,18 @@ from __future__ import annotations
 from pathlib import Path
 
 import spl
+from spl.artifacts import Run
 from spl.config import Config
-
-#: The study's stages in order, each viewed by one notebook of the same name.
-STAGES = ("01_decode", "02_detect", "03_track", "04_pole_image", "05_train", "06_range_analysis")
+from spl.stages import STAGES
 
 
 def notebooks_dir() -> Path:
     return Path(spl.__file__).resolve().parent.parent / "notebooks"
 
 
-def built_stages() -> tuple[list[str], list[str]]:
-    """(stages with a notebook, stages not built yet)."""
-    built = [s for s in STAGES if (notebooks_dir() / f"{s}.ipynb").exists()]
-    return built, [s for s in STAGES if s not in built]
+def missing_notebooks() -> list[str]:
+    """Stages of the registry without a notebook (a packaging error, listed by `reproduce`)."""
+    return [s.notebook for s in STAGES if not (notebooks_dir() / s.notebook).exists()]
 
 
 def ensure_twin(config: Config) -> None:
@@ -37,44 +37,41 @@ def ensure_twin(config: Config) -> None:
         twin.synth(config.twin, config.data_root, config.data.sessions, seed=config.seed, workers=config.workers)
 
 
-def reproduce(config: Config, force: bool = False, config_file: str | None = None,
-              sets: list[str] | None = None, root: str | None = None, report_root: str | Path = "reports") -> int:
+def reproduce(config: Config, force: bool = False, report_root: str | Path = "reports") -> int:
+    """Every stage's notebook in order, then the report; 0 on success, 1 if a notebook failed."""
     import papermill
     from papermill.exceptions import PapermillExecutionError
 
-    from spl.config import parse_set_flags
-
+    missing = missing_notebooks()
+    if missing:
+        print(f"cannot reproduce: notebooks/{', notebooks/'.join(missing)} missing")
+        return 1
     ensure_twin(config)
-    built, missing = built_stages()
-    out_dir = config.run_dir / "notebooks"
+    run = Run.create(config)
+    out_dir = run.dir / "notebooks"
     out_dir.mkdir(parents=True, exist_ok=True)
-    overrides = parse_set_flags(sets or [])
-    if root is not None:
-        overrides["data.root"] = root
-    overrides["seed"] = config.seed
-    parameters = {
-        "profile": config.profile,
-        "config_file": str(Path(config_file).resolve()) if config_file else "",
-        "overrides": overrides,
-        "run_id": config.resolved_run_id,
-        "force": force,
-    }
-    for stage in built:
-        target = out_dir / f"{stage}.ipynb"
-        print(f"[{stage}] executing notebooks/{stage}.ipynb -> {target}")
+    for stage in STAGES:
+        target = out_dir / stage.notebook
+        print(f"[{stage.name}] executing notebooks/{stage.notebook} -> {target}")
         try:
             papermill.execute_notebook(
-                str(notebooks_dir() / f"{stage}.ipynb"), str(target), parameters=parameters,
-                cwd=str(Path.cwd()), progress_bar=False, kernel_name="python3",
+                str(notebooks_dir() / stage.notebook),
+                str(target),
+                parameters={"run_dir": str(run.dir.resolve()), "force": force},
+                cwd=str(notebooks_dir()),
+                progress_bar=False,
+                kernel_name="python3",
+                log_output=False,
+                stderr_file=None,
             )
         except PapermillExecutionError as exc:
-            print(f"[{stage}] FAILED in cell {exc.exec_count} ({exc.ename}: {exc.evalue}); "
-                  f"the executed notebook is kept at {target}")
+            print(
+                f"[{stage.name}] FAILED in cell {exc.exec_count} ({exc.ename}: {exc.evalue}); "
+                f"the executed notebook is kept at {target}"
+            )
             return 1
     from spl.report import build_report
 
-    print(f"run folder: {config.run_dir}")
-    print(f"report: {build_report(config.run_dir, report_root)}")
-    if missing:
-        print("not built yet (no notebook, so not run): " + ", ".join(missing))
+    print(f"run folder: {run.dir}")
+    print(f"report: {build_report(run.dir, report_root)}")
     return 0

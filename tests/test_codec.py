@@ -40,8 +40,7 @@ def test_points_on_the_5mm_grid_survive_a_round_trip(words, data):
 
 
 @settings(max_examples=60, deadline=None)
-@given(arrays(np.float64, st.tuples(st.integers(1, 50), st.just(3)),
-              elements=st.floats(COORD_MIN, COORD_MAX - 0.0025)))
+@given(arrays(np.float64, st.tuples(st.integers(1, 50), st.just(3)), elements=st.floats(COORD_MIN, COORD_MAX - 0.0025)))
 def test_any_point_in_range_is_quantised_to_within_half_a_step(xyz):
     scan = decode_scan(encode_scan(xyz, np.zeros(len(xyz)), np.zeros(len(xyz))))
     assert np.max(np.abs(scan.xyz - xyz)) <= 0.0025 + 1e-5

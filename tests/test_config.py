@@ -20,7 +20,7 @@ def test_profiles_resolve_and_derive_defaults():
 def test_nclt_profile_needs_a_root():
     cfg = load_config("nclt")
     with pytest.raises(ConfigError, match="data.root is required"):
-        cfg.data_root
+        _ = cfg.data_root
     assert str(load_config("nclt", overrides={"data.root": "/data/nclt"}).data_root) == "/data/nclt"
 
 
@@ -35,7 +35,10 @@ def test_precedence_profile_then_file_then_overrides(tmp_path):
 
 def test_set_flags_parse_yaml_scalars():
     assert parse_set_flags(["seed=3", "data.root=/x", "twin.speed_mps=1.5", "data.sessions=[a, b]"]) == {
-        "seed": 3, "data.root": "/x", "twin.speed_mps": 1.5, "data.sessions": ["a", "b"],
+        "seed": 3,
+        "data.root": "/x",
+        "twin.speed_mps": 1.5,
+        "data.sessions": ["a", "b"],
     }
     with pytest.raises(ConfigError, match="key=value"):
         parse_set_flags(["seed"])

@@ -12,7 +12,8 @@ from spl.artifacts import file_sha256
 
 DATA = Path(__file__).resolve().parent.parent / "spl" / "data"
 DOCUMENTED = dict(
-    (name, digest) for name, digest in re.findall(r"\| `([^`]+)` \|.*\| `([0-9a-f]{64})` \|", (DATA / "README.md").read_text())
+    (name, digest)
+    for name, digest in re.findall(r"\| `([^`]+)` \|.*\| `([0-9a-f]{64})` \|", (DATA / "README.md").read_text())
 )
 
 

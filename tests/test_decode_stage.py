@@ -9,36 +9,43 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spl import decode
+from spl import catalog, stages
 from spl.artifacts import Run
 from spl.cli import main
 from spl.config import load_config
 from spl.errors import InputFormatError
+from spl.pipeline import run_stage
+from spl.scans.stage import SCAN_COLUMNS
 from tests.conftest import T0
 
 
 def _config(tmp_path, nclt_root, **extra):
-    overrides = {"data.source": "nclt", "data.root": str(nclt_root), "output_root": str(tmp_path / "runs"),
-                 "workers": 1, **extra}
+    overrides = {
+        "data.source": "nclt",
+        "data.root": str(nclt_root),
+        "output_root": str(tmp_path / "runs"),
+        "workers": 1,
+        **extra,
+    }
     return load_config("nclt", overrides=overrides)
 
 
 def test_writes_the_design_schema_for_every_session(tmp_path, nclt_root):
     cfg = _config(tmp_path, nclt_root)
-    result = decode.run(cfg, Run(cfg), progress=False)
-    scans = pd.read_parquet(cfg.run_dir / "01_decode" / "scans.parquet")
-    assert list(scans.columns) == decode.SCAN_COLUMNS
+    result = run_stage(stages.DECODE, Run.create(cfg), progress=False)
+    scans = pd.read_parquet(cfg.run_dir / stages.DECODE.name / "scans.parquet")
+    assert list(scans.columns) == SCAN_COLUMNS
     assert scans["utime"].dtype == np.int64
     assert scans.groupby("session").size().to_dict() == {"2012-05-26": 6, "2012-08-04": 4}
     assert (scans["n_points"] == 200).all()
     assert result.counts == {"2012-05-26": 6, "2012-08-04": 4}
     first = scans[scans.session == "2012-05-26"].iloc[2]
     assert first.x == pytest.approx(0.2) and first.yaw == pytest.approx(0.0, abs=1e-9)
-    summary = pd.read_csv(cfg.run_dir / "01_decode" / "sessions.csv")
+    summary = pd.read_csv(cfg.run_dir / stages.DECODE.name / "sessions.csv")
     row = summary.set_index("session").loc["2012-05-26"]
     assert row.scans == 6 and row.duration_s == pytest.approx(0.5) and row.path_length_m == pytest.approx(0.5)
     manifest = json.loads((cfg.run_dir / "manifest.json").read_text())
-    assert manifest["stages"]["01_decode"]["counts"]["2012-08-04"] == 4
+    assert manifest["stages"][stages.DECODE.name]["counts"]["2012-08-04"] == 4
     assert manifest["seed"] == cfg.seed and "numpy" in manifest["versions"]
     assert (cfg.run_dir / "config.yaml").exists()
     assert os.readlink(cfg.run_dir.parent / "latest") == cfg.run_dir.name
@@ -46,8 +53,9 @@ def test_writes_the_design_schema_for_every_session(tmp_path, nclt_root):
 
 def test_stride_and_max_scans(tmp_path, nclt_root):
     cfg = _config(tmp_path, nclt_root, **{"decode.scan_stride": 2, "decode.max_scans": 2})
-    decode.run(cfg, Run(cfg), progress=False)
-    scans = decode.load_scans(Run(cfg))
+    run = Run.create(cfg)
+    run_stage(stages.DECODE, run, progress=False)
+    scans = catalog.scans(run)
     assert scans.groupby("session").size().to_dict() == {"2012-05-26": 2, "2012-08-04": 2}
     np.testing.assert_array_equal(np.diff(scans[scans.session == "2012-05-26"].utime), [200_000])
 
@@ -58,26 +66,26 @@ def test_bad_scans_are_skipped_counted_and_named(tmp_path, nclt_root):
     files[1].write_bytes(files[1].read_bytes()[:-3])  # truncated
     files[2].write_bytes(b"")  # empty
     cfg = _config(tmp_path, nclt_root)
-    result = decode.run(cfg, Run(cfg), progress=False)
+    result = run_stage(stages.DECODE, Run.create(cfg), progress=False)
     assert result.counts["2012-05-26"] == 4
     assert result.skipped["counts"]["2012-05-26"] == {"unreadable scan file": 2}
     examples = " ".join(result.skipped["examples"]["2012-05-26"]["unreadable scan file"])
     assert files[1].name in examples and "not a multiple of 8" in examples and "empty" in examples
     strict = _config(tmp_path, nclt_root, **{"decode.on_bad_scan": "raise", "run_id": "strict"})
     with pytest.raises(InputFormatError, match="2 unreadable scan"):
-        decode.run(strict, Run(strict), progress=False)
-    assert not (strict.run_dir / "01_decode" / "scans.parquet").exists()
+        run_stage(stages.DECODE, Run.create(strict), progress=False)
+    assert not (strict.run_dir / stages.DECODE.name / "scans.parquet").exists()
 
 
 def test_unchanged_inputs_reuse_the_stage_and_changes_recompute(tmp_path, nclt_root):
     cfg = _config(tmp_path, nclt_root)
-    assert not decode.run(cfg, Run(cfg), progress=False).reused
-    assert decode.run(cfg, Run(cfg), progress=False).reused
-    assert not decode.run(cfg, Run(cfg), force=True, progress=False).reused
+    assert not run_stage(stages.DECODE, Run.create(cfg), progress=False).reused
+    assert run_stage(stages.DECODE, Run.create(cfg), progress=False).reused
+    assert not run_stage(stages.DECODE, Run.create(cfg), force=True, progress=False).reused
     changed = _config(tmp_path, nclt_root, **{"decode.max_scans": 3})
-    assert not decode.run(changed, Run(changed), progress=False).reused
+    assert not run_stage(stages.DECODE, Run.create(changed), progress=False).reused
     (nclt_root / "2012-05-26" / "velodyne_sync" / f"{T0 + 100_000}.bin").unlink()
-    result = decode.run(changed, Run(changed), progress=False)
+    result = run_stage(stages.DECODE, Run.create(changed), progress=False)
     assert not result.reused and result.counts["2012-05-26"] == 3
 
 
@@ -91,24 +99,34 @@ def test_a_crash_leaves_no_half_written_artifact(tmp_path, nclt_root, monkeypatc
 
     monkeypatch.setattr(pd.DataFrame, "to_parquet", crash)
     with pytest.raises(KeyboardInterrupt):
-        decode.run(cfg, Run(cfg), progress=False)
-    stage = cfg.run_dir / "01_decode"
+        run_stage(stages.DECODE, Run.create(cfg), progress=False)
+    stage = cfg.run_dir / stages.DECODE.name
     assert list(stage.iterdir()) == []  # neither the artifact nor its temporary file
     monkeypatch.undo()
-    assert not decode.run(cfg, Run(cfg), progress=False).reused  # no stale record to reuse
+    assert not run_stage(stages.DECODE, Run.create(cfg), progress=False).reused  # no stale record to reuse
 
 
 def test_process_pool_gives_the_same_table(tmp_path, nclt_root):
     one = _config(tmp_path, nclt_root, run_id="one")
     two = _config(tmp_path, nclt_root, run_id="two", workers=2)
-    decode.run(one, Run(one), progress=False)
-    decode.run(two, Run(two), progress=False)
-    a, b = decode.load_scans(Run(one)), decode.load_scans(Run(two))
+    run_one, run_two = Run.create(one), Run.create(two)
+    run_stage(stages.DECODE, run_one, progress=False)
+    run_stage(stages.DECODE, run_two, progress=False)
+    a, b = catalog.scans(run_one), catalog.scans(run_two)
     pd.testing.assert_frame_equal(a, b)
 
 
 def test_cli_decode_and_clear_errors(tmp_path, nclt_root, capsys):
-    base = ["--profile", "nclt", "--root", str(nclt_root), "--set", f"output_root={tmp_path / 'runs'}", "--set", "workers=1"]
+    base = [
+        "--profile",
+        "nclt",
+        "--root",
+        str(nclt_root),
+        "--set",
+        f"output_root={tmp_path / 'runs'}",
+        "--set",
+        "workers=1",
+    ]
     assert main(["decode", *base]) == 0
     assert "2012-05-26: 6 rows" in capsys.readouterr().out
     assert main(["decode", *base]) == 0

@@ -8,12 +8,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import DATA_DIR, decode, detect
+from spl import DATA_DIR, catalog, stages
 from spl.artifacts import Run
 from spl.config import DetectConfig, load_config
+from spl.detect.canopy import reject_canopied
 from spl.detect.extractor import extract_poles, fit_centre_radius
+from spl.detect.maps import local_maps
 from spl.detect.scoring import load_pole_map, match, merge_detections, score_merged
+from spl.detect.stage import COLUMNS
 from spl.errors import ConfigError, InputFormatError
+from spl.pipeline import run_stage
 
 SENSOR = np.array([0.0, 0.0])
 AZ_STEP = np.radians(0.122)  # the real scan's azimuth step
@@ -64,14 +68,16 @@ def detect_in(points, params=None):
 
 
 def test_finds_a_pole_among_a_wall_a_pedestrian_and_a_tree():
-    scene = np.vstack([
-        ground(),
-        visible_cylinder((10.0, 0.0), 0.12, 0.0, 6.0),  # a lamp post, 10 m ahead
-        box((0.0, 15.0), (12.0, 0.3), 0.0, 3.0),  # a wall
-        box((-8.0, -3.0), (0.45, 0.3), 0.0, 1.75),  # a standing pedestrian
-        box((5.0, -12.0), (0.3, 0.3), 0.0, 2.5),  # a tree trunk ...
-        box((5.0, -12.0), (5.0, 5.0), 2.5, 5.0, step=0.25),  # ... under its crown
-    ])
+    scene = np.vstack(
+        [
+            ground(),
+            visible_cylinder((10.0, 0.0), 0.12, 0.0, 6.0),  # a lamp post, 10 m ahead
+            box((0.0, 15.0), (12.0, 0.3), 0.0, 3.0),  # a wall
+            box((-8.0, -3.0), (0.45, 0.3), 0.0, 1.75),  # a standing pedestrian
+            box((5.0, -12.0), (0.3, 0.3), 0.0, 2.5),  # a tree trunk ...
+            box((5.0, -12.0), (5.0, 5.0), 2.5, 5.0, step=0.25),  # ... under its crown
+        ]
+    )
     found = detect_in(scene)
     # The tree's trunk passes the column tests but is flagged as canopied; the stage drops it.
     assert len(found) == 2
@@ -94,8 +100,9 @@ def test_a_thin_distant_sign_post_with_sparse_rings_is_found():
 
 
 def test_poles_beyond_max_range_and_short_objects_are_not_reported():
-    scene = np.vstack([ground(45.0), visible_cylinder((33.0, 0.0), 0.15, 0.0, 6.0),
-                       visible_cylinder((0.0, 12.0), 0.1, 0.0, 1.5)])  # a 1.5 m bollard
+    scene = np.vstack(
+        [ground(45.0), visible_cylinder((33.0, 0.0), 0.15, 0.0, 6.0), visible_cylinder((0.0, 12.0), 0.1, 0.0, 1.5)]
+    )  # a 1.5 m bollard
     assert detect_in(scene).empty
 
 
@@ -148,15 +155,29 @@ def test_match_is_one_to_one_and_optimal():
 
 
 def test_merged_map_and_its_scores():
-    det = pd.DataFrame({
-        "utime": [1, 2, 3, 1, 2, 1], "x": [0.0, 0.02, -0.02, 10.0, 10.1, 20.0], "y": [0.0] * 6,
-        "radius": [0.1, 0.12, 0.11, 0.05, 0.05, 0.2], "z_min": 0.0, "z_max": 3.0, "score": 0.9,
-    })
+    det = pd.DataFrame(
+        {
+            "utime": [1, 2, 3, 1, 2, 1],
+            "x": [0.0, 0.02, -0.02, 10.0, 10.1, 20.0],
+            "y": [0.0] * 6,
+            "radius": [0.1, 0.12, 0.11, 0.05, 0.05, 0.2],
+            "z_min": 0.0,
+            "z_max": 3.0,
+            "score": 0.9,
+        }
+    )
     merged = merge_detections(det, 0.5, min_support=2, min_score=0.4)
     assert len(merged) == 2  # the pole at x = 20 was seen once only
     assert merged.support.tolist() == [3, 2] and merged.radius.tolist() == [0.11, 0.05]
-    poles = pd.DataFrame({"pole_id": [1, 2, 3], "x": [0.03, 10.5, 40.0], "y": [0.0, 0.7, 0.0],
-                          "radius": [0.1, 0.06, 0.1], "type": ["lamp", "sign", "lamp"]})
+    poles = pd.DataFrame(
+        {
+            "pole_id": [1, 2, 3],
+            "x": [0.03, 10.5, 40.0],
+            "y": [0.0, 0.7, 0.0],
+            "radius": [0.1, 0.06, 0.1],
+            "type": ["lamp", "sign", "lamp"],
+        }
+    )
     route = np.array([[0.0, 2.0], [10.0, 2.0], [20.0, 2.0]])
     scores = score_merged(det, poles, route, max_range=30.0, min_support=2, min_score=0.4)
     s = scores["summary"].set_index("match_radius")
@@ -177,25 +198,28 @@ def test_pole_map_files(tmp_path):
 
 
 def test_stage_on_sessions_without_poles_writes_an_empty_table(tmp_path, nclt_root):
-    cfg = load_config("nclt", overrides={"data.root": str(nclt_root), "output_root": str(tmp_path / "runs"),
-                                         "workers": 1})
-    run = Run(cfg)
-    decode.run(cfg, run, progress=False)
-    result = detect.run(cfg, run, progress=False)
-    found = detect.load_detections(run)
-    assert list(found.columns) == detect.COLUMNS
+    cfg = load_config(
+        "nclt", overrides={"data.root": str(nclt_root), "output_root": str(tmp_path / "runs"), "workers": 1}
+    )
+    run = Run.create(cfg)
+    run_stage(stages.DECODE, run, progress=False)
+    result = run_stage(stages.DETECT, run, progress=False)
+    found = catalog.detections(run)
+    assert list(found.columns) == COLUMNS
     assert found["utime"].dtype == np.int64
     assert result.counts["2012-05-26"]["local_maps"] >= 1
-    assert detect.run(cfg, run, progress=False).reused
+    assert run_stage(stages.DETECT, run, progress=False).reused
 
 
 def test_poles_canopied_in_most_of_their_maps_are_rejected_as_trees():
-    found = pd.DataFrame({
-        "x": [0.0, 0.05, 0.02, 10.0, 10.03, 10.01, 20.0],
-        "y": 0.0,
-        "canopied": [True, True, False, False, True, False, True],
-    })
-    kept, trees = detect.reject_canopied(found, merge_radius=0.5, max_share=0.5)
+    found = pd.DataFrame(
+        {
+            "x": [0.0, 0.05, 0.02, 10.0, 10.03, 10.01, 20.0],
+            "y": 0.0,
+            "canopied": [True, True, False, False, True, False, True],
+        }
+    )
+    kept, trees = reject_canopied(found, merge_radius=0.5, max_share=0.5)
     # Pole at 0: 2 of 3 maps canopied -> a tree; pole at 10: 1 of 3 -> kept, without that map;
     # the lone canopied detection at 20 is a tree as well.
     assert trees == 2
@@ -204,5 +228,5 @@ def test_poles_canopied_in_most_of_their_maps_are_rejected_as_trees():
 
 def test_local_maps_split_by_travel_and_by_count():
     scans = pd.DataFrame({"x": [0.0, 0.5, 1.0, 1.6, 1.6, 1.6, 1.6, 3.5], "y": 0.0})
-    maps = detect.local_maps(scans, window_m=1.5, max_scans=3)
+    maps = local_maps(scans, window_m=1.5, max_scans=3)
     assert [m.tolist() for m in maps] == [[0, 1, 2], [3, 4, 5], [6], [7]]

@@ -8,10 +8,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import evaluate
+from spl import catalog, stages
 from spl.artifacts import Run, write_parquet
 from spl.config import load_config
 from spl.evaluate import protocol
+from spl.evaluate.tables import paper_style
+from spl.pipeline import run_stage
 
 
 def observations(n_landmarks=30, per_track=6, seed=0):
@@ -22,9 +24,17 @@ def observations(n_landmarks=30, per_track=6, seed=0):
         for lm in range(n_landmarks + 1):
             for k in range(per_track):
                 n_points = int(rng.integers(1, 40))
-                rows.append({"session": session, "utime": k, "track_id": offset + lm,
-                             "landmark_id": lm if lm < n_landmarks else -1, "range": float(rng.uniform(2, 30)),
-                             "n_points": n_points, "is_spl": n_points < 10})
+                rows.append(
+                    {
+                        "session": session,
+                        "utime": k,
+                        "track_id": offset + lm,
+                        "landmark_id": lm if lm < n_landmarks else -1,
+                        "range": float(rng.uniform(2, 30)),
+                        "n_points": n_points,
+                        "is_spl": n_points < 10,
+                    }
+                )
     obs = pd.DataFrame(rows)
     obs.insert(0, "obs_id", np.arange(len(obs)))
     return obs
@@ -84,28 +94,37 @@ def test_range_bins_are_closed_on_the_right():
 
 def test_stage_writes_tables_for_every_method(tmp_path):
     obs = observations()
-    cfg = load_config("quick", overrides={"output_root": str(tmp_path), "evaluate.n_seeds": 3,
-                                          "evaluate.bootstrap": 200, "train.methods": ["cl", "raw"]})
-    run = Run(cfg)
-    write_parquet(run.stage_dir("03_track") / "observations.parquet", obs)
+    cfg = load_config(
+        "quick",
+        overrides={
+            "output_root": str(tmp_path),
+            "evaluate.n_seeds": 3,
+            "evaluate.bootstrap": 200,
+            "train.methods": ["cl", "raw"],
+        },
+    )
+    run = Run.create(cfg)
+    run.stage_dir(stages.TRACK)
+    write_parquet(run.path(stages.TRACK, "observations.parquet"), obs)
     rng = np.random.default_rng(1)
     # Images: a per-landmark pattern, so raw retrieval beats chance; cl: perfect embeddings.
     patterns = rng.integers(0, 2, (31, 80, 360)).astype(np.uint8) * 200
     lm = np.where(obs["landmark_id"] >= 0, obs["landmark_id"], 30)
-    np.save(run.stage_dir("04_pole_image") / "images.npy", patterns[lm])
+    run.stage_dir(stages.POLE_IMAGE)
+    np.save(run.path(stages.POLE_IMAGE, "images.npy"), patterns[lm])
     onehot = np.eye(31, dtype=np.float32)[lm]
-    (run.dir / "05_train" / "cl").mkdir(parents=True)
-    np.save(run.dir / "05_train" / "cl" / "embeddings.npy", onehot)
-    result = evaluate.run(cfg, run, progress=False)
+    run.path(stages.TRAIN, "cl/embeddings.npy").parent.mkdir(parents=True)
+    np.save(run.path(stages.TRAIN, "cl/embeddings.npy"), onehot)
+    result = run_stage(stages.EVALUATE, run, progress=False)
     assert result.counts["methods"] == ["cl", "raw"] and result.counts["landmarks"] == 30
-    tables = evaluate.load_tables(run)
+    tables = catalog.recall_tables(run)
     overall = tables["recall_overall"].set_index("method")
     assert overall.loc["cl", "R@1"] == 100.0 and overall.loc["cl", "seeds"] == 3
     assert overall.loc["raw", "R@1"] == 100.0  # identical patterns per landmark
     by_range = tables["recall_by_range"]
     assert list(by_range["range_bin"].unique()) == ["<= 5 m", "(5, 10] m", "> 10 m"]
     assert by_range.groupby("method")["n_query"].sum().round(6).eq(overall["n_query"].round(6)).all()
-    queries = pd.read_parquet(run.dir / "06_range_analysis" / "queries.parquet")
+    _, queries = catalog.draws(run)
     assert sorted(queries["seed"].unique()) == [0, 1, 2]
-    styled = evaluate.paper_style(tables["recall_overall"])
+    styled = paper_style(tables["recall_overall"])
     assert {"ours", "paper (NCLT)"} <= set(styled["data"])

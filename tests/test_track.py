@@ -10,19 +10,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import decode, detect
-from spl import track as track_stage
+from spl import catalog, stages
 from spl.artifacts import Run, write_parquet
-from spl.config import load_config
-from spl.errors import ConfigError, MissingInputError
-from spl.track.landmarks import match_landmarks, mutual_nearest
+from spl.config import TrackConfig, load_config
 from spl.datasets.nclt import write_scan
+from spl.detect.stage import COLUMNS as DETECTION_COLUMNS
+from spl.detect.stage import empty_detections
+from spl.errors import ConfigError, MissingInputError
 from spl.frames import FLIP_B_U
-from spl.track.observations import OBS_COLUMNS, ScanTask, cut_scan
+from spl.pipeline import StageWarning, run_stage
+from spl.track.landmarks import match_landmarks, mutual_nearest
+from spl.track.observations import OBS_COLUMNS, CutTask, cut_scan
 from spl.track.scoring import score_tracks, true_pole_of
-from spl.track.stage import TrackWarning
 from spl.track.tracker import TRACK_COLUMNS, merge_fragments, summarise_tracks, track_detections
-from spl.track.config import TrackConfig
 
 PARAMS = TrackConfig()  # gate 0.5 + 0.02 r, 3 hits, 5 misses, merge 0.3 m
 VISIBLE = 30.0
@@ -30,17 +30,29 @@ VISIBLE = 30.0
 
 def drive(n_windows: int, step_m: float = 1.5, y: float = 0.0) -> pd.DataFrame:
     """Windows of a sensor driving along +x of W (utime = window index)."""
-    return pd.DataFrame({"utime": np.arange(n_windows, dtype=np.int64),
-                         "sensor_x": np.arange(n_windows) * step_m, "sensor_y": y})
+    return pd.DataFrame(
+        {"utime": np.arange(n_windows, dtype=np.int64), "sensor_x": np.arange(n_windows) * step_m, "sensor_y": y}
+    )
 
 
 def detections(rows: list[tuple[int, float, float]], windows: pd.DataFrame) -> pd.DataFrame:
     """(window, x, y) -> a detections frame with the range from that window's sensor."""
     w, x, y = (np.array(c) for c in zip(*rows)) if rows else (np.zeros(0, int), np.zeros(0), np.zeros(0))
     sensor = windows.set_index("utime").loc[w, ["sensor_x", "sensor_y"]].to_numpy()
-    return pd.DataFrame({"session": "s", "utime": w.astype(np.int64), "det_id": np.arange(len(w)), "x": x, "y": y,
-                         "range": np.hypot(x - sensor[:, 0], y - sensor[:, 1]), "radius": 0.1,
-                         "z_min": 0.0, "z_max": 3.0, "n_points": 50})
+    return pd.DataFrame(
+        {
+            "session": "s",
+            "utime": w.astype(np.int64),
+            "det_id": np.arange(len(w)),
+            "x": x,
+            "y": y,
+            "range": np.hypot(x - sensor[:, 0], y - sensor[:, 1]),
+            "radius": 0.1,
+            "z_min": 0.0,
+            "z_max": 3.0,
+            "n_points": 50,
+        }
+    )
 
 
 def groups(track_id: np.ndarray) -> set[frozenset[int]]:
@@ -162,22 +174,27 @@ def test_track_position_is_range_weighted_and_summarised():
 
 
 def test_cut_counts_each_return_once_in_the_nearest_cylinder_that_holds_it(tmp_path):
-    ring = lambda c, r, n, z: np.column_stack([c[0] + r * np.cos(np.arange(n) * 2 * np.pi / n),
-                                               c[1] + r * np.sin(np.arange(n) * 2 * np.pi / n), np.full(n, z)])
-    world = np.vstack([
-        ring((5.0, 0.0), 0.2, 12, 1.0),  # pole A
-        ring((5.45, 0.0), 0.15, 8, 1.0),  # pole B, its cylinder overlapping A's
-        [[5.22, 0.0, 1.0]],  # in both cylinders, nearer A
-        [[5.0, 0.0, 4.0]],  # above A's z range
-        [[5.0, 0.45, 1.0]],  # beside A, outside its cylinder
-        [[1.0, 0.05, 1.0]],  # on pole C but within 2.5 m of the sensor: the robot
-        [[40.0, 0.0, 1.0]], rng_ground(300),
-    ])
+    def ring(c, r, n, z):
+        angle = np.arange(n) * 2 * np.pi / n
+        return np.column_stack([c[0] + r * np.cos(angle), c[1] + r * np.sin(angle), np.full(n, z)])
+
+    world = np.vstack(
+        [
+            ring((5.0, 0.0), 0.2, 12, 1.0),  # pole A
+            ring((5.45, 0.0), 0.15, 8, 1.0),  # pole B, its cylinder overlapping A's
+            [[5.22, 0.0, 1.0]],  # in both cylinders, nearer A
+            [[5.0, 0.0, 4.0]],  # above A's z range
+            [[5.0, 0.45, 1.0]],  # beside A, outside its cylinder
+            [[1.0, 0.05, 1.0]],  # on pole C but within 2.5 m of the sensor: the robot
+            [[40.0, 0.0, 1.0]],
+            rng_ground(300),
+        ]
+    )
     # Level pose at the origin: body = (x, -y, -z) of W.
     path = tmp_path / "scan.bin"
     write_scan(path, world * [1, -1, -1], np.zeros(len(world), int), np.zeros(len(world), int))
     cylinders = np.array([[5.0, 0.0, 0.3, -0.5, 3.0], [5.45, 0.0, 0.25, -0.5, 3.0], [1.0, 0.0, 0.3, -0.5, 3.0]])
-    task = ScanTask(str(path), FLIP_B_U, np.zeros(3), np.array([10, 11, 12]), cylinders, 2.5)
+    task = CutTask(str(path), FLIP_B_U, np.zeros(3), np.array([10, 11, 12]), cylinders, 2.5)
     ids, counts, readable = cut_scan(task)
     assert readable and ids.tolist() == [10, 11] and counts.tolist() == [13, 8]
     path.write_bytes(b"\x00" * 7)
@@ -203,7 +220,9 @@ def scenes(draw):
     poles = np.column_stack([np.arange(n_poles) * 4.0 + rng.uniform(-1, 1, n_poles), rng.choice([-4.0, 4.0], n_poles)])
     rows, truth = [], []
     for k in range(n_windows):
-        seen = (rng.random(n_poles) < 0.8) & (np.hypot(*(poles - win.loc[k, ["sensor_x", "sensor_y"]].to_numpy(float)).T) <= VISIBLE)
+        seen = (rng.random(n_poles) < 0.8) & (
+            np.hypot(*(poles - win.loc[k, ["sensor_x", "sensor_y"]].to_numpy(float)).T) <= VISIBLE
+        )
         for p in np.flatnonzero(seen):
             rows.append((k, *(poles[p] + rng.normal(0, 0.03, 2))))
             truth.append(p)
@@ -276,10 +295,15 @@ def test_landmarks_are_mutual_nearest_within_the_radius():
     assert lm["x"].tolist() == pytest.approx([0.15, 20.75])
 
 
-@pytest.mark.parametrize("key, value, message", [
-    ("track.gate_base", 0.0, "track.gate_base"), ("track.min_hits", 0, "track.min_hits"),
-    ("track.merge_distance", -1.0, "track.merge_distance"), ("track.weight_min_range", 0.0, "track.weight_min_range"),
-])
+@pytest.mark.parametrize(
+    "key, value, message",
+    [
+        ("track.gate_base", 0.0, "track.gate_base"),
+        ("track.min_hits", 0, "track.min_hits"),
+        ("track.merge_distance", -1.0, "track.merge_distance"),
+        ("track.weight_min_range", 0.0, "track.weight_min_range"),
+    ],
+)
 def test_invalid_parameters_name_the_parameter(key, value, message):
     with pytest.raises(ConfigError, match=message):
         load_config("quick", overrides={key: value})
@@ -291,18 +315,18 @@ def test_invalid_parameters_name_the_parameter(key, value, message):
 @pytest.fixture
 def decoded(tmp_path, nclt_root):
     """Two fixture sessions (random points, no poles) decoded and detected."""
-    cfg = load_config("nclt", overrides={"data.root": str(nclt_root), "output_root": str(tmp_path / "runs"),
-                                         "workers": 1})
-    run = Run(cfg)
-    decode.run(cfg, run, progress=False)
-    detect.run(cfg, run, progress=False)
-    return cfg, run
+    cfg = load_config(
+        "nclt", overrides={"data.root": str(nclt_root), "output_root": str(tmp_path / "runs"), "workers": 1}
+    )
+    run = Run.create(cfg)
+    run_stage(stages.DECODE, run, progress=False)
+    run_stage(stages.DETECT, run, progress=False)
+    return run.config, run
 
 
 def _assert_schema(run: Run) -> None:
-    tracks, landmarks, obs = (track_stage.load_tracks(run), track_stage.load_landmarks(run),
-                              track_stage.load_observations(run))
-    assert list(tracks.columns)[:len(TRACK_COLUMNS)] == TRACK_COLUMNS
+    tracks, landmarks, obs = catalog.tracks(run), catalog.landmarks(run), catalog.observations(run)
+    assert list(tracks.columns)[: len(TRACK_COLUMNS)] == TRACK_COLUMNS
     assert list(landmarks.columns)[:5] == ["landmark_id", "x", "y", "train_track_id", "test_track_id"]
     assert list(obs.columns) == OBS_COLUMNS
     assert obs["utime"].dtype == np.int64 and obs["n_points"].dtype == np.int64 and obs["is_spl"].dtype == bool
@@ -311,35 +335,47 @@ def _assert_schema(run: Run) -> None:
 
 def test_sessions_without_detections_give_a_warning_and_empty_tables(decoded):
     cfg, run = decoded
-    write_parquet(run.dir / detect.STAGE / "detections.parquet", detect.empty_detections())
-    with pytest.warns(TrackWarning) as record:
-        result = track_stage.run(cfg, run, progress=False)
+    write_parquet(run.path(stages.DETECT, "detections.parquet"), empty_detections())
+    with pytest.warns(StageWarning) as record:
+        result = run_stage(stages.TRACK, run, progress=False)
     text = " ".join(str(w.message) for w in record)
     assert "session 2012-05-26 has no detections" in text and "no common landmark" in text
     assert result.counts["landmarks"] == 0 and result.counts["warnings"]
     _assert_schema(run)
-    assert len(track_stage.load_observations(run)) == 0
+    assert len(catalog.observations(run)) == 0
     # Reusing the stage repeats its warnings (a notebook re-run still says why it is empty).
-    with pytest.warns(TrackWarning) as again:
-        assert track_stage.run(cfg, run, progress=False).reused
+    with pytest.warns(StageWarning) as again:
+        assert run_stage(stages.TRACK, run, progress=False).reused
     assert [str(w.message) for w in again] == [str(w.message) for w in record]
 
 
 def test_sessions_without_a_common_landmark_give_observations_with_landmark_minus_one(decoded):
     cfg, run = decoded
-    scans = decode.load_scans(run)
+    scans = catalog.scans(run)
     rows = []
     for date, (x, y) in zip(cfg.data.sessions, [(3.0, 4.0), (-3.0, -4.0)]):
         for utime in scans.loc[scans["session"] == date, "utime"]:
             # A wide cylinder, so the fixture's sparse random points fall into it.
-            rows.append({"session": date, "utime": utime, "x": x, "y": y, "z_min": -20.0, "z_max": 20.0,
-                         "radius": 3.0, "n_points": 10, "range": 5.0, "score": 1.0})
-    det = pd.DataFrame(rows).assign(det_id=lambda f: f.groupby("session").cumcount())[detect.COLUMNS]
-    write_parquet(run.dir / detect.STAGE / "detections.parquet", det)
-    with pytest.warns(TrackWarning, match="no common landmark"):
-        result = track_stage.run(cfg, run, force=True, progress=False)
+            rows.append(
+                {
+                    "session": date,
+                    "utime": utime,
+                    "x": x,
+                    "y": y,
+                    "z_min": -20.0,
+                    "z_max": 20.0,
+                    "radius": 3.0,
+                    "n_points": 10,
+                    "range": 5.0,
+                    "score": 1.0,
+                }
+            )
+    det = pd.DataFrame(rows).assign(det_id=lambda f: f.groupby("session").cumcount())[DETECTION_COLUMNS]
+    write_parquet(run.path(stages.DETECT, "detections.parquet"), det)
+    with pytest.warns(StageWarning, match="no common landmark"):
+        result = run_stage(stages.TRACK, run, force=True, progress=False)
     _assert_schema(run)
-    tracks, obs = track_stage.load_tracks(run), track_stage.load_observations(run)
+    tracks, obs = catalog.tracks(run), catalog.observations(run)
     assert tracks["session"].tolist() == cfg.data.sessions and tracks["track_id"].tolist() == [0, 1]
     assert len(obs) > 0 and (obs["landmark_id"] == -1).all()
     assert obs["obs_id"].tolist() == list(range(len(obs)))
@@ -353,4 +389,4 @@ def test_sessions_without_a_common_landmark_give_observations_with_landmark_minu
 def test_missing_upstream_stage_names_the_file_and_the_command(tmp_path):
     cfg = load_config("quick", overrides={"output_root": str(tmp_path / "runs")})
     with pytest.raises(MissingInputError, match=r"scans.parquet does not exist: run `spl decode`"):
-        track_stage.run(cfg, Run(cfg), progress=False)
+        run_stage(stages.TRACK, Run.create(cfg), progress=False)

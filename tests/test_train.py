@@ -7,16 +7,18 @@ import pandas as pd
 import pytest
 import torch
 
+from spl import catalog, stages
 from spl.artifacts import Run, write_parquet
-from spl.config import load_config
+from spl.config import TrainConfig, load_config
 from spl.errors import ConfigError
-from spl.train import (
-    Classifier, embed, epoch_batches, load_encoder, load_embeddings, raw_embeddings, train_encoder, training_set,
-)
-from spl.train import run as train_run
-from spl.train.config import TrainConfig
+from spl.pipeline import run_stage
+from spl.train.checkpoint import load_encoder
+from spl.train.embedding import embed, raw_embeddings
+from spl.train.loop import train_encoder
 from spl.train.losses import nt_xent
 from spl.train.model import PoleEncoder, RingConv, images_to_tensor
+from spl.train.objectives import SupervisedObjective
+from spl.train.sampler import epoch_batches, training_set
 
 
 def nt_xent_numpy(z1: np.ndarray, z2: np.ndarray, tau: float) -> float:
@@ -75,8 +77,15 @@ def synthetic_tracks(n_tracks=6, per_track=4, seed=0):
     return images, obs
 
 
-FAST = dict(epochs=40, batch_tracks=6, widths=[8, 8, 16, 16], embedding_dim=16, augment_shift_deg=0,
-            augment_dropout=0.0, threads=1)
+FAST = dict(
+    epochs=40,
+    batch_tracks=6,
+    widths=[8, 8, 16, 16],
+    embedding_dim=16,
+    augment_shift_deg=0,
+    augment_dropout=0.0,
+    threads=1,
+)
 
 
 def test_epoch_visits_every_track_once_with_two_distinct_views():
@@ -104,10 +113,10 @@ def test_each_objective_overfits_a_handful_of_tracks(tmp_path, method):
     labels = ts.labels[np.argsort(ts.rows)]
     if method == "sl":  # top-1 of the classifier on its own training images
         state = torch.load(tmp_path / "model.pt", weights_only=False)
-        head = Classifier(cfg.embedding_dim, ts.n_classes)
-        head.load_state_dict(state["head"])
+        head = SupervisedObjective(cfg.embedding_dim, ts.n_classes)
+        head.load_state_dict(state["objective"])
         with torch.no_grad():
-            predicted = head(torch.as_tensor(z)).argmax(1).numpy()
+            predicted = head.logits(torch.as_tensor(z)).argmax(1).numpy()
         assert (predicted == labels).mean() == 1.0
     else:  # top-1 retrieval among its own training images
         sim = z @ z.T
@@ -140,22 +149,31 @@ def test_stage_trains_only_on_the_training_session(tmp_path):
     images, obs = synthetic_tracks(n_tracks=4, per_track=3)
     test_images, test_obs = synthetic_tracks(n_tracks=2, per_track=3, seed=5)
     test_obs = test_obs.assign(session="test", obs_id=test_obs["obs_id"] + len(obs))
-    cfg = load_config("quick", overrides={"output_root": str(tmp_path), "data.sessions": ["train", "test"],
-                                          **{f"train.{k}": v for k, v in FAST.items()}, "train.epochs": 2,
-                                          "train.batch_tracks": 4})
-    run = Run(cfg)
-    write_parquet(run.stage_dir("03_track") / "observations.parquet", pd.concat([obs, test_obs], ignore_index=True))
-    np.save(run.stage_dir("04_pole_image") / "images.npy", np.concatenate([images, test_images]))
-    result = train_run(cfg, run, progress=False)
+    cfg = load_config(
+        "quick",
+        overrides={
+            "output_root": str(tmp_path),
+            "data.sessions": ["train", "test"],
+            **{f"train.{k}": v for k, v in FAST.items()},
+            "train.epochs": 2,
+            "train.batch_tracks": 4,
+        },
+    )
+    run = Run.create(cfg)
+    run.stage_dir(stages.TRACK)
+    write_parquet(run.path(stages.TRACK, "observations.parquet"), pd.concat([obs, test_obs], ignore_index=True))
+    run.stage_dir(stages.POLE_IMAGE)
+    np.save(run.path(stages.POLE_IMAGE, "images.npy"), np.concatenate([images, test_images]))
+    result = run_stage(stages.TRAIN, run, progress=False)
     assert result.counts["training_tracks"] == 4
     for method in ("sl", "cl", "random"):
-        z = load_embeddings(run, method)
+        z = catalog.embeddings(run, method)
         assert z.shape == (18, 16)
         np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, atol=1e-5)
-        history = pd.read_csv(run.dir / "05_train" / method / "history.csv")
+        history = pd.read_csv(run.path(stages.TRAIN, f"{method}/history.csv"))
         assert len(history) == (0 if method == "random" else 2)
-    assert (run.dir / "05_train" / "raw" / "method.json").exists()
-    assert train_run(cfg, run, progress=False).reused
+    assert run.path(stages.TRAIN, "raw/method.json").exists()
+    assert run_stage(stages.TRAIN, run, progress=False).reused
 
 
 def test_bad_parameters_name_the_key():

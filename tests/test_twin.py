@@ -12,11 +12,12 @@ import pandas as pd
 import pytest
 from scipy.spatial import cKDTree
 
-from spl.twin import writer as twin_synth
 from spl import frames, sensor
+from spl.config import TwinConfig, twin_profile
 from spl.datasets.nclt import NCLTSession, read_groundtruth, read_scan
 from spl.errors import ConfigError, InputFormatError, SplError
-from spl.twin import LABEL_DTYPE, TwinConfig, TwinOutputError, is_complete, synth, twin_profile
+from spl.twin import LABEL_DTYPE, TwinOutputError, is_complete, synth
+from spl.twin import writer as twin_synth
 from spl.twin.calibration import REAL_SCAN, comparable_scan, real_stats
 from spl.twin.meshes import CLASS_ID, CLASSES
 from spl.twin.world import POLE_DIMENSIONS, load_path, load_poles
@@ -39,8 +40,9 @@ def twin_out(tmp_path_factory) -> Path:
 
 
 def _tree_files(root: Path) -> list[Path]:
-    return sorted(p.relative_to(root) for p in root.rglob("*") if p.is_file() and ".twin" not in p.parts
-                  and p.name != "twin.json")
+    return sorted(
+        p.relative_to(root) for p in root.rglob("*") if p.is_file() and ".twin" not in p.parts and p.name != "twin.json"
+    )
 
 
 def _elevation_deg(points) -> np.ndarray:
@@ -72,7 +74,7 @@ def test_reader_reads_twin_without_special_case(twin_out):
 def test_ground_truth_is_in_nclt_frame_on_the_real_path(twin_out):
     path = load_path()
     tree = cKDTree(path)
-    for k, date in enumerate(SESSIONS):
+    for date in SESSIONS:
         gt = read_groundtruth(twin_out / "ground_truth" / f"groundtruth_{date}.csv")
         assert np.all(np.diff(gt.utime) > 0)
         xyz_w, rpy_w = frames.nclt_to_world_pose(gt.xyz, gt.rpy)
@@ -282,16 +284,19 @@ def test_unknown_profile_lists_known_ones():
         twin_profile("huge")
 
 
-@pytest.mark.parametrize("field, value, message", [
-    ("speed_mps", -1.0, r"twin\.speed_mps must be > 0, got -1"),
-    ("n_lasers", 0, r"twin\.n_lasers must be in 1\.\.32, got 0"),
-    ("azimuth_step_deg", 0.0, r"twin\.azimuth_step_deg"),
-    ("dropout_prob", 1.5, r"twin\.dropout_prob must be in \[0, 1\]"),
-    ("max_range_m", 1.0, r"twin\.min_range_m must be < twin\.max_range_m"),
-    ("scan_stride", 0, r"twin\.scan_stride must be >= 1"),
-    ("speed_mps", "fast", r"twin\.speed_mps must be a float"),
-    ("foliage_scale", [], r"twin\.foliage_scale"),
-])
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("speed_mps", -1.0, r"twin\.speed_mps must be > 0, got -1"),
+        ("n_lasers", 0, r"twin\.n_lasers must be in 1\.\.32, got 0"),
+        ("azimuth_step_deg", 0.0, r"twin\.azimuth_step_deg"),
+        ("dropout_prob", 1.5, r"twin\.dropout_prob must be in \[0, 1\]"),
+        ("max_range_m", 1.0, r"twin\.min_range_m must be < twin\.max_range_m"),
+        ("scan_stride", 0, r"twin\.scan_stride must be >= 1"),
+        ("speed_mps", "fast", r"twin\.speed_mps: expected float, got 'fast' \(str\)"),
+        ("foliage_scale", [], r"twin\.foliage_scale"),
+    ],
+)
 def test_impossible_parameters_name_the_field(field, value, message, tmp_path):
     cfg = dataclasses.replace(tiny(), **{field: value})
     with pytest.raises(ConfigError, match=message):
@@ -363,7 +368,7 @@ def test_plots(twin_out):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from spl.twin import compare_with_real, plot_twin_map
+    from spl.twin.plots import compare_with_real, plot_twin_map
 
     fig, ax = plt.subplots()
     assert plot_twin_map(ax, twin_out) is ax

@@ -71,9 +71,7 @@ def decode_scan(buffer: bytes | np.ndarray, source: str | os.PathLike = "<bytes>
     intensity, laser = records[:, 6], records[:, 7]
     if laser.max() >= sensor.N_LASERS:
         bad = int(np.argmax(laser >= sensor.N_LASERS))
-        raise ScanFormatError(
-            f"{source}: record {bad} has laser id {laser[bad]} (expected 0..{sensor.N_LASERS - 1})"
-        )
+        raise ScanFormatError(f"{source}: record {bad} has laser id {laser[bad]} (expected 0..{sensor.N_LASERS - 1})")
     return ScanPoints(xyz=xyz, intensity=intensity, laser=laser)
 
 
@@ -91,9 +89,7 @@ def encode_scan(xyz: np.ndarray, intensity: np.ndarray, laser: np.ndarray) -> by
     if not np.all(np.isfinite(xyz)):
         raise ValueError("xyz contains NaN or inf")
     if xyz.size and (xyz.min() < COORD_MIN or xyz.max() > COORD_MAX):
-        raise ValueError(
-            f"coordinates outside the representable range [{COORD_MIN}, {COORD_MAX:.3f}] m"
-        )
+        raise ValueError(f"coordinates outside the representable range [{COORD_MIN}, {COORD_MAX:.3f}] m")
     laser = np.asarray(laser)
     if laser.size and (laser.min() < 0 or laser.max() >= sensor.N_LASERS):
         raise ValueError(f"laser ids must be in 0..{sensor.N_LASERS - 1}")
@@ -153,7 +149,7 @@ def _numeric_frame(path: Path) -> pd.DataFrame:
     try:
         frame = pd.read_csv(path, header=None, comment="#", skipinitialspace=True)
     except pd.errors.EmptyDataError:
-        raise GroundTruthError(f"{path}: empty file (expected rows of {', '.join(GROUNDTRUTH_COLUMNS)})")
+        raise GroundTruthError(f"{path}: empty file (expected rows of {', '.join(GROUNDTRUTH_COLUMNS)})") from None
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise GroundTruthError(f"{path}: not a CSV file ({exc})") from exc
     first = frame.iloc[0].astype(str).str.strip().str.lower().tolist()
@@ -173,19 +169,19 @@ def read_groundtruth(path: str | os.PathLike) -> GroundTruth:
     frame = _numeric_frame(path)
     if frame.shape[1] != len(GROUNDTRUTH_COLUMNS):
         raise GroundTruthError(
-            f"{path}: {frame.shape[1]} columns, expected {len(GROUNDTRUTH_COLUMNS)} "
-            f"({', '.join(GROUNDTRUTH_COLUMNS)})"
+            f"{path}: {frame.shape[1]} columns, expected {len(GROUNDTRUTH_COLUMNS)} ({', '.join(GROUNDTRUTH_COLUMNS)})"
         )
     frame.columns = list(GROUNDTRUTH_COLUMNS)
     values = frame.apply(pd.to_numeric, errors="coerce")
-    unparsable = values.isna() & frame.notna() & ~frame.astype(str).apply(
-        lambda col: col.str.strip().str.lower().isin(["nan", ""])
+    unparsable = (
+        values.isna()
+        & frame.notna()
+        & ~frame.astype(str).apply(lambda col: col.str.strip().str.lower().isin(["nan", ""]))
     )
     if unparsable.to_numpy().any():
         row, col = np.argwhere(unparsable.to_numpy())[0]
         raise GroundTruthError(
-            f"{path}: row {row + 1}, column '{GROUNDTRUTH_COLUMNS[col]}': "
-            f"{frame.iat[row, col]!r} is not a number"
+            f"{path}: row {row + 1}, column '{GROUNDTRUTH_COLUMNS[col]}': {frame.iat[row, col]!r} is not a number"
         )
     nan_rows = values.isna().any(axis=1).to_numpy()
     values = values[~nan_rows]
@@ -251,8 +247,7 @@ def find_groundtruth(root: str | os.PathLike, date: str) -> Path:
         if candidate.is_file():
             return candidate
     raise MissingInputError(
-        f"ground truth of session {date} not found; looked for: "
-        + ", ".join(str(c) for c in candidates)
+        f"ground truth of session {date} not found; looked for: " + ", ".join(str(c) for c in candidates)
     )
 
 
@@ -306,9 +301,7 @@ class NCLTSession:
         self.root = Path(self.root)
         self.scan_dir = self.root / self.date / "velodyne_sync"
         if not self.scan_dir.is_dir():
-            raise MissingInputError(
-                f"session {self.date}: no velodyne_sync folder; looked for {self.scan_dir}"
-            )
+            raise MissingInputError(f"session {self.date}: no velodyne_sync folder; looked for {self.scan_dir}")
         if self.groundtruth_path is None:
             self.groundtruth_path = find_groundtruth(self.root, self.date)
         self.groundtruth = read_groundtruth(self.groundtruth_path)
@@ -362,8 +355,12 @@ class NCLTSession:
             {
                 "utime": self.utimes,
                 "path": [str(self.scan_dir / f"{u}.bin") for u in self.utimes],
-                "x": self.xyz_w[:, 0], "y": self.xyz_w[:, 1], "z": self.xyz_w[:, 2],
-                "roll": self.rpy_w[:, 0], "pitch": self.rpy_w[:, 1], "yaw": self.rpy_w[:, 2],
+                "x": self.xyz_w[:, 0],
+                "y": self.xyz_w[:, 1],
+                "z": self.xyz_w[:, 2],
+                "roll": self.rpy_w[:, 0],
+                "pitch": self.rpy_w[:, 1],
+                "yaw": self.rpy_w[:, 2],
             }
         )
 
@@ -374,4 +371,3 @@ def discover_sessions(root: str | os.PathLike) -> list[str]:
     if not root.is_dir():
         raise MissingInputError(f"NCLT root {root} does not exist")
     return sorted(p.name for p in root.iterdir() if (p / "velodyne_sync").is_dir())
-

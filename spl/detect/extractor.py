@@ -73,7 +73,9 @@ def _summed_area(grid: np.ndarray) -> np.ndarray:
     return table
 
 
-def extract_poles(points: np.ndarray, sensors: np.ndarray, centre: np.ndarray, p: DetectConfig) -> dict[str, np.ndarray]:
+def extract_poles(
+    points: np.ndarray, sensors: np.ndarray, centre: np.ndarray, p: DetectConfig
+) -> dict[str, np.ndarray]:
     """Poles in one local map.
 
     points: (N, 3) returns in W; sensors: (N, 2) horizontal sensor position of each return's
@@ -130,12 +132,20 @@ def extract_poles(points: np.ndarray, sensors: np.ndarray, centre: np.ndarray, p
     # tree crown surrounds its trunk; a lamp arm or a cross-arm occupies a few sectors.
     sectors = np.zeros(n_components, dtype=np.int64)
     crown_cells = np.zeros(n_components, dtype=np.int64)
-    sectors[keep], crown_cells[keep] = canopy_sectors(overhang, (r0[keep] + r1[keep] - 1) / 2, (c0[keep] + c1[keep] - 1) / 2,
-                                   p.canopy_inner / p.voxel, p.canopy_ring / p.voxel, p.canopy_sectors)
+    sectors[keep], crown_cells[keep] = canopy_sectors(
+        overhang,
+        (r0[keep] + r1[keep] - 1) / 2,
+        (c0[keep] + c1[keep] - 1) / 2,
+        p.canopy_inner / p.voxel,
+        p.canopy_ring / p.voxel,
+        p.canopy_sectors,
+    )
     # Canopy evidence is kept, not acted on: one sparse view of a crown is ambiguous, so the
     # stage decides per pole over all its local maps (see spl.detect.reject_canopied).
     canopied = (sectors > p.max_canopy_sectors) | (crown_cells > p.max_crown_cells)
-    canopy = np.minimum(np.maximum(sectors / max(p.max_canopy_sectors, 1), crown_cells / max(p.max_crown_cells, 1)), 1.0)
+    canopy = np.minimum(
+        np.maximum(sectors / max(p.max_canopy_sectors, 1), crown_cells / max(p.max_crown_cells, 1)), 1.0
+    )
     if not keep.any():
         return empty
 
@@ -184,23 +194,32 @@ def extract_poles(points: np.ndarray, sensors: np.ndarray, centre: np.ndarray, p
         * (1.0 - 0.5 * canopy_ok)
     )
     out = {
-        "x": cx, "y": cy, "z_min": z_lo[ok], "z_max": z_hi[ok], "radius": radius,
-        "n_points": np.bincount(cand[ok[cand]], minlength=m)[ok].astype(np.int64), "score": score,
+        "x": cx,
+        "y": cy,
+        "z_min": z_lo[ok],
+        "z_max": z_hi[ok],
+        "radius": radius,
+        "n_points": np.bincount(cand[ok[cand]], minlength=m)[ok].astype(np.int64),
+        "score": score,
         # Diagnostics (not part of detections.parquet): the evidence behind each pole.
         "canopied": canopied[keep][ok],
-        "run": run_ok, "top": top[ok], "ring_cells": ring_ok, "canopy_sectors": sectors[keep][ok],
+        "run": run_ok,
+        "top": top[ok],
+        "ring_cells": ring_ok,
+        "canopy_sectors": sectors[keep][ok],
         "crown_cells": crown_cells[keep][ok],
     }
     final = inside & (score >= p.score_threshold)
     return {key: value[final] for key, value in out.items()}
 
 
-def canopy_sectors(grid: np.ndarray, rows: np.ndarray, cols: np.ndarray, r_in: float, r_out: float,
-                   n_sectors: int) -> tuple[np.ndarray, np.ndarray]:
+def canopy_sectors(
+    grid: np.ndarray, rows: np.ndarray, cols: np.ndarray, r_in: float, r_out: float, n_sectors: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Per centre: azimuth sectors (of n_sectors) holding an occupied cell r_in..r_out cells
     away, and the number of such cells."""
     span = int(np.ceil(r_out))
-    dr, dc = np.mgrid[-span:span + 1, -span:span + 1]
+    dr, dc = np.mgrid[-span : span + 1, -span : span + 1]
     dist = np.hypot(dr, dc)
     ring = (dist >= r_in) & (dist <= r_out)
     dr, dc = dr[ring], dc[ring]
@@ -214,8 +233,15 @@ def canopy_sectors(grid: np.ndarray, rows: np.ndarray, cols: np.ndarray, r_in: f
     return occupied.sum(axis=1), hit.sum(axis=1)
 
 
-def fit_centre_radius(xy: np.ndarray, sensors: np.ndarray, group: np.ndarray, n_groups: int,
-                      r_min: float, r_max: float, iterations: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def fit_centre_radius(
+    xy: np.ndarray,
+    sensors: np.ndarray,
+    group: np.ndarray,
+    n_groups: int,
+    r_min: float,
+    r_max: float,
+    iterations: int = 3,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Batched centre and radius of `n_groups` pole cross-sections from surface returns.
 
     xy: (M, 2) returns; sensors: (M, 2) their sensor positions; group: (M,) 0..n_groups-1.

@@ -40,8 +40,15 @@ def load_pole_map(path: str | Path, session: str | None = None) -> pd.DataFrame:
             if "poleparams" not in data.files:
                 raise InputFormatError(f"{path}: no 'poleparams' array (found: {', '.join(data.files)})")
             params = data["poleparams"]
-        return pd.DataFrame({"pole_id": np.arange(len(params)), "x": params[:, 0], "y": params[:, 1],
-                             "radius": np.nan, "type": "unknown"})
+        return pd.DataFrame(
+            {
+                "pole_id": np.arange(len(params)),
+                "x": params[:, 0],
+                "y": params[:, 1],
+                "radius": np.nan,
+                "type": "unknown",
+            }
+        )
     poles = pd.read_csv(path)
     missing = {"pole_id", "x", "y"} - set(poles.columns)
     if missing:
@@ -79,8 +86,9 @@ def single_linkage(xy: np.ndarray, radius: float) -> np.ndarray:
     return connected_components(graph, directed=False)[1]
 
 
-def merge_detections(det: pd.DataFrame, merge_radius: float = 0.5, min_support: int = 2,
-                     min_score: float = 0.5) -> pd.DataFrame:
+def merge_detections(
+    det: pd.DataFrame, merge_radius: float = 0.5, min_support: int = 2, min_score: float = 0.5
+) -> pd.DataFrame:
     """One session's detections clustered into a pole map: x, y (score-weighted), radius
     (median), support (local maps that saw it), z_min, z_max, score (mean). Kept where at
     least `min_support` maps saw it with a mean score of at least `min_score`: evidence a
@@ -93,15 +101,17 @@ def merge_detections(det: pd.DataFrame, merge_radius: float = 0.5, min_support: 
     w = det["score"].to_numpy()
     frame = det.assign(cluster=cluster, wx=xy[:, 0] * w, wy=xy[:, 1] * w, w=w)
     g = frame.groupby("cluster")
-    merged = pd.DataFrame({
-        "x": g["wx"].sum() / g["w"].sum(),
-        "y": g["wy"].sum() / g["w"].sum(),
-        "radius": g["radius"].median(),
-        "support": g["utime"].nunique(),
-        "z_min": g["z_min"].min(),
-        "z_max": g["z_max"].max(),
-        "score": g["score"].mean(),
-    }).reset_index(drop=True)
+    merged = pd.DataFrame(
+        {
+            "x": g["wx"].sum() / g["w"].sum(),
+            "y": g["wy"].sum() / g["w"].sum(),
+            "radius": g["radius"].median(),
+            "support": g["utime"].nunique(),
+            "z_min": g["z_min"].min(),
+            "z_max": g["z_max"].max(),
+            "score": g["score"].mean(),
+        }
+    ).reset_index(drop=True)
     return merged[(merged["support"] >= min_support) & (merged["score"] >= min_score)].reset_index(drop=True)
 
 
@@ -117,11 +127,20 @@ def _range_bin(r: np.ndarray) -> pd.Categorical:
     return pd.cut(r, RANGE_BINS, labels=labels, include_lowest=True)
 
 
-def score_merged(det: pd.DataFrame, poles: pd.DataFrame, route_xy: np.ndarray, max_range: float = 30.0,
-                 merge_radius: float = 0.5, min_support: int = 2, min_score: float = 0.5) -> dict[str, pd.DataFrame]:
+def score_merged(
+    det: pd.DataFrame,
+    poles: pd.DataFrame,
+    route_xy: np.ndarray,
+    max_range: float = 30.0,
+    merge_radius: float = 0.5,
+    min_support: int = 2,
+    min_score: float = 0.5,
+) -> dict[str, pd.DataFrame]:
     """Merged-map scores of one session: summary / by_type / by_range tables and matches."""
     merged = merge_detections(det, merge_radius, min_support, min_score)
-    approach = cKDTree(route_xy).query(poles[["x", "y"]].to_numpy())[0] if len(route_xy) else np.full(len(poles), np.inf)
+    approach = (
+        cKDTree(route_xy).query(poles[["x", "y"]].to_numpy())[0] if len(route_xy) else np.full(len(poles), np.inf)
+    )
     ref = poles.assign(approach=approach)
     ref = ref[ref["approach"] <= max_range].reset_index(drop=True)
     rows, by_type, by_range, matches = [], [], [], []
@@ -140,26 +159,46 @@ def score_merged(det: pd.DataFrame, poles: pd.DataFrame, route_xy: np.ndarray, m
         det_bins = _range_bin(det_approach)
         for label in ref_bins.categories:
             in_ref, in_det = ref_bins == label, det_bins == label
-            by_range.append({"match_radius": radius, "range_bin": label,
-                             **_prf(int(hit[in_ref].sum()), int(in_det.sum()), int(in_ref.sum()))})
+            by_range.append(
+                {
+                    "match_radius": radius,
+                    "range_bin": label,
+                    **_prf(int(hit[in_ref].sum()), int(in_det.sum()), int(in_ref.sum())),
+                }
+            )
         if radius == max(MATCH_RADII):
-            matches.append(pd.DataFrame({
-                "pole_id": ref["pole_id"].to_numpy()[ri], "type": ref["type"].to_numpy()[ri],
-                "approach": ref["approach"].to_numpy()[ri],
-                "centre_error": np.hypot(*(merged[["x", "y"]].to_numpy()[di] - ref[["x", "y"]].to_numpy()[ri]).T),
-                "radius_est": merged["radius"].to_numpy()[di], "radius_ref": ref["radius"].to_numpy()[ri],
-            }))
+            matches.append(
+                pd.DataFrame(
+                    {
+                        "pole_id": ref["pole_id"].to_numpy()[ri],
+                        "type": ref["type"].to_numpy()[ri],
+                        "approach": ref["approach"].to_numpy()[ri],
+                        "centre_error": np.hypot(
+                            *(merged[["x", "y"]].to_numpy()[di] - ref[["x", "y"]].to_numpy()[ri]).T
+                        ),
+                        "radius_est": merged["radius"].to_numpy()[di],
+                        "radius_ref": ref["radius"].to_numpy()[ri],
+                    }
+                )
+            )
             state = np.where(det_hit, "true positive", "false positive")
             merged = merged.assign(state=state, approach=det_approach)
             ref = ref.assign(state=np.where(hit, "found", "missed"))
     m = matches[0]
     m["radius_error"] = (m["radius_est"] - m["radius_ref"]).abs()
-    return {"summary": pd.DataFrame(rows), "by_type": pd.DataFrame(by_type), "by_range": pd.DataFrame(by_range),
-            "matches": m, "merged": merged, "reference": ref}
+    return {
+        "summary": pd.DataFrame(rows),
+        "by_type": pd.DataFrame(by_type),
+        "by_range": pd.DataFrame(by_range),
+        "matches": m,
+        "merged": merged,
+        "reference": ref,
+    }
 
 
-def score_local_maps(det: pd.DataFrame, poles: pd.DataFrame, sensors: pd.DataFrame, max_range: float = 30.0,
-                     radius: float = 1.0) -> pd.DataFrame:
+def score_local_maps(
+    det: pd.DataFrame, poles: pd.DataFrame, sensors: pd.DataFrame, max_range: float = 30.0, radius: float = 1.0
+) -> pd.DataFrame:
     """Per-local-map scores by range bin (utime, sensor x, y from `sensors`); occlusion included."""
     tree = cKDTree(poles[["x", "y"]].to_numpy())
     pole_xy = poles[["x", "y"]].to_numpy()

@@ -17,7 +17,9 @@ import pandas as pd
 DRAW_COLUMNS = ["obs_id", "row", "landmark_id", "range", "n_points", "seed"]
 
 
-def draw(observations: pd.DataFrame, train_session: str, test_session: str, seed: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+def draw(
+    observations: pd.DataFrame, train_session: str, test_session: str, seed: int
+) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(database, queries) for one seed; `row` is the observation's row (= its image/embedding)."""
     obs = observations.reset_index(drop=True).assign(row=lambda f: np.arange(len(f)))
     common = obs[obs["landmark_id"] >= 0]
@@ -48,8 +50,9 @@ def check_draw(database: pd.DataFrame, queries: pd.DataFrame) -> None:
         raise AssertionError("an observation is both a database entry and a query")
 
 
-def correct_ranks(query_emb: np.ndarray, db_emb: np.ndarray, query_landmark: np.ndarray,
-                  db_landmark: np.ndarray) -> np.ndarray:
+def correct_ranks(
+    query_emb: np.ndarray, db_emb: np.ndarray, query_landmark: np.ndarray, db_landmark: np.ndarray
+) -> np.ndarray:
     """0-based rank of each query's own landmark among the database entries (ties pessimistic)."""
     sim = query_emb @ db_emb.T  # (Q, D) cosine similarity of unit vectors
     column = {lm: j for j, lm in enumerate(db_landmark)}
@@ -67,8 +70,9 @@ def recall_at(ranks: np.ndarray, ks) -> np.ndarray:
     return (ranks[:, None] < ks[None, :]).mean(axis=0) * 100.0
 
 
-def bootstrap_interval(ranks_per_seed: list[np.ndarray], ks, n_resamples: int, level: float,
-                       seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def bootstrap_interval(
+    ranks_per_seed: list[np.ndarray], ks, n_resamples: int, level: float, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """Percentile interval of the seed-averaged Recall@K, resampling each seed's queries."""
     rng = np.random.default_rng(seed)
     ks = np.asarray(ks)

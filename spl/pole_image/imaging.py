@@ -40,7 +40,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from spl.pole_image.config import PoleImageConfig
+from spl.config import PoleImageConfig
 
 IRIS_SLICES = 8  # LiDAR Iris: one bit per height slice of a uint8
 SPLIT = 2  # neighbour search: cells of radius / SPLIT
@@ -90,7 +90,9 @@ def neighbours(xy: np.ndarray, centres: np.ndarray, radius: float) -> tuple[np.n
     cij = ((centres - lo) // cell).astype(np.int64)
     d = np.arange(-reach, reach + 1)
     window = len(d) ** 2
-    near = ((cij[:, 0, None, None] + d[:, None]) * ncol + (cij[:, 1, None, None] + d[None, :])).reshape(len(centres), window)
+    near = ((cij[:, 0, None, None] + d[:, None]) * ncol + (cij[:, 1, None, None] + d[None, :])).reshape(
+        len(centres), window
+    )
     # Only points in a cell next to some centre are sorted (poles are sparse in a scan); the
     # small key range lets a stable sort on 16-bit keys run as a radix sort.
     marked = np.zeros(nrow * ncol, dtype=bool)

@@ -31,26 +31,21 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from spl import parallel, sensor
-from spl.artifacts import Run, StageResult, atomic_path, file_sha256, fingerprint, timed, write_parquet
-from spl.config import Config
+from spl import catalog, frames, parallel
+from spl.artifacts import atomic_path, write_parquet
+from spl.config import PoleImageConfig
 from spl.datasets.nclt import read_scan
-from spl.decode import STAGE as DECODE_STAGE
-from spl.decode import load_scans
-from spl.errors import InputFormatError, MissingInputError, ScanFormatError
-from spl.frames import body_to_world_matrix
-from spl.pole_image.config import PoleImageConfig
+from spl.errors import InputFormatError, ScanFormatError
+from spl.pipeline import StageContext, StageOutput
 from spl.pole_image.imaging import PoleImageBatch, lowest_points, pole_images
+from spl.stages import DECODE, TRACK
 
-STAGE = "04_pole_image"
-TRACK_STAGE = "03_track"
-OBSERVATIONS = "observations.parquet"
 STATS_COLUMNS = ["obs_id", "occupied_cells", "points_used", "ground_z"]
 REQUIRED = ["obs_id", "session", "utime", "track_id", "x", "y", "bearing"]
 
 
 @dataclass
-class ScanTask:
+class ImageTask:
     """One scan and the observations to image from it (picklable: one pool task)."""
 
     path: str
@@ -59,24 +54,24 @@ class ScanTask:
     theta0: np.ndarray  # (K,) reference directions (rad)
     ground: np.ndarray | None  # (K,) ground levels; None: "lowest" / "scan" modes find them here
     params: PoleImageConfig
+    min_return_range: float
     mode: str = "image"  # image: with `ground` | scan: ground = own lowest point | lowest: no images
 
 
 def scan_points_world(path: str, pose: np.ndarray, min_return_range: float) -> np.ndarray:
     """(N, 3) float32 points of one scan in W relative to the scan's position pose[:3], robot returns dropped."""
     body = read_scan(path).xyz
-    x, y, z = body[:, 0], body[:, 1], body[:, 2] - np.float32(sensor.SENSOR_ORIGIN_BODY[2])
-    keep = x * x + y * y + z * z >= np.float32(min_return_range**2)
+    keep = ~frames.robot_returns(body, min_return_range)
     # float32 about the scan's own position: +-100 m at 10 um, 500x finer than the data's 5 mm
     # grid, and 6x faster than transforming the strided float32 view in float64.
-    rot = body_to_world_matrix(pose[:3], pose[3:])[:3, :3].astype(np.float32)
+    rot = frames.body_to_world_matrix(pose[:3], pose[3:])[:3, :3].astype(np.float32)
     return body[keep] @ rot.T
 
 
-def image_scan(task: ScanTask) -> tuple[PoleImageBatch | None, np.ndarray | None, int]:
+def image_scan(task: ImageTask) -> tuple[PoleImageBatch | None, np.ndarray | None, int]:
     """(images or None, the ground levels used or the lowest points found, 1 if the scan is unreadable)."""
     try:
-        points = scan_points_world(task.path, task.pose, task.params.min_return_range)
+        points = scan_points_world(task.path, task.pose, task.min_return_range)
     except (ScanFormatError, OSError):
         return None, None, 1
     origin = task.pose[:3]  # images do not change when the scan and the poles move together
@@ -96,8 +91,6 @@ def image_scan(task: ScanTask) -> tuple[PoleImageBatch | None, np.ndarray | None
 
 def read_observations(path: Path) -> pd.DataFrame:
     """The observations table, checked: required columns present, centres and bearings finite."""
-    if not path.exists():
-        raise MissingInputError(f"{path} does not exist: run 03_track first (spl track)")
     obs = pd.read_parquet(path)
     missing = [c for c in REQUIRED if c not in obs.columns]
     if missing:
@@ -107,8 +100,10 @@ def read_observations(path: Path) -> pd.DataFrame:
         bad = ~np.isfinite(values)
         if bad.any():
             row = int(np.argmax(bad))
-            raise InputFormatError(f"{path}: row {row} (obs_id {obs['obs_id'].iloc[row]}): column '{col}' is "
-                                   f"{obs[col].iloc[row]!r}, expected a finite number")
+            raise InputFormatError(
+                f"{path}: row {row} (obs_id {obs['obs_id'].iloc[row]}): column '{col}' is "
+                f"{obs[col].iloc[row]!r}, expected a finite number"
+            )
     return obs.reset_index(drop=True)
 
 
@@ -123,17 +118,28 @@ def scan_groups(obs: pd.DataFrame, scans: pd.DataFrame, obs_path: Path) -> tuple
     if (where < 0).any():
         g = int(np.argmax(where < 0))
         row = int(np.argmax(codes == g))
-        raise InputFormatError(f"{obs_path}: row {row}: no scan ({uniques[g][0]}, utime {uniques[g][1]}) in "
-                               f"01_decode/scans.parquet; re-run the earlier stages of this run")
+        raise InputFormatError(
+            f"{obs_path}: row {row}: no scan ({uniques[g][0]}, utime {uniques[g][1]}) in "
+            f"{DECODE.name}/scans.parquet; re-run the earlier stages of this run"
+        )
     order = np.argsort(codes, kind="stable")
     bounds = np.cumsum(np.bincount(codes, minlength=len(uniques)))[:-1]
     return scans.iloc[where].reset_index(drop=True), np.split(order, bounds)
 
 
-def _tasks(rows: pd.DataFrame, groups: list[np.ndarray], centres, theta0, ground, params, mode):
+def _tasks(rows: pd.DataFrame, groups: list[np.ndarray], centres, theta0, ground, params, min_return_range, mode):
     poses = rows[["x", "y", "z", "roll", "pitch", "yaw"]].to_numpy(np.float64)
     for path, pose, idx in zip(rows["path"], poses, groups):
-        yield ScanTask(path, pose, centres[idx], theta0[idx], None if ground is None else ground[idx], params, mode)
+        yield ImageTask(
+            path,
+            pose,
+            centres[idx],
+            theta0[idx],
+            None if ground is None else ground[idx],
+            params,
+            min_return_range,
+            mode,
+        )
 
 
 def ground_levels(obs: pd.DataFrame, lowest: np.ndarray, fallback: np.ndarray, quantile: float) -> np.ndarray:
@@ -144,98 +150,124 @@ def ground_levels(obs: pd.DataFrame, lowest: np.ndarray, fallback: np.ndarray, q
     return np.where(np.isfinite(level), level, fallback)
 
 
-def _cache_key(config: Config, run: Run, obs_path: Path) -> str:
-    stages = run.manifest().get("stages", {})
-    track = stages.get(TRACK_STAGE, {}).get("cache_key") or {"observations_sha256": file_sha256(obs_path)}
-    return fingerprint({"stage": STAGE, "params": config.section("image"),
-                        "decode": stages.get(DECODE_STAGE, {}).get("cache_key", ""), "track": track})
-
-
 # --------------------------------------------------------------------------- the stage
 
 
-def run(config: Config, run: Run, force: bool = False, progress: bool | None = None) -> StageResult:
-    """Image every observation of 03_track into `04_pole_image/images.npy` and `image_stats.parquet`."""
-    params = config.image
-    obs_path = run.dir / TRACK_STAGE / OBSERVATIONS
-    obs = read_observations(obs_path)
-    key = _cache_key(config, run, obs_path)
-    if not force and (cached := run.cached(STAGE, key)):
-        run.record(STAGE, cached)
-        return cached
+@dataclass
+class ImagePlan:
+    """What the passes over the scans share: the scans, their observations and per-observation inputs."""
 
-    out_dir = run.stage_dir(STAGE)
-    n = len(obs)
-    with timed() as clock:
-        rows, groups = scan_groups(obs, load_scans(run), obs_path)
-        centres = obs[["x", "y"]].to_numpy(np.float64)
-        # theta = 0 towards the sensor: the direction from the pole back along the bearing.
-        theta0 = (obs["bearing"].to_numpy(np.float64) + np.pi if params.theta_ref == "sensor" else np.zeros(n))
-        sensor_ground = np.empty(n)
-        for i, idx in enumerate(groups):
-            sensor_ground[idx] = rows["z"].iat[i]
-        unreadable = np.zeros(len(groups), dtype=np.int64)
+    obs: pd.DataFrame
+    rows: pd.DataFrame  # one scans.parquet row per scan to read
+    groups: list[np.ndarray]  # observation rows of each scan
+    centres: np.ndarray  # (N, 2)
+    theta0: np.ndarray  # (N,)
+    sensor_ground: np.ndarray  # (N,) ground under the robot of each observation's scan
+    unreadable: np.ndarray  # (scans,) 1 where a pass could not read the scan
 
-        def pool(ground, mode, desc):
-            return parallel.imap(image_scan, _tasks(rows, groups, centres, theta0, ground, params, mode),
-                                 workers=config.workers, total=len(groups), desc=desc, chunksize=4,
-                                 progress=progress)
+    def pool(self, ctx: StageContext, ground: np.ndarray | None, mode: str, desc: str):
+        config = ctx.config
+        tasks = _tasks(
+            self.rows, self.groups, self.centres, self.theta0, ground, config.image, config.robot.min_return_range, mode
+        )
+        return parallel.imap(
+            image_scan,
+            tasks,
+            workers=config.workers,
+            total=len(self.groups),
+            desc=desc,
+            chunksize=4,
+            progress=ctx.progress,
+        )
 
-        ground = sensor_ground.copy() if params.ground != "scan" else np.full(n, np.nan)
-        if params.ground == "track":  # a first pass: every observation's lowest point
-            lowest = np.full(n, np.nan)
-            for i, (_, low, bad) in enumerate(pool(None, "lowest", "image: ground")):
-                unreadable[i] |= bad
-                if low is not None:
-                    lowest[groups[i]] = low
-            ground = ground_levels(obs, lowest, sensor_ground, params.ground_quantile)
 
-        used = np.zeros(n, dtype=np.int64)
-        occupied = np.zeros(n, dtype=np.int64)
-        with atomic_path(out_dir / "images.npy") as tmp:
-            images = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=(n, params.rows, params.cols))
-            since_flush = 0
-            mode = "scan" if params.ground == "scan" else "image"
-            for i, (batch, used_ground, bad) in enumerate(pool(None if mode == "scan" else ground, mode, "image")):
-                unreadable[i] |= bad
-                if batch is None:
-                    continue  # the memmap is zero-filled: an unreadable scan's images stay empty (counted)
-                idx = groups[i]
-                ground[idx] = used_ground
-                if idx[-1] - idx[0] + 1 == len(idx):  # rows sorted by (session, utime): one slice
-                    images[idx[0]: idx[-1] + 1] = batch.images
-                else:
-                    images[idx] = batch.images
-                used[idx], occupied[idx] = batch.points_used, batch.occupied_cells
-                since_flush += len(idx)
-                if since_flush >= params.chunk_size:  # hand the written chunk to the OS
-                    images.flush()
-                    since_flush = 0
-            images.flush()
-            del images
-        ground = np.where(np.isfinite(ground), ground, sensor_ground)  # scan mode, unreadable scans
-        stats = pd.DataFrame({"obs_id": obs["obs_id"].to_numpy(dtype=np.int64), "occupied_cells": occupied,
-                              "points_used": used, "ground_z": ground.astype(np.float64)})
-        write_parquet(out_dir / "image_stats.parquet", stats[STATS_COLUMNS])
-
+def compute(ctx: StageContext) -> StageOutput:
+    """Image every observation of 03_track into `images.npy` and `image_stats.parquet`."""
+    obs_path = ctx.input(TRACK, "observations.parquet")
+    plan = _plan(ctx, read_observations(obs_path), obs_path)
+    ground = _track_ground(ctx, plan) if ctx.config.image.ground == "track" else None
+    used, occupied, ground = _write_images(ctx, plan, ground)
+    stats = pd.DataFrame(
+        {
+            "obs_id": plan.obs["obs_id"].to_numpy(dtype=np.int64),
+            "occupied_cells": occupied,
+            "points_used": used,
+            "ground_z": ground.astype(np.float64),
+        }
+    )
+    write_parquet(ctx.output("image_stats.parquet"), stats[STATS_COLUMNS])
     counts, skipped = {}, {}
-    session_of_group = rows["session"].to_numpy()
-    for date in config.data.sessions:
-        mine = (obs["session"] == date).to_numpy()
-        counts[date] = {"images": int(mine.sum()), "empty_images": int((mine & (occupied == 0)).sum()),
-                        "scans": int((session_of_group == date).sum())}
-        bad = int(unreadable[session_of_group == date].sum())
+    session_of_group = plan.rows["session"].to_numpy()
+    for date in ctx.config.data.sessions:
+        mine = (plan.obs["session"] == date).to_numpy()
+        counts[date] = {
+            "images": int(mine.sum()),
+            "empty_images": int((mine & (occupied == 0)).sum()),
+            "scans": int((session_of_group == date).sum()),
+        }
+        bad = int(plan.unreadable[session_of_group == date].sum())
         skipped[date] = {"unreadable scan file (images left empty)": bad} if bad else {}
-    result = StageResult(outputs=["images.npy", "image_stats.parquet"], counts=counts,
-                         skipped={"counts": skipped}, cache_key=key, seconds=clock["seconds"])
-    run.record(STAGE, result)
-    return result
+    return StageOutput(counts=counts, skipped={"counts": skipped})
 
 
-def load_images(run: Run) -> np.ndarray:
-    """images.npy memory-mapped read-only (never loaded whole)."""
-    return np.load(run.dir / STAGE / "images.npy", mmap_mode="r")
+def _plan(ctx: StageContext, obs: pd.DataFrame, obs_path: Path) -> ImagePlan:
+    n = len(obs)
+    rows, groups = scan_groups(obs, catalog.scans(ctx.run), obs_path)
+    # theta = 0 towards the sensor: the direction from the pole back along the bearing.
+    theta0 = obs["bearing"].to_numpy(np.float64) + np.pi if ctx.config.image.theta_ref == "sensor" else np.zeros(n)
+    sensor_ground = np.empty(n)
+    for i, idx in enumerate(groups):
+        sensor_ground[idx] = rows["z"].iat[i]
+    return ImagePlan(
+        obs,
+        rows,
+        groups,
+        obs[["x", "y"]].to_numpy(np.float64),
+        theta0,
+        sensor_ground,
+        np.zeros(len(groups), dtype=np.int64),
+    )
 
 
-def load_stats(run: Run) -> pd.DataFrame:
-    return pd.read_parquet(run.dir / STAGE / "image_stats.parquet")
+def _track_ground(ctx: StageContext, plan: ImagePlan) -> np.ndarray:
+    """A first pass over the scans: every observation's lowest point, then each track's level."""
+    lowest = np.full(len(plan.obs), np.nan)
+    for i, (_, low, bad) in enumerate(plan.pool(ctx, None, "lowest", "image: ground")):
+        plan.unreadable[i] |= bad
+        if low is not None:
+            lowest[plan.groups[i]] = low
+    return ground_levels(plan.obs, lowest, plan.sensor_ground, ctx.config.image.ground_quantile)
+
+
+def _write_images(ctx: StageContext, plan: ImagePlan, ground: np.ndarray | None):
+    """The imaging pass, streamed into images.npy: (points used, occupied cells, ground levels)."""
+    params, n = ctx.config.image, len(plan.obs)
+    mode = "scan" if params.ground == "scan" else "image"
+    if ground is None:
+        ground = plan.sensor_ground.copy() if params.ground != "scan" else np.full(n, np.nan)
+    used = np.zeros(n, dtype=np.int64)
+    occupied = np.zeros(n, dtype=np.int64)
+    with atomic_path(ctx.output("images.npy")) as tmp:
+        images = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=(n, params.rows, params.cols))
+        since_flush = 0
+        for i, (batch, used_ground, bad) in enumerate(
+            plan.pool(ctx, None if mode == "scan" else ground, mode, "image")
+        ):
+            plan.unreadable[i] |= bad
+            if batch is None:
+                continue  # the memmap is zero-filled: an unreadable scan's images stay empty (counted)
+            idx = plan.groups[i]
+            ground[idx] = used_ground
+            if idx[-1] - idx[0] + 1 == len(idx):  # rows sorted by (session, utime): one slice
+                images[idx[0] : idx[-1] + 1] = batch.images
+            else:
+                images[idx] = batch.images
+            used[idx], occupied[idx] = batch.points_used, batch.occupied_cells
+            since_flush += len(idx)
+            if since_flush >= params.chunk_size:  # hand the written chunk to the OS
+                images.flush()
+                since_flush = 0
+        images.flush()
+        del images
+    ground = np.where(np.isfinite(ground), ground, plan.sensor_ground)  # scan mode, unreadable scans
+    return used, occupied, ground

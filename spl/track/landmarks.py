@@ -24,13 +24,15 @@ def match_landmarks(train: pd.DataFrame, test: pd.DataFrame, radius: float) -> p
     """One row per common landmark, numbered in train-track order; position = mean of both tracks."""
     i, j = mutual_nearest(train[["x", "y"]].to_numpy(np.float64), test[["x", "y"]].to_numpy(np.float64), radius)
     a, b = train.iloc[i], test.iloc[j]
-    frame = pd.DataFrame({
-        "landmark_id": np.arange(len(i), dtype=np.int64),
-        "x": (a["x"].to_numpy() + b["x"].to_numpy()) / 2,
-        "y": (a["y"].to_numpy() + b["y"].to_numpy()) / 2,
-        "train_track_id": a["track_id"].to_numpy(np.int64),
-        "test_track_id": b["track_id"].to_numpy(np.int64),
-    })
+    frame = pd.DataFrame(
+        {
+            "landmark_id": np.arange(len(i), dtype=np.int64),
+            "x": (a["x"].to_numpy() + b["x"].to_numpy()) / 2,
+            "y": (a["y"].to_numpy() + b["y"].to_numpy()) / 2,
+            "train_track_id": a["track_id"].to_numpy(np.int64),
+            "test_track_id": b["track_id"].to_numpy(np.int64),
+        }
+    )
     if "gt_pole_id" in train.columns and "gt_pole_id" in test.columns:
         # The landmark's true pole where both tracks are the same true pole; -1 where not.
         ga, gb = a["gt_pole_id"].to_numpy(np.int64), b["gt_pole_id"].to_numpy(np.int64)
@@ -41,5 +43,7 @@ def match_landmarks(train: pd.DataFrame, test: pd.DataFrame, radius: float) -> p
 def landmark_of_track(landmarks: pd.DataFrame) -> dict[int, int]:
     """track_id -> landmark_id for both sessions' tracks of each landmark."""
     ids = landmarks["landmark_id"].to_numpy(np.int64)
-    return {**dict(zip(landmarks["train_track_id"].to_numpy(np.int64), ids)),
-            **dict(zip(landmarks["test_track_id"].to_numpy(np.int64), ids))}
+    return {
+        **dict(zip(landmarks["train_track_id"].to_numpy(np.int64), ids)),
+        **dict(zip(landmarks["test_track_id"].to_numpy(np.int64), ids)),
+    }

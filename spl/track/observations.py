@@ -17,28 +17,34 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-from spl import parallel, sensor
+from spl import frames, parallel
 from spl.datasets.nclt import read_scan
 from spl.errors import ScanFormatError
-from spl.frames import FLIP_B_U, rotation_from_rpy
 
-OBS_COLUMNS = ["obs_id", "session", "utime", "track_id", "landmark_id", "x", "y", "range", "bearing",
-               "n_points", "is_spl"]
-
-
-def body_rotations(scans: pd.DataFrame) -> np.ndarray:
-    """(N, 3, 3) rotations taking body-frame vectors (x fwd, y right, z down) to W, one per scan row."""
-    rpy = scans[["roll", "pitch", "yaw"]].to_numpy(np.float64).reshape(-1, 3)
-    return rotation_from_rpy(rpy).as_matrix().reshape(-1, 3, 3) @ FLIP_B_U if len(rpy) else np.zeros((0, 3, 3))
+OBS_COLUMNS = [
+    "obs_id",
+    "session",
+    "utime",
+    "track_id",
+    "landmark_id",
+    "x",
+    "y",
+    "range",
+    "bearing",
+    "n_points",
+    "is_spl",
+]
 
 
 def sensor_positions(scans: pd.DataFrame) -> np.ndarray:
-    """(N, 3) sensor apex in W of every scan row (pose of the body's z-up twin; apex in the body frame)."""
-    return body_rotations(scans) @ sensor.SENSOR_ORIGIN_BODY + scans[["x", "y", "z"]].to_numpy(np.float64).reshape(-1, 3)
+    """(N, 3) sensor apex in W of every scan row."""
+    return frames.sensor_positions(
+        scans[["x", "y", "z"]].to_numpy(np.float64), scans[["roll", "pitch", "yaw"]].to_numpy(np.float64)
+    )
 
 
 @dataclass(frozen=True)
-class ScanTask:
+class CutTask:
     """One scan and the tracks within range of its sensor (what a worker needs, nothing more)."""
 
     path: str
@@ -49,7 +55,7 @@ class ScanTask:
     min_return_range: float
 
 
-def cut_scan(task: ScanTask) -> tuple[np.ndarray, np.ndarray, bool]:
+def cut_scan(task: CutTask) -> tuple[np.ndarray, np.ndarray, bool]:
     """(track ids, points inside each one's cylinder) of one scan, hits only; and whether it was readable."""
     none = np.zeros(0, np.int64)
     try:
@@ -72,8 +78,7 @@ def cut_scan(task: ScanTask) -> tuple[np.ndarray, np.ndarray, bool]:
     lab = lab[cand].astype(np.int64)
     body = scan.xyz[cand].astype(np.float64)
     world = body @ task.rotation.T + task.origin
-    # Returns this close to the sensor are the robot itself (as in 02_detect).
-    robot = np.sum((body - sensor.SENSOR_ORIGIN_BODY) ** 2, axis=1) < task.min_return_range ** 2
+    robot = frames.robot_returns(body, task.min_return_range)
     track = np.full(len(cand), -1, dtype=np.int64)
     single = np.flatnonzero((lab >= 0) & ~robot)
     k = lab[single]
@@ -119,32 +124,47 @@ def _cell_owners(centre: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.
     return owner.reshape(shape), low, cell
 
 
-def scan_tasks(scans: pd.DataFrame, sensor_xyz: np.ndarray, tracks: pd.DataFrame, max_range: float,
-               cut_margin: float, min_return_range: float) -> Iterator[ScanTask]:
+def scan_tasks(
+    scans: pd.DataFrame,
+    sensor_xyz: np.ndarray,
+    tracks: pd.DataFrame,
+    max_range: float,
+    cut_margin: float,
+    min_return_range: float,
+) -> Iterator[CutTask]:
     """Lazily, one task per scan row (tracks within `max_range` of its sensor)."""
     track_xy = tracks[["x", "y"]].to_numpy(np.float64)
-    cylinders = np.column_stack([track_xy, tracks["radius"].to_numpy() + cut_margin,
-                                 tracks["z_min"].to_numpy(), tracks["z_max"].to_numpy()])
+    cylinders = np.column_stack(
+        [track_xy, tracks["radius"].to_numpy() + cut_margin, tracks["z_min"].to_numpy(), tracks["z_max"].to_numpy()]
+    )
     ids = tracks["track_id"].to_numpy(np.int64)
     near = cKDTree(track_xy).query_ball_point(sensor_xyz[:, :2], max_range) if len(tracks) else None
-    rotations = body_rotations(scans)
+    rotations = frames.body_rotations(scans[["roll", "pitch", "yaw"]].to_numpy(np.float64))
     origins = scans[["x", "y", "z"]].to_numpy(np.float64)
     for i, path in enumerate(scans["path"]):
         sel = np.sort(np.asarray(near[i], dtype=np.int64)) if near is not None else np.zeros(0, np.int64)
-        yield ScanTask(path, rotations[i], origins[i], ids[sel], cylinders[sel], min_return_range)
+        yield CutTask(path, rotations[i], origins[i], ids[sel], cylinders[sel], min_return_range)
 
 
-def extract_observations(scans: pd.DataFrame, tracks: pd.DataFrame, max_range: float, cut_margin: float,
-                         min_return_range: float, workers: int = 1, progress: bool | None = None,
-                         desc: str = "observe") -> tuple[pd.DataFrame, int]:
+def extract_observations(
+    scans: pd.DataFrame,
+    tracks: pd.DataFrame,
+    max_range: float,
+    cut_margin: float,
+    min_return_range: float,
+    workers: int = 1,
+    progress: bool | None = None,
+    desc: str = "observe",
+) -> tuple[pd.DataFrame, int]:
     """One session's observations (OBS_COLUMNS less obs_id, landmark_id, is_spl) and its unreadable scans."""
     if len(tracks) == 0:  # nothing to cut: no need to read the session's scans
         return empty_observations().drop(columns=["obs_id", "landmark_id", "is_spl"]), 0
     sensor_xyz = sensor_positions(scans)
     tasks = scan_tasks(scans, sensor_xyz, tracks, max_range, cut_margin, min_return_range)
     scan_row, track_id, n_points, bad = [], [], [], 0
-    results = parallel.imap(cut_scan, tasks, workers=workers, total=len(scans), desc=desc, chunksize=8,
-                            progress=progress)
+    results = parallel.imap(
+        cut_scan, tasks, workers=workers, total=len(scans), desc=desc, chunksize=8, progress=progress
+    )
     for i, (ids, counts, readable) in enumerate(results):
         bad += not readable
         scan_row.append(np.full(len(ids), i, dtype=np.int64))
@@ -155,21 +175,32 @@ def extract_observations(scans: pd.DataFrame, tracks: pd.DataFrame, max_range: f
     row, tid = np.concatenate(scan_row), np.concatenate(track_id)
     pos = tracks.set_index("track_id").loc[tid, ["x", "y"]].to_numpy(np.float64)
     delta = pos - sensor_xyz[row, :2]
-    obs = pd.DataFrame({
-        "session": scans["session"].to_numpy()[row] if len(row) else np.zeros(0, object),
-        "utime": scans["utime"].to_numpy(np.int64)[row],
-        "track_id": tid,
-        "x": pos[:, 0],
-        "y": pos[:, 1],
-        "range": np.hypot(delta[:, 0], delta[:, 1]),
-        "bearing": np.arctan2(delta[:, 1], delta[:, 0]),
-        "n_points": np.concatenate(n_points).astype(np.int64),
-    })
+    obs = pd.DataFrame(
+        {
+            "session": scans["session"].to_numpy()[row] if len(row) else np.zeros(0, object),
+            "utime": scans["utime"].to_numpy(np.int64)[row],
+            "track_id": tid,
+            "x": pos[:, 0],
+            "y": pos[:, 1],
+            "range": np.hypot(delta[:, 0], delta[:, 1]),
+            "bearing": np.arctan2(delta[:, 1], delta[:, 0]),
+            "n_points": np.concatenate(n_points).astype(np.int64),
+        }
+    )
     return obs.astype({"session": "object"}), bad
 
 
 def empty_observations() -> pd.DataFrame:
     """A schema-correct observations table with no rows."""
     frame = pd.DataFrame({c: pd.Series(dtype="float64") for c in OBS_COLUMNS})
-    return frame.astype({"obs_id": "int64", "session": "object", "utime": "int64", "track_id": "int64",
-                         "landmark_id": "int64", "n_points": "int64", "is_spl": "bool"})
+    return frame.astype(
+        {
+            "obs_id": "int64",
+            "session": "object",
+            "utime": "int64",
+            "track_id": "int64",
+            "landmark_id": "int64",
+            "n_points": "int64",
+            "is_spl": "bool",
+        }
+    )

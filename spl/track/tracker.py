@@ -24,11 +24,21 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from spl.track.config import TrackConfig
+from spl.config import TrackConfig
 
 _INFEASIBLE = 1e9  # cost of a pair outside its gate: larger than any sum of feasible distances
-TRACK_COLUMNS = ["track_id", "session", "x", "y", "radius", "z_min", "z_max", "n_detections",
-                 "first_utime", "last_utime"]
+TRACK_COLUMNS = [
+    "track_id",
+    "session",
+    "x",
+    "y",
+    "radius",
+    "z_min",
+    "z_max",
+    "n_detections",
+    "first_utime",
+    "last_utime",
+]
 
 
 def range_weights(rng: np.ndarray, weight_min_range: float) -> np.ndarray:
@@ -36,8 +46,9 @@ def range_weights(rng: np.ndarray, weight_min_range: float) -> np.ndarray:
     return 1.0 / np.maximum(np.asarray(rng, dtype=np.float64), weight_min_range) ** 2
 
 
-def associate(step: np.ndarray, xy: np.ndarray, rng: np.ndarray, sensor_xy: np.ndarray,
-              params: TrackConfig, visible_range: float) -> np.ndarray:
+def associate(
+    step: np.ndarray, xy: np.ndarray, rng: np.ndarray, sensor_xy: np.ndarray, params: TrackConfig, visible_range: float
+) -> np.ndarray:
     """Fragment index of every detection (step: its window index into `sensor_xy`)."""
     n_det = len(step)
     fragment = np.full(n_det, -1, dtype=np.int64)
@@ -54,7 +65,7 @@ def associate(step: np.ndarray, xy: np.ndarray, rng: np.ndarray, sensor_xy: np.n
     n_frag = 0
     reach = visible_range + params.gate_base + params.gate_per_metre * visible_range
     for s in range(len(sensor_xy)):
-        idx = order[bounds[s]:bounds[s + 1]]
+        idx = order[bounds[s] : bounds[s + 1]]
         live = np.flatnonzero(alive[:n_frag])
         pos = np.column_stack([sum_wx[live], sum_wy[live]]) / sum_w[live, None]
         dist_sensor = np.hypot(*(pos - sensor_xy[s]).T) if len(live) else np.zeros(0)
@@ -74,7 +85,7 @@ def associate(step: np.ndarray, xy: np.ndarray, rng: np.ndarray, sensor_xy: np.n
                 matched[cols[c[good]]] = True
         new = idx[fragment[idx] < 0]
         fragment[new] = np.arange(n_frag, n_frag + len(new))
-        alive[n_frag:n_frag + len(new)] = True
+        alive[n_frag : n_frag + len(new)] = True
         n_frag += len(new)
         # One detection per fragment per step, so plain fancy-index updates are exact.
         f = fragment[idx]
@@ -88,8 +99,9 @@ def associate(step: np.ndarray, xy: np.ndarray, rng: np.ndarray, sensor_xy: np.n
     return fragment
 
 
-def merge_fragments(fragment: np.ndarray, step: np.ndarray, xy: np.ndarray, weight: np.ndarray,
-                    merge_distance: float) -> np.ndarray:
+def merge_fragments(
+    fragment: np.ndarray, step: np.ndarray, xy: np.ndarray, weight: np.ndarray, merge_distance: float
+) -> np.ndarray:
     """Join fragments closer than `merge_distance` (nearest pairs first) unless they share a window."""
     if len(fragment) == 0 or merge_distance <= 0:
         return fragment
@@ -124,8 +136,7 @@ def merge_fragments(fragment: np.ndarray, step: np.ndarray, xy: np.ndarray, weig
     return roots[fragment]
 
 
-def track_detections(det: pd.DataFrame, windows: pd.DataFrame, params: TrackConfig,
-                     visible_range: float) -> np.ndarray:
+def track_detections(det: pd.DataFrame, windows: pd.DataFrame, params: TrackConfig, visible_range: float) -> np.ndarray:
     """Track id (0..T-1, by first window then x, y) of every row of `det`; -1 = in no track.
 
     det: utime, x, y, range (one session). windows: utime, sensor_x, sensor_y of every local
@@ -141,8 +152,7 @@ def track_detections(det: pd.DataFrame, windows: pd.DataFrame, params: TrackConf
     rng = det["range"].to_numpy(np.float64)
     sensor_xy = windows[["sensor_x", "sensor_y"]].to_numpy(np.float64)
     fragment = associate(step, xy, rng, sensor_xy, params, visible_range)
-    fragment = merge_fragments(fragment, step, xy, range_weights(rng, params.weight_min_range),
-                               params.merge_distance)
+    fragment = merge_fragments(fragment, step, xy, range_weights(rng, params.weight_min_range), params.merge_distance)
     _, group, hits = np.unique(fragment, return_inverse=True, return_counts=True)
     confirmed = hits[group] >= params.min_hits
     if not confirmed.any():
@@ -167,22 +177,31 @@ def summarise_tracks(det: pd.DataFrame, track_id: np.ndarray, weight_min_range: 
     w = range_weights(frame["range"].to_numpy(), weight_min_range)
     frame = frame.assign(w=w, wx=w * frame["x"], wy=w * frame["y"])
     g = frame.groupby("track_id")
-    tracks = pd.DataFrame({
-        "session": g["session"].first(),
-        "x": g["wx"].sum() / g["w"].sum(),
-        "y": g["wy"].sum() / g["w"].sum(),
-        "radius": g["radius"].median(),
-        "z_min": g["z_min"].min(),
-        "z_max": g["z_max"].max(),
-        "n_detections": g.size(),
-        "first_utime": g["utime"].min(),
-        "last_utime": g["utime"].max(),
-    }).reset_index()
+    tracks = pd.DataFrame(
+        {
+            "session": g["session"].first(),
+            "x": g["wx"].sum() / g["w"].sum(),
+            "y": g["wy"].sum() / g["w"].sum(),
+            "radius": g["radius"].median(),
+            "z_min": g["z_min"].min(),
+            "z_max": g["z_max"].max(),
+            "n_detections": g.size(),
+            "first_utime": g["utime"].min(),
+            "last_utime": g["utime"].max(),
+        }
+    ).reset_index()
     return tracks[TRACK_COLUMNS].astype({"n_detections": "int64", "first_utime": "int64", "last_utime": "int64"})
 
 
 def empty_tracks() -> pd.DataFrame:
     """A schema-correct tracks table with no rows."""
     frame = pd.DataFrame({c: pd.Series(dtype="float64") for c in TRACK_COLUMNS})
-    return frame.astype({"track_id": "int64", "session": "object", "n_detections": "int64",
-                         "first_utime": "int64", "last_utime": "int64"})
+    return frame.astype(
+        {
+            "track_id": "int64",
+            "session": "object",
+            "n_detections": "int64",
+            "first_utime": "int64",
+            "last_utime": "int64",
+        }
+    )

@@ -10,8 +10,9 @@ import numpy as np
 from spl import sensor
 from spl.datasets.nclt import NCLTSession, Scan, ScanPoints, read_scan
 
-REAL_SCAN = Path(str(resources.files("spl") / "data" / "nclt_sample" / "2012-01-15" / "velodyne_sync"
-                     / "1326652795280148.bin"))
+REAL_SCAN = Path(
+    str(resources.files("spl") / "data" / "nclt_sample" / "2012-01-15" / "velodyne_sync" / "1326652795280148.bin")
+)
 PERCENTILES = (5, 25, 50, 75, 95)
 
 

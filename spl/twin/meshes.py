@@ -15,17 +15,40 @@ import numpy as np
 
 #: Point classes written to the labels (uint8 code -> name).
 CLASSES = (
-    "ground", "pole", "pole_attachment", "building", "tree_trunk", "tree_crown", "bush",
-    "wall", "fence", "bench", "bike_rack", "car", "pedestrian", "robot",
+    "ground",
+    "pole",
+    "pole_attachment",
+    "building",
+    "tree_trunk",
+    "tree_crown",
+    "bush",
+    "wall",
+    "fence",
+    "bench",
+    "bike_rack",
+    "car",
+    "pedestrian",
+    "robot",
 )
 CLASS_ID = {name: i for i, name in enumerate(CLASSES)}
 
 #: Surface materials and their diffuse reflectivity at 905 nm (relative; retroreflective
 #: sign sheeting returns several times a white diffuse surface).
 MATERIALS = {
-    "asphalt": 0.35, "concrete": 0.65, "grass": 0.55, "wood": 0.6, "metal": 0.75,
-    "painted_metal": 0.8, "retroreflective": 3.0, "facade": 0.8, "glass": 0.25, "foliage": 0.6,
-    "car_paint": 0.85, "clothing": 0.5, "bark": 0.5, "snow_free_soil": 0.45,
+    "asphalt": 0.35,
+    "concrete": 0.65,
+    "grass": 0.55,
+    "wood": 0.6,
+    "metal": 0.75,
+    "painted_metal": 0.8,
+    "retroreflective": 3.0,
+    "facade": 0.8,
+    "glass": 0.25,
+    "foliage": 0.6,
+    "car_paint": 0.85,
+    "clothing": 0.5,
+    "bark": 0.5,
+    "snow_free_soil": 0.45,
 }
 MATERIAL_ID = {name: i for i, name in enumerate(MATERIALS)}
 REFLECTIVITY = np.array(list(MATERIALS.values()), dtype=np.float64)
@@ -33,14 +56,26 @@ REFLECTIVITY = np.array(list(MATERIALS.values()), dtype=np.float64)
 
 # --------------------------------------------------------------------------- unit solids
 
+
 def _unit_box() -> tuple[np.ndarray, np.ndarray]:
     """Axis-aligned box [-0.5, 0.5]^3 with outward-wound triangles."""
     v = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
-    f = np.array([
-        [0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5],  # x- / x+
-        [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],  # y- / y+
-        [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3],  # z- / z+
-    ])
+    f = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],  # x- / x+
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],  # y- / y+
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],  # z- / z+
+        ]
+    )
     return v, f
 
 
@@ -48,8 +83,9 @@ def _unit_cylinder(sides: int) -> tuple[np.ndarray, np.ndarray]:
     """Capped cylinder of radius 1 from z=0 to z=1 with `sides` facets."""
     a = np.arange(sides) * 2 * np.pi / sides
     ring = np.column_stack([np.cos(a), np.sin(a)])
-    v = np.vstack([np.column_stack([ring, np.zeros(sides)]), np.column_stack([ring, np.ones(sides)]),
-                   [[0, 0, 0], [0, 0, 1]]])
+    v = np.vstack(
+        [np.column_stack([ring, np.zeros(sides)]), np.column_stack([ring, np.ones(sides)]), [[0, 0, 0], [0, 0, 1]]]
+    )
     i = np.arange(sides)
     j = (i + 1) % sides
     side = np.vstack([np.column_stack([i, j, j + sides]), np.column_stack([i, j + sides, i + sides])])
@@ -60,12 +96,48 @@ def _unit_cylinder(sides: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _unit_sphere() -> tuple[np.ndarray, np.ndarray]:
     """Icosphere of radius 1 (one subdivision, 80 triangles)."""
-    t = (1 + 5 ** 0.5) / 2
-    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
-                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
-    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
-                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
-                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
+    t = (1 + 5**0.5) / 2
+    v = np.array(
+        [
+            [-1, t, 0],
+            [1, t, 0],
+            [-1, -t, 0],
+            [1, -t, 0],
+            [0, -1, t],
+            [0, 1, t],
+            [0, -1, -t],
+            [0, 1, -t],
+            [t, 0, -1],
+            [t, 0, 1],
+            [-t, 0, -1],
+            [-t, 0, 1],
+        ],
+        float,
+    )
+    f = np.array(
+        [
+            [0, 11, 5],
+            [0, 5, 1],
+            [0, 1, 7],
+            [0, 7, 10],
+            [0, 10, 11],
+            [1, 5, 9],
+            [5, 11, 4],
+            [11, 10, 2],
+            [10, 7, 6],
+            [7, 1, 8],
+            [3, 9, 4],
+            [3, 4, 2],
+            [3, 2, 6],
+            [3, 6, 8],
+            [3, 8, 9],
+            [4, 9, 5],
+            [2, 4, 11],
+            [6, 2, 10],
+            [8, 6, 7],
+            [9, 8, 1],
+        ]
+    )
     verts = list(v)
     cache: dict[tuple[int, int], int] = {}
 
@@ -96,8 +168,9 @@ def _rot_z(yaw: np.ndarray) -> np.ndarray:
     return r
 
 
-def _instances(unit: tuple[np.ndarray, np.ndarray], scale: np.ndarray, rot: np.ndarray,
-               offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _instances(
+    unit: tuple[np.ndarray, np.ndarray], scale: np.ndarray, rot: np.ndarray, offset: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(n*V, 3) vertices and (n*F, 3) local triangles of n scaled, rotated, moved copies."""
     v, f = unit
     n = len(offset)

@@ -12,8 +12,12 @@ from spl import frames, sensor
 from spl.datasets.nclt import NCLTSession, read_groundtruth, read_scan
 from spl.twin.calibration import REAL_SCAN, comparable_scan, scan_stats
 
-POLE_STYLE = {"utility": ("#8c564b", "o"), "lamp": ("#ff7f0e", "^"), "sign": ("#d62728", "s"),
-              "column": ("#7f7f7f", "D")}
+POLE_STYLE = {
+    "utility": ("#8c564b", "o"),
+    "lamp": ("#ff7f0e", "^"),
+    "sign": ("#d62728", "s"),
+    "column": ("#7f7f7f", "D"),
+}
 ROUTE_COLORS = ("#1f77b4", "#2ca02c", "#9467bd", "#17becf")
 
 
@@ -45,11 +49,15 @@ def plot_twin_map(ax, out):
         c, s = np.cos(row.yaw), np.sin(row.yaw)
         u = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * [row.length / 2, row.width / 2]
         polys.append(Polygon(np.column_stack([row.x + u[:, 0] * c - u[:, 1] * s, row.y + u[:, 0] * s + u[:, 1] * c])))
-    ax.add_collection(PatchCollection(polys, facecolor="#c7c7c7", edgecolor="#7f7f7f", linewidth=0.5, label="buildings"))
+    ax.add_collection(
+        PatchCollection(polys, facecolor="#c7c7c7", edgecolor="#7f7f7f", linewidth=0.5, label="buildings")
+    )
     trees = objects[objects["class"] == "tree"]
     ax.scatter(trees.x, trees.y, s=4, c="#98df8a", label=f"trees ({len(trees)})", zorder=2)
     for k, (date, xyz) in enumerate(routes.items()):
-        ax.plot(xyz[:, 0], xyz[:, 1], lw=1.2, color=ROUTE_COLORS[k % len(ROUTE_COLORS)], label=f"route {date}", zorder=3)
+        ax.plot(
+            xyz[:, 0], xyz[:, 1], lw=1.2, color=ROUTE_COLORS[k % len(ROUTE_COLORS)], label=f"route {date}", zorder=3
+        )
     inside = poles.x.between(lo[0], hi[0]) & poles.y.between(lo[1], hi[1])
     for kind, (color, marker) in POLE_STYLE.items():
         p = poles[inside & (poles["type"] == kind)]
@@ -68,8 +76,16 @@ def _birdseye(ax, points, title: str, extent: float) -> None:
     height = -points.xyz[:, 2]  # body z is down; the body origin is on the ground
     order = np.argsort(height)
     # Robot heading up the page: horizontal axis = body y (right), vertical = body x (forward).
-    sc = ax.scatter(points.xyz[order, 1], points.xyz[order, 0], c=height[order], s=0.3, cmap="viridis",
-                    vmin=-0.5, vmax=6.0, rasterized=True)
+    sc = ax.scatter(
+        points.xyz[order, 1],
+        points.xyz[order, 0],
+        c=height[order],
+        s=0.3,
+        cmap="viridis",
+        vmin=-0.5,
+        vmax=6.0,
+        rasterized=True,
+    )
     ax.set_xlim(-extent, extent)
     ax.set_ylim(-extent, extent)
     ax.set_aspect("equal")
@@ -79,8 +95,9 @@ def _birdseye(ax, points, title: str, extent: float) -> None:
     return sc
 
 
-def compare_with_real(out, session: str | None = None, utime: int | None = None, real_path=REAL_SCAN,
-                      extent: float = 40.0):
+def compare_with_real(
+    out, session: str | None = None, utime: int | None = None, real_path=REAL_SCAN, extent: float = 40.0
+):
     """Figure: real NCLT scan vs a twin scan: bird's-eye views, range and per-laser histograms."""
     import matplotlib.pyplot as plt
 
@@ -97,8 +114,12 @@ def compare_with_real(out, session: str | None = None, utime: int | None = None,
     twin = scan.read()
     real_stats = scan_stats(real)
     fig, axes = plt.subplots(2, 2, figsize=(12, 11))
-    _birdseye(axes[0, 0], real, f"real NCLT 2012-01-15 ({real_stats['n_points']} points)\n"
-              "Carlevaris-Bianco et al., CC BY-NC-SA 4.0", extent)
+    _birdseye(
+        axes[0, 0],
+        real,
+        f"real NCLT 2012-01-15 ({real_stats['n_points']} points)\nCarlevaris-Bianco et al., CC BY-NC-SA 4.0",
+        extent,
+    )
     sc = _birdseye(axes[0, 1], twin, f"twin {session} utime {scan.utime} ({twin_stats['n_points']} points)", extent)
     fig.colorbar(sc, ax=axes[0, :], shrink=0.6, label="height above ground (m)")
     bins = np.linspace(0, 80, 81)
@@ -111,8 +132,12 @@ def compare_with_real(out, session: str | None = None, utime: int | None = None,
     axes[1, 0].set_title("range histogram")
     el = sensor.LASER_ELEVATION_DEG
     order = np.argsort(el)
-    axes[1, 1].plot(el[order], real_stats["per_laser"][order], "o-", ms=3, label=f"real (upward {real_stats['upward_share']:.0%})")
-    axes[1, 1].plot(el[order], twin_stats["per_laser"][order], "s-", ms=3, label=f"twin (upward {twin_stats['upward_share']:.0%})")
+    axes[1, 1].plot(
+        el[order], real_stats["per_laser"][order], "o-", ms=3, label=f"real (upward {real_stats['upward_share']:.0%})"
+    )
+    axes[1, 1].plot(
+        el[order], twin_stats["per_laser"][order], "s-", ms=3, label=f"twin (upward {twin_stats['upward_share']:.0%})"
+    )
     axes[1, 1].set_xlabel("laser elevation (deg, upside-down mount)")
     axes[1, 1].set_ylabel("returns per scan")
     axes[1, 1].set_yscale("log")

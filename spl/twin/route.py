@@ -17,8 +17,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from spl import sensor
+from spl.config.twin import TwinConfig
 from spl.errors import ConfigError
-from spl.twin.config import TwinConfig
 
 RESAMPLE_M = 0.25
 PAUSE_S = 30.0
@@ -44,7 +44,7 @@ def select_path(path: np.ndarray, cfg: TwinConfig) -> np.ndarray:
     end = len(path) if cfg.path_length == 0 else min(len(path), cfg.path_start + cfg.path_length)
     if end - cfg.path_start < 2:
         raise ConfigError(f"twin.path_length must be >= 2 or 0 (whole path), got {cfg.path_length}")
-    return path[cfg.path_start:end]
+    return path[cfg.path_start : end]
 
 
 def _resample(poly: np.ndarray, smooth_m: float) -> np.ndarray:
@@ -78,14 +78,13 @@ def session_pieces(path: np.ndarray, cfg: TwinConfig, session_index: int) -> lis
 def session_start_utime(date: str, cfg: TwinConfig) -> int:
     """utime (µs) of the first instant of a session: the date at start_hour_utc."""
     try:
-        day = dt.datetime.strptime(date, "%Y-%m-%d").replace(tzinfo=dt.timezone.utc)
+        day = dt.datetime.strptime(date, "%Y-%m-%d").replace(tzinfo=dt.UTC)
     except ValueError:
-        raise ConfigError(f"session {date!r} is not a date YYYY-MM-DD (NCLT session names are dates)")
+        raise ConfigError(f"session {date!r} is not a date YYYY-MM-DD (NCLT session names are dates)") from None
     return int((day + dt.timedelta(hours=cfg.start_hour_utc)).timestamp()) * 1_000_000
 
 
-def build_route(pieces: list[np.ndarray], terrain, cfg: TwinConfig, date: str, seed: int,
-                session_index: int) -> Route:
+def build_route(pieces: list[np.ndarray], terrain, cfg: TwinConfig, date: str, seed: int, session_index: int) -> Route:
     """Time the pieces at a varying Segway speed; poses at 10 Hz instants."""
     rng = np.random.default_rng([seed, 3, session_index])
     dt_s = sensor.SCAN_INTERVAL_US * 1e-6
@@ -96,7 +95,9 @@ def build_route(pieces: list[np.ndarray], terrain, cfg: TwinConfig, date: str, s
         s = np.concatenate([[0], np.cumsum(seg)])
         phase = rng.uniform(0, 2 * np.pi)
         wobble = gaussian_filter1d(rng.normal(size=len(s)), 20) * 6
-        v = cfg.speed_mps * (1 + cfg.speed_variation * np.clip(0.7 * np.sin(2 * np.pi * s / 60.0 + phase) + 0.3 * wobble, -1, 1))
+        v = cfg.speed_mps * (
+            1 + cfg.speed_variation * np.clip(0.7 * np.sin(2 * np.pi * s / 60.0 + phase) + 0.3 * wobble, -1, 1)
+        )
         t = np.concatenate([[0], np.cumsum(seg / (0.5 * (v[1:] + v[:-1])))])
         # 10 Hz instants on the session's global clock.
         k0 = int(np.ceil(t_start / dt_s - 1e-9))
@@ -122,11 +123,13 @@ def build_route(pieces: list[np.ndarray], terrain, cfg: TwinConfig, date: str, s
     yaw = np.angle(np.exp(1j * yaw))
     xyz = np.column_stack([xy, z])
     rpy = np.column_stack([roll, pitch, yaw])
+
     # Ground-truth error: smooth (5 s correlation), a few centimetres.
     def smooth_noise(sigma: float, dims: int) -> np.ndarray:
         # reflect, not nearest: "nearest" would weight the end samples ~100x and make spikes
         raw = gaussian_filter1d(rng.normal(size=(len(tk), dims)), 50, axis=0, mode="reflect")
         return raw / np.maximum(raw.std(axis=0), 1e-12) * sigma
+
     gt_xyz = xyz + smooth_noise(cfg.gt_noise_m, 3)
     gt_rpy = rpy + np.column_stack([np.zeros((len(tk), 2)), smooth_noise(np.radians(cfg.gt_noise_yaw_deg), 1)])
     utime = session_start_utime(date, cfg) + np.rint(tk * 1e6).astype(np.int64)

@@ -35,7 +35,7 @@ import numpy as np
 import open3d as o3d
 
 from spl import frames, sensor
-from spl.twin.config import TwinConfig
+from spl.config.twin import TwinConfig
 from spl.twin.meshes import CLASS_ID, REFLECTIVITY
 
 #: Body-frame box of the rear fixture (m): x, y, z ranges (z down: -1.45..-1.0 is 1.0..1.45 m up).
@@ -54,7 +54,7 @@ class RayPattern:
     fixture_cos: np.ndarray  # (R,) |cos incidence| on the fixture
 
     @classmethod
-    def build(cls, cfg: TwinConfig) -> "RayPattern":
+    def build(cls, cfg: TwinConfig) -> RayPattern:
         n_cols = int(round(360.0 / cfg.azimuth_step_deg))
         az = np.radians(np.arange(n_cols) * 360.0 / n_cols)
         lasers = np.arange(cfg.n_lasers)
@@ -179,5 +179,11 @@ class Caster:
         w = cfg.intensity_incidence_weight
         intensity = 255.0 * cfg.intensity_gain * refl * ((1 - w) + w * cos)
         intensity = np.clip(np.rint(intensity + rng.normal(0, cfg.intensity_noise, len(r))), 1, 255).astype(np.uint8)
-        return {"xyz": xyz, "intensity": intensity, "laser": pat.laser[keep],
-                "object_id": obj[keep], "class": cls[keep], "n_rays": len(t)}
+        return {
+            "xyz": xyz,
+            "intensity": intensity,
+            "laser": pat.laser[keep],
+            "object_id": obj[keep],
+            "class": cls[keep],
+            "n_rays": len(t),
+        }

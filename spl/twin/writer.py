@@ -32,9 +32,9 @@ from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
 from spl import frames
+from spl.config.twin import TwinConfig
 from spl.datasets.nclt import encode_scan, write_groundtruth
 from spl.errors import ConfigError, SplError
-from spl.twin.config import TwinConfig
 from spl.twin.meshes import CLASSES
 from spl.twin.route import build_route, select_path, session_pieces
 from spl.twin.sensor_model import Caster
@@ -58,8 +58,17 @@ class TwinOutputError(SplError):
 
 def _identity(twin: TwinConfig, sessions: Sequence[str], seed: int) -> dict:
     """What makes two twins the same: format, seed, sessions and every parameter (JSON-normalised)."""
-    return json.loads(json.dumps({"format": FORMAT, "version": FORMAT_VERSION, "seed": int(seed),
-                                  "sessions": list(sessions), "twin": twin.to_dict()}))
+    return json.loads(
+        json.dumps(
+            {
+                "format": FORMAT,
+                "version": FORMAT_VERSION,
+                "seed": int(seed),
+                "sessions": list(sessions),
+                "twin": twin.to_dict(),
+            }
+        )
+    )
 
 
 def _read_manifest(out: Path) -> dict | None:
@@ -95,8 +104,9 @@ def _count_files(folder: Path, suffix: str) -> int:
         return sum(1 for e in entries if e.name.endswith(suffix) and not e.name.startswith("."))
 
 
-def is_complete(out: str | os.PathLike, twin: TwinConfig, sessions: Sequence[str] = DEFAULT_SESSIONS,
-                seed: int = 0) -> bool:
+def is_complete(
+    out: str | os.PathLike, twin: TwinConfig, sessions: Sequence[str] = DEFAULT_SESSIONS, seed: int = 0
+) -> bool:
     """True if `out` holds a finished twin of exactly these parameters, seed and sessions."""
     out = Path(out)
     try:
@@ -152,7 +162,9 @@ def _check_output(out: Path, identity: dict, sessions: Sequence[str], force: boo
         raise TwinOutputError(f"{out / 'twin.json'} is not an NCLT twin manifest; use force=True to overwrite")
     if not _same(manifest, identity):
         diff = sorted(k for k in identity["twin"] if manifest.get("twin", {}).get(k) != identity["twin"][k])
-        what = (["twin." + k for k in diff] + [k for k in ("seed", "sessions", "version") if manifest.get(k) != identity[k]])
+        what = ["twin." + k for k in diff] + [
+            k for k in ("seed", "sessions", "version") if manifest.get(k) != identity[k]
+        ]
         raise TwinOutputError(
             f"output folder {out} holds a twin with other parameters ({', '.join(what[:8]) or 'format'} differ); "
             f"use force=True / --force to replace it, or another folder"
@@ -222,8 +234,15 @@ def _worker_run(task: tuple) -> tuple[int, int, int]:
 # --------------------------------------------------------------------------- entry point
 
 
-def synth(twin: TwinConfig, out: str | os.PathLike, sessions: Sequence[str] = DEFAULT_SESSIONS, seed: int = 0,
-          workers: int = 1, force: bool = False, progress: bool = True) -> dict:
+def synth(
+    twin: TwinConfig,
+    out: str | os.PathLike,
+    sessions: Sequence[str] = DEFAULT_SESSIONS,
+    seed: int = 0,
+    workers: int = 1,
+    force: bool = False,
+    progress: bool = True,
+) -> dict:
     """Write (or resume, or reuse) the NCLT twin in `out`; returns a summary dict.
 
     An empty or missing `out` is written; a complete twin with the same parameters, seed and
@@ -266,8 +285,7 @@ def synth(twin: TwinConfig, out: str | os.PathLike, sessions: Sequence[str] = DE
     (out / "ground_truth").mkdir(exist_ok=True)
     (out / ".twin").mkdir(exist_ok=True)
 
-    summary = {"scans": {}, "bytes": 0, "rays": 0, "poles": int(len(poles)), "skipped": False,
-               "resumed_scans_found": 0}
+    summary = {"scans": {}, "bytes": 0, "rays": 0, "poles": int(len(poles)), "skipped": False, "resumed_scans_found": 0}
     for k, date in enumerate(sessions):
         route = routes[k]
         xyz_o, rpy_o = frames.world_to_nclt_pose(route.gt_xyz_w, route.gt_rpy_w)
@@ -303,9 +321,10 @@ def synth(twin: TwinConfig, out: str | os.PathLike, sessions: Sequence[str] = DE
             np.savez(tmp, **arrays)
             os.replace(tmp, scene_path)
             chunk = max(1, min(25, len(rows) // (4 * workers) or 1))
-            tasks = [(str(out), date, seed, k, rows[i:i + chunk]) for i in range(0, len(rows), chunk)]
-            with mp.get_context("spawn").Pool(workers, _worker_init,
-                                             (str(scene_path), twin.to_dict(), max(1, (os.cpu_count() or 1) // workers))) as pool:
+            tasks = [(str(out), date, seed, k, rows[i : i + chunk]) for i in range(0, len(rows), chunk)]
+            with mp.get_context("spawn").Pool(
+                workers, _worker_init, (str(scene_path), twin.to_dict(), max(1, (os.cpu_count() or 1) // workers))
+            ) as pool:
                 for n, b, r in pool.imap_unordered(_worker_run, tasks):
                     summary["bytes"] += b
                     summary["rays"] += r
@@ -314,8 +333,11 @@ def synth(twin: TwinConfig, out: str | os.PathLike, sessions: Sequence[str] = DE
         bar.close()
         del arrays
 
-    summary["bytes_on_disk"] = int(sum(f.stat().st_size for d in sessions for sub in ("velodyne_sync", "labels")
-                                       for f in (out / d / sub).iterdir()))
+    summary["bytes_on_disk"] = int(
+        sum(
+            f.stat().st_size for d in sessions for sub in ("velodyne_sync", "labels") for f in (out / d / sub).iterdir()
+        )
+    )
     both = np.ones(len(poles), bool)
     for date in sessions:
         both &= poles[f"in_{date}"].to_numpy() & (poles[f"dist_{date}"].to_numpy() < 30)

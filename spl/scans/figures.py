@@ -1,26 +1,31 @@
-"""Figures the notebooks show and the report embeds; each returns a matplotlib Figure."""
+"""Figures of 01_decode (written by the stage, shown by its notebook and the report)."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from spl.artifacts import atomic_path
+from spl import catalog
 from spl.datasets.nclt import read_scan
+from spl.figures import SESSION_COLOURS, save_figure
 from spl.frames import body_to_world
+from spl.pipeline import StageContext
 
-SESSION_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
 
+def write(ctx: StageContext) -> None:
+    """Trajectories, one scan from above and, on the twin, its map and the real-vs-twin comparison."""
+    config, scans = ctx.config, catalog.scans(ctx.run)
+    save_figure(trajectories(scans), ctx.figure("trajectories.png"))
+    train = scans[scans.session == config.train_session]
+    save_figure(scan_birdseye(train.iloc[len(train) // 2]), ctx.figure("scan_birdseye.png"))
+    if config.data.source == "twin":
+        from spl.twin.plots import compare_with_real, plot_twin_map
 
-def save_figure(fig: plt.Figure, path: str | Path, dpi: int = 110) -> Path:
-    """Write a PNG atomically (the report embeds these files)."""
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format="png")
-    return path
+        fig, ax = plt.subplots(figsize=(9, 8))
+        plot_twin_map(ax, config.data_root)
+        save_figure(fig, ctx.figure("twin_map.png"))
+        save_figure(compare_with_real(config.data_root), ctx.figure("real_vs_twin.png"))
 
 
 def trajectories(scans: pd.DataFrame, ax: plt.Axes | None = None) -> plt.Figure:
@@ -46,14 +51,24 @@ def scan_birdseye(row: pd.Series, max_range: float = 40.0, ax: plt.Axes | None =
     near = np.hypot(world[:, 0] - pose_xyz[0], world[:, 1] - pose_xyz[1]) <= max_range
     order = np.argsort(world[near, 2])  # draw high points last so poles stay visible
     w = world[near][order]
-    sc = ax.scatter(w[:, 0], w[:, 1], c=w[:, 2], s=0.6, cmap="viridis",
-                    vmin=np.percentile(w[:, 2], 2), vmax=np.percentile(w[:, 2], 98))
+    sc = ax.scatter(
+        w[:, 0],
+        w[:, 1],
+        c=w[:, 2],
+        s=0.6,
+        cmap="viridis",
+        vmin=np.percentile(w[:, 2], 2),
+        vmax=np.percentile(w[:, 2], 98),
+    )
     ax.plot(*pose_xyz[:2], "r^", ms=8, label="sensor")
     heading = np.array([np.cos(pose_rpy[2]), np.sin(pose_rpy[2])]) * 4
     ax.annotate("", xy=pose_xyz[:2] + heading, xytext=pose_xyz[:2], arrowprops={"arrowstyle": "->", "color": "r"})
     fig.colorbar(sc, ax=ax, label="z in W (m)", shrink=0.8)
-    ax.set(xlabel="x in W (m)", ylabel="y in W (m)",
-           title=f"{row['session']} utime {row['utime']}: {len(pts)} points (within {max_range:.0f} m shown)")
+    ax.set(
+        xlabel="x in W (m)",
+        ylabel="y in W (m)",
+        title=f"{row['session']} utime {row['utime']}: {len(pts)} points (within {max_range:.0f} m shown)",
+    )
     ax.set_aspect("equal")
     ax.legend(loc="upper right", fontsize=8)
     return fig

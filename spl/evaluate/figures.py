@@ -6,10 +6,32 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from spl import catalog
 from spl.artifacts import Run
+from spl.evaluate.methods import method_embeddings
+from spl.figures import save_figure
+from spl.pipeline import StageContext
 
-METHOD_STYLE = {"cl": ("tab:blue", "CL"), "sl": ("tab:orange", "SL"), "raw": ("tab:gray", "raw"),
-                "random": ("tab:green", "random")}
+METHOD_STYLE = {
+    "cl": ("tab:blue", "CL"),
+    "sl": ("tab:orange", "SL"),
+    "raw": ("tab:gray", "raw"),
+    "random": ("tab:green", "random"),
+}
+
+
+def write(ctx: StageContext) -> None:
+    config, run = ctx.config, ctx.run
+    tables = catalog.recall_tables(run)
+    database, _ = catalog.draws(run)
+    n_db = int(database.groupby("seed").size().iloc[0]) if len(database) else None
+    save_figure(recall_curves(tables["recall_curve"], n_db), ctx.figure("recall_curves.png"))
+    save_figure(recall_by_range(tables["recall_by_range"], k=1), ctx.figure("recall_by_range.png"))
+    methods = set(tables["recall_overall"]["method"]) if len(tables["recall_overall"]) else set()
+    for method in ("cl", "sl"):
+        if catalog.has_embeddings(run, method) and method in methods:
+            fig = retrieval_examples(run, method, config.evaluate.examples)
+            save_figure(fig, ctx.figure(f"retrieval_examples_{method}.png"))
 
 
 def recall_curves(curve: pd.DataFrame, n_db: int | None = None) -> plt.Figure:
@@ -43,7 +65,9 @@ def recall_by_range(by_range: pd.DataFrame, k: int = 1) -> plt.Figure:
         ax.errorbar(x, y, yerr=err, fmt="none", ecolor="k", capsize=3, lw=1)
     counts = by_range.drop_duplicates("range_bin").set_index("range_bin").reindex(bins)["n_query"]
     ax.set_xticks(np.arange(len(bins)), [f"{b}\n({n:.0f} queries)" for b, n in zip(bins, counts)])
-    ax.set(ylabel=f"Recall@{k} (%)", title=f"Recall@{k} by query range (bars: mean over seeds; whiskers: 95% bootstrap CI)")
+    ax.set(
+        ylabel=f"Recall@{k} (%)", title=f"Recall@{k} by query range (bars: mean over seeds; whiskers: 95% bootstrap CI)"
+    )
     ax.grid(axis="y", alpha=0.3)
     ax.legend()
     return fig
@@ -54,21 +78,22 @@ def retrieval_examples(run: Run, method: str, n_examples: int = 6, seed: int | N
 
     Half the rows are successes (R@5 hits), half failures, when both exist.
     """
-    from spl.evaluate import method_embeddings
-
-    folder = run.dir / "06_range_analysis"
-    queries = pd.read_parquet(folder / "queries.parquet")
-    database = pd.read_parquet(folder / "database.parquet")
+    database, queries = catalog.draws(run)
     seed = int(queries["seed"].min()) if seed is None else seed
-    q, d = queries[queries["seed"] == seed].reset_index(drop=True), database[database["seed"] == seed].reset_index(drop=True)
-    images = np.load(run.dir / "04_pole_image" / "images.npy", mmap_mode="r")
+    q, d = (
+        queries[queries["seed"] == seed].reset_index(drop=True),
+        database[database["seed"] == seed].reset_index(drop=True),
+    )
+    images = catalog.images(run)
     qe, de = method_embeddings(run, method, q["row"].to_numpy()), method_embeddings(run, method, d["row"].to_numpy())
     top = np.argsort(-(qe @ de.T), axis=1, kind="stable")[:, :5]
     hit = (d["landmark_id"].to_numpy()[top] == q["landmark_id"].to_numpy()[:, None]).any(axis=1)
     rng = np.random.default_rng(0)
     good, bad = np.flatnonzero(hit), np.flatnonzero(~hit)
     half = n_examples // 2
-    chosen = list(rng.permutation(good)[: max(half, n_examples - len(bad))]) + list(rng.permutation(bad)[: n_examples - half])
+    chosen = list(rng.permutation(good)[: max(half, n_examples - len(bad))]) + list(
+        rng.permutation(bad)[: n_examples - half]
+    )
     chosen = chosen[:n_examples]
     fig, axes = plt.subplots(len(chosen), 6, figsize=(15, 1.9 * len(chosen)), squeeze=False)
     for row, qi in enumerate(chosen):
@@ -84,6 +109,8 @@ def retrieval_examples(run: Run, method: str, n_examples: int = 6, seed: int | N
     for ax in axes.ravel():
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.suptitle(f"{method.upper()}: SPL queries and their top-5 retrievals (seed {seed}); rows: r (radius), columns: theta")
+    fig.suptitle(
+        f"{method.upper()}: SPL queries and their top-5 retrievals (seed {seed}); rows: r (radius), columns: theta"
+    )
     fig.tight_layout()
     return fig

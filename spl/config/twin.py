@@ -10,14 +10,18 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from spl import sensor
+from spl.config.checks import Section
 from spl.errors import ConfigError
 
 
 @dataclass
-class TwinConfig:
+class TwinConfig(Section):
     """All parameters of the NCLT twin (world, route, sensor, output)."""
+
+    NAME: ClassVar[str] = "twin"
 
     # --- real geometry ---------------------------------------------------------------
     #: pole map .npz with array `poleparams` (N, 3); "" = the shipped NCLT ground-truth map
@@ -141,45 +145,62 @@ class TwinConfig:
     #: utime of the first scan of each session is derived from the date at this UTC hour
     start_hour_utc: int = 14
 
-    def validate(self) -> "TwinConfig":
-        """Raise ConfigError naming twin.<field> for impossible values; return self."""
-
-        def bad(name: str, rule: str) -> None:
-            raise ConfigError(f"twin.{name} must be {rule}, got {getattr(self, name)!r}")
-
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if f.type in ("int", "float") and isinstance(value, bool):
-                bad(f.name, f"a number ({f.type})")
-            if f.type == "int" and not isinstance(value, int):
-                bad(f.name, "an int")
-            if f.type == "float" and not isinstance(value, (int, float)):
-                bad(f.name, "a float")
-            if f.type == "str" and not isinstance(value, str):
-                bad(f.name, "a str")
-            if f.type == "bool" and not isinstance(value, bool):
-                bad(f.name, "a bool")
-            if f.type == "list[float]" and not (
-                isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-            ):
-                bad(f.name, "a list of numbers")
-        positive = ["speed_mps", "osc_period_s", "corridor_m", "terrain_cell_m", "azimuth_step_deg",
-                    "max_range_m", "heading_smoothing_m", "intensity_gain"]
+    def check(self) -> None:
+        bad = self.fail
+        positive = [
+            "speed_mps",
+            "osc_period_s",
+            "corridor_m",
+            "terrain_cell_m",
+            "azimuth_step_deg",
+            "max_range_m",
+            "heading_smoothing_m",
+            "intensity_gain",
+        ]
         for name in positive:
             if not getattr(self, name) > 0:
                 bad(name, "> 0")
-        non_negative = ["path_start", "path_length", "max_scans", "speed_variation", "pitch_osc_deg",
-                        "roll_osc_deg", "gt_noise_m", "gt_noise_yaw_deg", "test_lateral_offset_m",
-                        "building_density", "building_setback_m", "tree_density", "bush_density",
-                        "wall_density", "fence_density", "bench_density", "bike_rack_density",
-                        "car_density", "pedestrian_density", "path_clearance_m", "pole_clearance_m",
-                        "terrain_roughness_m", "terrain_relief_scale", "min_range_m", "range_noise_m",
-                        "signal_threshold", "rear_blind_width_deg", "intensity_noise"]
+        non_negative = [
+            "path_start",
+            "path_length",
+            "max_scans",
+            "speed_variation",
+            "pitch_osc_deg",
+            "roll_osc_deg",
+            "gt_noise_m",
+            "gt_noise_yaw_deg",
+            "test_lateral_offset_m",
+            "building_density",
+            "building_setback_m",
+            "tree_density",
+            "bush_density",
+            "wall_density",
+            "fence_density",
+            "bench_density",
+            "bike_rack_density",
+            "car_density",
+            "pedestrian_density",
+            "path_clearance_m",
+            "pole_clearance_m",
+            "terrain_roughness_m",
+            "terrain_relief_scale",
+            "min_range_m",
+            "range_noise_m",
+            "signal_threshold",
+            "rear_blind_width_deg",
+            "intensity_noise",
+        ]
         for name in non_negative:
             if getattr(self, name) < 0:
                 bad(name, ">= 0")
-        unit = ["test_reverse_fraction", "pole_change_fraction", "dropout_prob",
-                "pole_attachment_prob", "intensity_incidence_weight", "foliage_transmission"]
+        unit = [
+            "test_reverse_fraction",
+            "pole_change_fraction",
+            "dropout_prob",
+            "pole_attachment_prob",
+            "intensity_incidence_weight",
+            "foliage_transmission",
+        ]
         for name in unit:
             if not 0 <= getattr(self, name) <= 1:
                 bad(name, "in [0, 1]")
@@ -207,7 +228,6 @@ class TwinConfig:
             bad("foliage_density", "values in (0, 1]")
         if not 0 <= self.start_hour_utc <= 23:
             bad("start_hour_utc", "in 0..23")
-        return self
 
     def to_dict(self) -> dict:
         """Plain-JSON dict of every field (what twin.json records)."""
@@ -226,7 +246,9 @@ def twin_profile(name: str) -> TwinConfig:
     """The named profile ("quick" or "paper") as a validated TwinConfig."""
     if name not in _PROFILES:
         raise ConfigError(f"unknown twin profile {name!r}; known profiles: {', '.join(sorted(_PROFILES))}")
-    return TwinConfig(**_PROFILES[name]).validate()
+    cfg = TwinConfig(**_PROFILES[name])
+    cfg.validate()
+    return cfg
 
 
-PROFILES = tuple(sorted(_PROFILES))
+TWIN_PROFILES = tuple(sorted(_PROFILES))

@@ -1,0 +1,104 @@
+"""One catalogue of the study's data: every artifact a stage reads, by name, from a run.
+
+Paths come from spl/stages.py (`Run.input` checks the file is declared and exists, and a
+missing one names the command that writes it); nothing here builds a path by hand.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from spl.artifacts import Run
+from spl.stages import DECODE, DETECT, EVALUATE, POLE_IMAGE, TRACK, TRAIN
+
+
+def scans(run: Run) -> pd.DataFrame:
+    """01_decode/scans.parquet: one row per scan (session, utime, path, n_points, pose in W)."""
+    return pd.read_parquet(run.input(DECODE, "scans.parquet"))
+
+
+def sessions(run: Run) -> pd.DataFrame:
+    """01_decode/sessions.csv: one summary row per session."""
+    return pd.read_csv(run.input(DECODE, "sessions.csv"))
+
+
+def detections(run: Run) -> pd.DataFrame:
+    """02_detect/detections.parquet: one row per pole found in a local map."""
+    return pd.read_parquet(run.input(DETECT, "detections.parquet"))
+
+
+def detection_scores(run: Run) -> dict[str, pd.DataFrame]:
+    """02_detect/score_*.parquet by table name ({} where there was no reference map)."""
+    names = [name for name in DETECT.extra if (run.dir / DETECT.name / name).exists()]
+    return {
+        name.removeprefix("score_").removesuffix(".parquet"): pd.read_parquet(run.path(DETECT, name)) for name in names
+    }
+
+
+def tracks(run: Run) -> pd.DataFrame:
+    return pd.read_parquet(run.input(TRACK, "tracks.parquet"))
+
+
+def landmarks(run: Run) -> pd.DataFrame:
+    return pd.read_parquet(run.input(TRACK, "landmarks.parquet"))
+
+
+def observations(run: Run) -> pd.DataFrame:
+    """03_track/observations.parquet; row i is image i and embedding i of later stages."""
+    return pd.read_parquet(run.input(TRACK, "observations.parquet"))
+
+
+def track_detections(run: Run) -> pd.DataFrame:
+    """03_track/track_detections.parquet: each detection's track (-1: none)."""
+    return pd.read_parquet(run.input(TRACK, "track_detections.parquet"))
+
+
+def track_scores(run: Run) -> pd.DataFrame | None:
+    """03_track/scores.csv (twin only); None where the run has none."""
+    path = run.path(TRACK, "scores.csv")
+    return pd.read_csv(path) if path.exists() else None
+
+
+def images(run: Run) -> np.ndarray:
+    """04_pole_image/images.npy, memory-mapped read-only (never loaded whole)."""
+    return np.load(run.input(POLE_IMAGE, "images.npy"), mmap_mode="r")
+
+
+def image_stats(run: Run) -> pd.DataFrame:
+    """04_pole_image/image_stats.parquet (row i = observation i)."""
+    return pd.read_parquet(run.input(POLE_IMAGE, "image_stats.parquet"))
+
+
+def embeddings(run: Run, method: str) -> np.ndarray:
+    """05_train/<method>/embeddings.npy, memory-mapped (row i = observation i)."""
+    return np.load(run.input(TRAIN, f"{method}/embeddings.npy"), mmap_mode="r")
+
+
+def has_embeddings(run: Run, method: str) -> bool:
+    return run.path(TRAIN, f"{method}/embeddings.npy").exists()
+
+
+def history(run: Run, method: str) -> pd.DataFrame:
+    """05_train/<method>/history.csv: one row per epoch."""
+    return pd.read_csv(run.input(TRAIN, f"{method}/history.csv"))
+
+
+def recall_tables(run: Run) -> dict[str, pd.DataFrame]:
+    """06_range_analysis's recall tables by name (recall_overall, recall_by_range, recall_curve)."""
+    return {
+        name: pd.read_csv(run.input(EVALUATE, f"{name}.csv"))
+        for name in ("recall_overall", "recall_by_range", "recall_curve")
+    }
+
+
+def draws(run: Run) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """06_range_analysis's (database, queries) of every draw."""
+    return (
+        pd.read_parquet(run.input(EVALUATE, "database.parquet")),
+        pd.read_parquet(run.input(EVALUATE, "queries.parquet")),
+    )
+
+
+def ranks(run: Run) -> pd.DataFrame:
+    return pd.read_parquet(run.input(EVALUATE, "ranks.parquet"))

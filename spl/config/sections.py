@@ -1,0 +1,282 @@
+"""The study's configuration sections, one plain dataclass per stage (and one for the robot).
+
+Each section is a leaf: it imports nothing from the code that uses it. `validate()` checks
+the field types (`spl.config.checks`) and then the section's own rules, and every error
+names the key (`detect.voxel must be > 0, got 0`). Defaults are the paper's settings where
+the paper gives one; the comments say where a value comes from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from spl.config.checks import Section
+from spl.errors import ConfigError
+
+DEFAULT_SESSIONS = ["2012-05-26", "2012-08-04"]  # the paper's train and test sessions
+ENCODINGS = ("max_height", "iris", "count")
+THETA_REFS = ("world", "sensor")
+GROUND_MODES = ("track", "scan", "sensor")
+METHODS = ("sl", "cl", "random", "raw")
+
+
+@dataclass
+class DataConfig(Section):
+    """Where the sessions come from."""
+
+    NAME: ClassVar[str] = "data"
+
+    source: str = "twin"  # "twin": sessions written by `spl synth`; "nclt": NCLT download
+    root: str = ""  # folder holding <date>/velodyne_sync; "" = data/twin/<profile> for the twin
+    sessions: list[str] = field(default_factory=lambda: list(DEFAULT_SESSIONS))  # train, test
+
+
+@dataclass
+class DecodeConfig(Section):
+    """01_decode: which scans to use and what to do with unreadable ones."""
+
+    NAME: ClassVar[str] = "decode"
+
+    scan_stride: int = 1  # keep every n-th scan of a session
+    max_scans: int = 0  # per session after the stride; 0 = all
+    on_bad_scan: str = "skip"  # "skip": count it in the manifest and go on; "raise": stop
+
+    def check(self) -> None:
+        if self.scan_stride < 1:
+            raise ConfigError(f"decode.scan_stride must be >= 1, got {self.scan_stride}")
+        if self.max_scans < 0:
+            raise ConfigError(f"decode.max_scans must be >= 0 (0 = all), got {self.max_scans}")
+        if self.on_bad_scan not in ("skip", "raise"):
+            raise ConfigError(f"decode.on_bad_scan must be 'skip' or 'raise', got '{self.on_bad_scan}'")
+
+
+@dataclass
+class RobotConfig(Section):
+    """Facts about the robot that several stages rely on (one place, not one per stage)."""
+
+    NAME: ClassVar[str] = "robot"
+    min_return_range: float = 2.5  # returns closer to their sensor (m) are the robot itself (02, 03, 04)
+
+    def check(self) -> None:
+        if self.min_return_range < 0:
+            raise ConfigError(f"robot.min_return_range must be >= 0, got {self.min_return_range}")
+
+
+@dataclass
+class DetectConfig(Section):
+    """02_detect: local maps and the pole extractor's geometry (m); see spl/detect/extractor.py."""
+
+    NAME: ClassVar[str] = "detect"
+
+    window_m: float = 1.5  # travel accumulated into one local map (Polex: ~1.5 m)
+    max_window_scans: int = 12  # a stopped robot still closes its window after this many scans
+    max_range: float = 30.0  # poles farther from the map's reference sensor are not reported
+    voxel: float = 0.1  # horizontal grid of the core / free-ring test
+    ground_cell: float = 0.5  # terrain height = lowest return per cell of this size
+    band_low: float = 0.3  # height band (above ground) in which cores are found
+    band_high: float = 2.2
+    max_core_width: float = 0.8  # widest core accepted (bounding box)
+    ring_gap: float = 0.1  # gap between the core's box and its free ring
+    free_ring: float = 0.5  # width of the ring that must be free in the band
+    max_ring_cells: int = 1  # occupied cells tolerated in the free ring
+    min_run: float = 0.8  # vertical extent of returns in the band
+    min_height: float = 1.95  # the core must reach this height (pedestrians do not)
+    canopy_low: float = 1.6  # a cell whose lowest return is this high overhangs open ground
+    canopy_high: float = 8.0  # returns above this are ignored
+    canopy_inner: float = 0.6  # annulus about the core searched for overhanging returns (crowns)
+    canopy_ring: float = 2.5
+    canopy_sectors: int = 16  # azimuth sectors of that annulus
+    max_canopy_sectors: int = 5  # more occupied sectors: a crown around a trunk, not a pole
+    max_crown_cells: int = 40  # more overhanging cells: a crown (a lamp arm or head is ~10-30)
+    max_canopied_share: float = 0.5  # a pole canopied in more of its local maps is a tree
+    min_points: int = 3  # returns in the band
+    fit_high: float = 1.5  # centre and radius from returns up to this height (below attachments)
+    radius_min: float = 0.02  # radius estimates are clipped to this range
+    radius_max: float = 0.5
+    score_threshold: float = 0.3  # detections below this score are dropped
+    map_merge_radius: float = 0.5  # merged session map: detections this close are one pole
+    map_min_support: int = 2  # ... seen in at least this many local maps
+    map_min_score: float = 0.4  # ... with at least this mean score
+    reference_map: str = ""  # pole map to score against; "" = the twin's poles_gt.csv (or the public NCLT map)
+
+    def check(self) -> None:
+        positive = (
+            "window_m",
+            "voxel",
+            "ground_cell",
+            "free_ring",
+            "max_range",
+            "radius_min",
+            "radius_max",
+            "max_core_width",
+            "canopy_ring",
+        )
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"detect.{name} must be > 0, got {getattr(self, name)}")
+        if self.free_ring < self.voxel:
+            raise ConfigError(
+                f"detect.free_ring ({self.free_ring}) must be at least one voxel (detect.voxel = {self.voxel})"
+            )
+        if self.ground_cell < self.voxel:
+            raise ConfigError(f"detect.ground_cell ({self.ground_cell}) must be >= detect.voxel ({self.voxel})")
+        if not self.band_low < self.fit_high <= self.band_high:
+            raise ConfigError(f"detect.fit_high ({self.fit_high}) must be in (detect.band_low, detect.band_high]")
+        if not self.band_low < self.band_high:
+            raise ConfigError(f"detect.band_low ({self.band_low}) must be below detect.band_high ({self.band_high})")
+        if not self.radius_min < self.radius_max:
+            raise ConfigError(
+                f"detect.radius_min ({self.radius_min}) must be below detect.radius_max ({self.radius_max})"
+            )
+        if self.max_window_scans < 1 or self.min_points < 1 or self.max_ring_cells < 0:
+            raise ConfigError("detect.max_window_scans and detect.min_points must be >= 1, detect.max_ring_cells >= 0")
+        if not 0 <= self.max_canopy_sectors <= self.canopy_sectors:
+            raise ConfigError(f"detect.max_canopy_sectors must be in 0..detect.canopy_sectors ({self.canopy_sectors})")
+        if self.max_crown_cells < 0:
+            raise ConfigError(f"detect.max_crown_cells must be >= 0, got {self.max_crown_cells}")
+        if not 0 < self.canopy_inner < self.canopy_ring:
+            raise ConfigError("detect.canopy_inner must be in (0, detect.canopy_ring)")
+        if not 0 <= self.max_canopied_share <= 1:
+            raise ConfigError(f"detect.max_canopied_share must be in [0, 1], got {self.max_canopied_share}")
+        if not 0 <= self.score_threshold <= 1:
+            raise ConfigError("detect.score_threshold must be in [0, 1]")
+
+
+@dataclass
+class TrackConfig(Section):
+    """Tracking, SPL observations and landmarks common to both sessions."""
+
+    NAME: ClassVar[str] = "track"
+
+    gate_base: float = 0.5  # r_gate = gate_base + gate_per_metre * range (m)
+    gate_per_metre: float = 0.02
+    min_hits: int = 3  # a tentative track is confirmed after this many detections
+    max_misses: int = 5  # a track ends after this many local maps without a detection in range
+    merge_distance: float = 0.3  # fragments of one pole closer than this are merged
+    weight_min_range: float = 2.0  # position weight 1 / max(range, this)^2: centre error grows with range
+    max_range: float = 30.0  # observations: poles within this range of the sensor (m)
+    cut_margin: float = 0.1  # observation points: within track radius + margin of the centre
+    spl_max_points: int = 10  # is_spl = n_points < spl_max_points (the paper's threshold)
+    match_radius: float = 1.0  # landmarks: mutual nearest train/test tracks within this (m)
+    gt_radius: float = 1.0  # twin: a detection's true pole is the nearest one within this (m)
+
+    def check(self) -> None:
+        for name in ("gate_base", "max_range", "match_radius", "weight_min_range", "gt_radius"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"track.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("gate_per_metre", "merge_distance", "cut_margin"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"track.{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("min_hits", "max_misses", "spl_max_points"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"track.{name} must be >= 1, got {getattr(self, name)}")
+
+
+@dataclass
+class PoleImageConfig(Section):
+    """Pole-Image: pole-centric cylindrical projection of a scan's points (Xie & Tanaka)."""
+
+    NAME: ClassVar[str] = "image"
+
+    radius: float = 3.0  # points within this horizontal distance of the pole centre (m)
+    rows: int = 80  # radial bins, row 0 at the pole
+    cols: int = 360  # azimuth bins (one degree each by default)
+    encoding: str = "max_height"  # max_height | iris | count
+    theta_ref: str = "world"  # world: theta from +x of W; sensor: theta = 0 towards the sensor
+    z_max: float = 8.0  # heights above the pole's ground level mapped to the grey scale (m)
+    chunk_size: int = 4096  # images written per streaming chunk
+    ground: str = "track"  # pole's ground level: track (shared by a track's images) | scan | sensor
+    ground_quantile: float = 0.25  # track: this quantile of the observations' lowest points
+    below_ground: float = 0.25  # points down to this far below the ground are kept (at height 0)
+    count_max: int = 32  # count: this many points in a cell (one per laser) map to 255
+
+    def check(self) -> None:
+        for name in ("radius", "z_max"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"image.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("rows", "cols", "chunk_size"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"image.{name} must be >= 1, got {getattr(self, name)}")
+        if self.encoding not in ENCODINGS:
+            raise ConfigError(f"image.encoding must be one of {', '.join(ENCODINGS)}, got '{self.encoding}'")
+        if self.theta_ref not in THETA_REFS:
+            raise ConfigError(f"image.theta_ref must be one of {', '.join(THETA_REFS)}, got '{self.theta_ref}'")
+        if self.ground not in GROUND_MODES:
+            raise ConfigError(f"image.ground must be one of {', '.join(GROUND_MODES)}, got '{self.ground}'")
+        if not 0 <= self.ground_quantile <= 1:
+            raise ConfigError(f"image.ground_quantile must be in [0, 1], got {self.ground_quantile}")
+        if self.below_ground < 0:
+            raise ConfigError(f"image.below_ground must be >= 0, got {self.below_ground}")
+        if self.count_max < 2:
+            raise ConfigError(f"image.count_max must be >= 2, got {self.count_max}")
+
+
+@dataclass
+class TrainConfig(Section):
+    """Encoders: supervised (cross-entropy over track ids) vs contrastive (NT-Xent)."""
+
+    NAME: ClassVar[str] = "train"
+
+    methods: list[str] = field(default_factory=lambda: ["sl", "cl", "random", "raw"])
+    epochs: int = 30  # an epoch visits every training track once
+    batch_tracks: int = 32  # B tracks x 2 observations per batch (2B images)
+    lr: float = 1e-3  # Adam
+    weight_decay: float = 0.0
+    temperature: float = 0.07  # NT-Xent / InfoNCE
+    embedding_dim: int = 128
+    widths: list[int] = field(default_factory=lambda: [16, 32, 64, 128])  # channels of the 4 stages
+    min_track_observations: int = 2  # a training track needs this many observations (different scans)
+    augment_shift_deg: int = 3  # random column roll of up to this many degrees (pose yaw noise)
+    augment_dropout: float = 0.1  # share of occupied pixels randomly emptied (sparser views)
+    device: str = "auto"  # auto (CUDA when available), cpu or cuda
+    threads: int = 0  # torch CPU threads; 0 = one per core
+    eval_batch: int = 256
+
+    def check(self) -> None:
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown or not self.methods:
+            raise ConfigError(f"train.methods must be a non-empty subset of {', '.join(METHODS)}, got {self.methods}")
+        for name in ("epochs", "batch_tracks", "embedding_dim", "eval_batch"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"train.{name} must be >= 1, got {getattr(self, name)}")
+        if self.batch_tracks < 2:
+            raise ConfigError(f"train.batch_tracks must be >= 2 (contrastive negatives), got {self.batch_tracks}")
+        if self.lr <= 0 or self.temperature <= 0 or self.weight_decay < 0:
+            raise ConfigError("train.lr and train.temperature must be > 0, train.weight_decay >= 0")
+        if len(self.widths) != 4 or min(self.widths) < 1:
+            raise ConfigError(f"train.widths must list 4 positive channel counts, got {self.widths}")
+        if self.min_track_observations < 2:
+            raise ConfigError("train.min_track_observations must be >= 2 (a positive pair needs two views)")
+        if not 0 <= self.augment_dropout < 1 or self.augment_shift_deg < 0:
+            raise ConfigError("train.augment_dropout must be in [0, 1) and train.augment_shift_deg >= 0")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ConfigError(f"train.device must be auto, cpu or cuda, got '{self.device}'")
+        if self.threads < 0:
+            raise ConfigError(f"train.threads must be >= 0, got {self.threads}")
+
+
+@dataclass
+class EvaluateConfig(Section):
+    """The paper's database/query protocol, plus bootstrap intervals and repeated draws."""
+
+    NAME: ClassVar[str] = "evaluate"
+
+    methods: list[str] = field(default_factory=list)  # empty = every method 05_train produced
+    range_edges: list[float] = field(default_factory=lambda: [5.0, 10.0])  # bins <=5, (5,10], >10 m
+    ks: list[int] = field(default_factory=lambda: [1, 5, 10])  # the tables' Recall@K
+    curve_k: int = 25  # the Recall@K curve runs K = 1..curve_k
+    n_seeds: int = 5  # repetitions of the database and query draws (seed + k)
+    bootstrap: int = 1000  # resamples of the queries for the confidence intervals
+    ci: float = 0.95  # confidence level of the bootstrap intervals
+    examples: int = 6  # queries shown with their top-5 retrievals
+
+    def check(self) -> None:
+        if sorted(self.range_edges) != list(self.range_edges) or any(e <= 0 for e in self.range_edges):
+            raise ConfigError(f"evaluate.range_edges must be increasing and > 0, got {self.range_edges}")
+        if not self.ks or min(self.ks) < 1 or self.curve_k < max(self.ks):
+            raise ConfigError(f"evaluate.ks must be >= 1 and <= evaluate.curve_k ({self.curve_k}), got {self.ks}")
+        if self.n_seeds < 1 or self.bootstrap < 1 or self.examples < 0:
+            raise ConfigError("evaluate.n_seeds and evaluate.bootstrap must be >= 1, evaluate.examples >= 0")
+        if not 0 < self.ci < 1:
+            raise ConfigError(f"evaluate.ci must be in (0, 1), got {self.ci}")

@@ -1,0 +1,112 @@
+"""The configuration of one run: every section, the run's identity and the named profiles.
+
+`quick` (CI and smoke runs: a short stretch of the twin), `paper` (the whole study on the
+twin) and `nclt` (real NCLT sessions; needs `data.root`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from spl.config.sections import (
+    DataConfig,
+    DecodeConfig,
+    DetectConfig,
+    EvaluateConfig,
+    PoleImageConfig,
+    RobotConfig,
+    TrackConfig,
+    TrainConfig,
+)
+from spl.config.twin import TwinConfig, twin_profile
+from spl.errors import ConfigError
+
+PROFILES = ("quick", "paper", "nclt")
+
+
+@dataclass
+class Config:
+    """The resolved configuration of one run; saved as `runs/<run_id>/config.yaml`."""
+
+    profile: str = "quick"
+    seed: int = 0  # drives every random choice: twin, sampling, initialisation
+    workers: int = 2  # processes for per-scan stages; 1 = in-process
+    output_root: str = "runs"
+    run_id: str = ""  # "" = the profile name, so re-running a profile reuses its stages
+    data: DataConfig = field(default_factory=DataConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    decode: DecodeConfig = field(default_factory=DecodeConfig)
+    detect: DetectConfig = field(default_factory=DetectConfig)
+    track: TrackConfig = field(default_factory=TrackConfig)
+    image: PoleImageConfig = field(default_factory=PoleImageConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
+    twin: TwinConfig = field(default_factory=TwinConfig)
+
+    @property
+    def resolved_run_id(self) -> str:
+        return self.run_id or self.profile
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.output_root) / self.resolved_run_id
+
+    @property
+    def data_root(self) -> Path:
+        if self.data.root:
+            return Path(self.data.root).expanduser()
+        if self.data.source == "twin":
+            return Path("data") / "twin" / self.profile
+        raise ConfigError(
+            f"data.root is required when data.source is '{self.data.source}' "
+            "(the folder that holds <date>/velodyne_sync, e.g. --root /data/nclt)"
+        )
+
+    @property
+    def train_session(self) -> str:
+        return self.data.sessions[0]
+
+    @property
+    def test_session(self) -> str:
+        return self.data.sessions[1]
+
+    def validate(self) -> None:
+        if self.profile not in PROFILES:
+            raise ConfigError(f"profile: unknown profile '{self.profile}' (known: {', '.join(PROFILES)})")
+        if self.data.source not in ("twin", "nclt"):
+            raise ConfigError(f"data.source must be 'twin' or 'nclt', got '{self.data.source}'")
+        if len(self.data.sessions) != 2 or len(set(self.data.sessions)) != 2:
+            raise ConfigError(f"data.sessions must name two different sessions (train, test), got {self.data.sessions}")
+        if self.workers < 1:
+            raise ConfigError(f"workers must be >= 1, got {self.workers}")
+        for name in SECTION_NAMES:
+            getattr(self, name).validate()
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def section(self, name: str) -> dict[str, Any]:
+        """One section's parameters as a plain dict (what cache keys are built from)."""
+        return dataclasses.asdict(getattr(self, name))
+
+    def with_absolute_paths(self) -> Config:
+        """A copy whose data root and output root are absolute: what a run folder records, so
+        that a notebook opened from any working directory finds the same data."""
+        data = dataclasses.replace(self.data, root=str(self.data_root.resolve()))
+        return dataclasses.replace(self, data=data, output_root=str(Path(self.output_root).resolve()))
+
+
+SECTION_NAMES = ("data", "robot", "decode", "detect", "track", "image", "train", "evaluate", "twin")
+
+
+def profile_defaults(name: str) -> Config:
+    """The named profile's configuration before any override."""
+    if name not in PROFILES:
+        raise ConfigError(f"profile: unknown profile '{name}' (known: {', '.join(PROFILES)})")
+    if name == "nclt":
+        # Real data: every scan, no twin; data.root must be given.
+        return Config(profile=name, data=DataConfig(source="nclt"), twin=twin_profile("paper"))
+    return Config(profile=name, twin=twin_profile(name))

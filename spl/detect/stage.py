@@ -1,0 +1,143 @@
+"""Stage 02_detect (the computation): poles in local maps of each session -> `02_detect/detections.parquet`.
+
+A local map is the run of consecutive scans over `detect.window_m` of travel (at most
+`detect.max_window_scans`). Each map is one task on the process pool; its detections carry
+the utime and sensor position of the map's middle scan (`range` is measured from there).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from spl import DATA_DIR, catalog, frames, parallel
+from spl.artifacts import write_parquet
+from spl.config import Config, DetectConfig
+from spl.detect import scoring
+from spl.detect.canopy import reject_canopied
+from spl.detect.extractor import DETECTION_COLUMNS, extract_poles
+from spl.detect.maps import load_local_map, local_maps, reference_scan
+from spl.pipeline import StageContext, StageOutput
+
+COLUMNS = ["session", "utime", "det_id", "x", "y", "z_min", "z_max", "radius", "n_points", "range", "score"]
+
+
+@dataclass(frozen=True)
+class LocalMapTask:
+    """One local map's scan rows and the parameters to detect with (one pool task)."""
+
+    rows: pd.DataFrame
+    params: DetectConfig
+    min_return_range: float
+
+
+def detect_local_map(task: LocalMapTask) -> tuple[pd.DataFrame, int]:
+    """Detections of one local map (COLUMNS less session and det_id) and its unreadable scans."""
+    points, sensors, bad = load_local_map(task.rows, task.min_return_range)
+    ref = reference_scan(task.rows)
+    ref_sensor = frames.sensor_positions([ref.x, ref.y, ref.z], [ref.roll, ref.pitch, ref.yaw])[0, :2]
+    found = pd.DataFrame(extract_poles(points, sensors, ref_sensor, task.params), columns=DETECTION_COLUMNS)
+    found.insert(0, "utime", np.int64(ref.utime))
+    found["range"] = np.hypot(found["x"] - ref_sensor[0], found["y"] - ref_sensor[1])
+    return found, bad
+
+
+def empty_detections() -> pd.DataFrame:
+    frame = pd.DataFrame({c: pd.Series(dtype="float64") for c in COLUMNS})
+    return frame.astype({"session": "object", "utime": "int64", "det_id": "int64", "n_points": "int64"})
+
+
+def compute(ctx: StageContext) -> StageOutput:
+    """Detect poles in every configured session's local maps; score them where a reference exists."""
+    config, scans = ctx.config, catalog.scans(ctx.run)
+    tables, counts, skipped = [], {}, {}
+    for date in config.data.sessions:
+        session = scans[scans["session"] == date].reset_index(drop=True)
+        maps = local_maps(session, config.detect.window_m, config.detect.max_window_scans)
+        tasks = (LocalMapTask(session.iloc[idx], config.detect, config.robot.min_return_range) for idx in maps)
+        results = list(
+            parallel.imap(
+                detect_local_map,
+                tasks,
+                workers=config.workers,
+                total=len(maps),
+                desc=f"detect {date}",
+                chunksize=4,
+                progress=ctx.progress,
+            )
+        )
+        found = [f for f, _ in results if len(f)]
+        frame = (
+            pd.concat(found, ignore_index=True)
+            if found
+            else empty_detections().drop(columns=["session", "det_id"]).assign(canopied=pd.Series(dtype=bool))
+        )
+        frame, n_trees = reject_canopied(frame, config.detect.map_merge_radius, config.detect.max_canopied_share)
+        frame.insert(0, "session", date)
+        frame.insert(2, "det_id", np.arange(len(frame), dtype=np.int64))
+        tables.append(frame[COLUMNS])
+        empty_maps = sum(1 for f, _ in results if not len(f))
+        counts[date] = {
+            "local_maps": len(maps),
+            "detections": len(frame),
+            "maps_without_poles": empty_maps,
+            "canopied_poles_rejected": n_trees,
+        }
+        bad = sum(b for _, b in results)
+        skipped[date] = {"unreadable scan file": bad} if bad else {}
+    detections = pd.concat(tables, ignore_index=True)
+    detections = detections.astype({"utime": "int64", "det_id": "int64", "n_points": "int64"})
+    write_parquet(ctx.output("detections.parquet"), detections)
+    outputs = []
+    reference = reference_map(config)
+    if reference is not None:
+        for name, table in score_sessions(config, detections, scans, reference).items():
+            write_parquet(ctx.output(f"score_{name}.parquet"), table)
+            outputs.append(f"score_{name}.parquet")
+    return StageOutput(counts=counts, skipped={"counts": skipped}, outputs=outputs)
+
+
+def input_fingerprint(config: Config) -> dict:
+    """The reference pole map's contents (the scores depend on it)."""
+    from spl.artifacts import file_sha256
+
+    reference = reference_map(config)
+    return {"reference_map": file_sha256(reference) if reference is not None and reference.exists() else None}
+
+
+def reference_map(config: Config):
+    """The pole map detections are scored against: `detect.reference_map`, else the twin's
+    `poles_gt.csv`, else (real NCLT) the public NCLT ground-truth pole map; None if absent."""
+    if config.detect.reference_map:
+        return Path(config.detect.reference_map)
+    twin_gt = config.data_root / "poles_gt.csv"
+    if twin_gt.exists():
+        return twin_gt
+    if config.data.source == "nclt":
+        return DATA_DIR / "nclt_polemap" / "globalmap_gt_cluster.npz"
+    return None
+
+
+def score_sessions(
+    config: Config, detections: pd.DataFrame, scans: pd.DataFrame, reference: Path
+) -> dict[str, pd.DataFrame]:
+    """Merged-map and per-local-map scores of every session against `reference`."""
+    p = config.detect
+    tables: dict[str, list[pd.DataFrame]] = {}
+    for date in config.data.sessions:
+        poles = scoring.load_pole_map(reference, date)
+        det = detections[detections["session"] == date]
+        route = scans.loc[scans["session"] == date, ["x", "y"]].to_numpy()
+        merged = scoring.score_merged(
+            det, poles, route, p.max_range, p.map_merge_radius, p.map_min_support, p.map_min_score
+        )
+        session = scans[scans["session"] == date].reset_index(drop=True)
+        middles = [m[len(m) // 2] for m in local_maps(session, p.window_m, p.max_window_scans)]
+        ref_scans = session.iloc[middles]  # every local map's reference scan, with or without detections
+        merged["local_maps"] = scoring.score_local_maps(det, poles, ref_scans, p.max_range)
+        for name, table in merged.items():
+            tables.setdefault(name, []).append(table.assign(session=date))
+    return {name: pd.concat(parts, ignore_index=True) for name, parts in tables.items()}

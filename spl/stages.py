@@ -1,0 +1,195 @@
+"""The study's stages, declared once: what each reads, computes from, writes and shows.
+
+Everything that needs the list of stages reads it from here: the CLI (one verb per stage),
+`spl reproduce` (one notebook per stage, in order), the cache keys (sections, upstream stages
+and code fingerprints), the report (key figures) and every stage that reads an upstream file
+(`Run.input(stages.TRACK, "observations.parquet")`). A new stage is one entry here plus its
+module; see docs/architecture.md.
+
+A stage's `module` provides `compute(ctx) -> StageOutput` and may provide
+`input_fingerprint(config) -> dict` (inputs outside the run folder, e.g. the sessions' files);
+its `figures` module provides `write(ctx)`, which writes every figure declared below into
+`<stage>/figures/`. This module imports nothing heavy: it only names modules.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Figure:
+    """A figure a stage writes into its `figures/` folder.
+
+    `requires` says when the figure exists: "" always; "twin" when the sessions are the twin's;
+    "file:<name>" when the stage wrote that output; "method:<m>" when the stage scored
+    method m (its counts' `methods`).
+    `key` figures are embedded in the report's summary.
+    """
+
+    file: str
+    caption: str
+    key: bool = False
+    requires: str = ""
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str  # the run folder's sub-folder, e.g. "02_detect"
+    verb: str  # `spl <verb>`
+    summary: str
+    module: str  # compute(ctx) [+ input_fingerprint(config)]
+    figures_module: str  # write(ctx)
+    sections: tuple[str, ...]  # configuration sections in the cache key
+    reads: tuple[str, ...] = ()  # upstream stages (their cache keys chain into this one's)
+    writes: tuple[str, ...] = ()  # files every run writes (relative to the stage folder)
+    figures: tuple[Figure, ...] = ()
+    code: tuple[str, ...] = ()  # sources (relative to spl/) whose change invalidates the outputs
+    seeded: bool = False  # the seed is part of the cache key
+    extra: dict[str, str] = field(default_factory=dict)  # optional outputs: file -> when it exists
+    method_files: tuple[str, ...] = ()  # files written per method, as `<method>/<file>`
+
+    @property
+    def notebook(self) -> str:
+        return f"{self.name}.ipynb"
+
+    @property
+    def key_figures(self) -> tuple[Figure, ...]:
+        return tuple(f for f in self.figures if f.key)
+
+
+DECODE = Stage(
+    name="01_decode",
+    verb="decode",
+    summary="scans and their interpolated world poses; unreadable scans skipped and counted",
+    module="spl.scans.stage",
+    figures_module="spl.scans.figures",
+    sections=("decode",),
+    writes=("scans.parquet", "sessions.csv"),
+    figures=(
+        Figure("trajectories.png", "Trajectories", key=True),
+        Figure("scan_birdseye.png", "One scan of the training session from above"),
+        Figure("twin_map.png", "The NCLT twin: poles by type, buildings, trees and routes", requires="twin"),
+        Figure("real_vs_twin.png", "The real NCLT scan beside a twin scan", requires="twin"),
+    ),
+    code=("scans", "datasets", "frames.py", "sensor.py"),
+)
+
+DETECT = Stage(
+    name="02_detect",
+    verb="detect",
+    summary="poles in local maps, scored against the reference pole map",
+    module="spl.detect.stage",
+    figures_module="spl.detect.figures",
+    sections=("detect", "robot"),
+    reads=(DECODE.name,),
+    writes=("detections.parquet",),
+    extra={
+        f"score_{t}.parquet": "a reference pole map exists"
+        for t in ("summary", "by_type", "by_range", "matches", "merged", "reference", "local_maps")
+    },
+    figures=(
+        Figure(
+            "scored_map.png", "Detections against the reference map", key=True, requires="file:score_summary.parquet"
+        ),
+        Figure("centre_errors.png", "Merged-map centre errors by pole type", requires="file:score_summary.parquet"),
+        Figure("pole_close_up.png", "A thin pole at mid range, up close", requires="file:score_summary.parquet"),
+    ),
+    code=("detect",),
+)
+
+TRACK = Stage(
+    name="03_track",
+    verb="track",
+    summary="range-gated tracks, landmarks common to both sessions, SPL observations",
+    module="spl.track.stage",
+    figures_module="spl.track.figures",
+    sections=("track", "detect", "robot"),
+    reads=(DECODE.name, DETECT.name),
+    writes=("tracks.parquet", "landmarks.parquet", "observations.parquet", "track_detections.parquet"),
+    extra={"scores.csv": "the sessions are the twin's (true poles known)"},
+    figures=(
+        Figure("landmark_map.png", "Common landmarks", key=True),
+        Figure("observations_per_landmark.png", "Observations per landmark"),
+        Figure("points_against_range.png", "Points on the pole against range"),
+        Figure("spl_by_range.png", "SPL observations by range bin"),
+        Figure("landmark_track.png", "One landmark's track in both sessions"),
+    ),
+    code=("track",),
+)
+
+POLE_IMAGE = Stage(
+    name="04_pole_image",
+    verb="image",
+    summary="one 80 x 360 Pole-Image per observation (streamed memmap)",
+    module="spl.pole_image.stage",
+    figures_module="spl.pole_image.figures",
+    sections=("image", "robot"),
+    reads=(DECODE.name, TRACK.name),
+    writes=("images.npy", "image_stats.parquet"),
+    figures=(
+        Figure("gallery.png", "Pole-Images of one landmark, close to far", key=True),
+        Figure("landmark_two_sessions.png", "The same landmark in both sessions"),
+        Figure("mean_image_by_range.png", "Mean Pole-Image per range bin"),
+        Figure("empty_rate_by_range.png", "Empty images and occupied cells by range"),
+    ),
+    code=("pole_image",),
+)
+
+TRAIN = Stage(
+    name="05_train",
+    verb="train",
+    summary="SL and CL encoders (+ random, raw baselines), embeddings",
+    module="spl.train.stage",
+    figures_module="spl.train.figures",
+    sections=("train",),
+    reads=(TRACK.name, POLE_IMAGE.name),
+    method_files=("model.pt", "history.csv", "embeddings.npy", "method.json"),
+    figures=(
+        Figure("training_curves.png", "Training loss and accuracy per epoch"),
+        Figure("tsne.png", "Test-session embeddings of a few landmarks (t-SNE)"),
+    ),
+    code=("train",),
+    seeded=True,
+)
+
+EVALUATE = Stage(
+    name="06_range_analysis",
+    verb="evaluate",
+    summary="the paper's database/query protocol: Recall@K overall and by range",
+    module="spl.evaluate.stage",
+    figures_module="spl.evaluate.figures",
+    sections=("evaluate", "train"),
+    reads=(TRACK.name, POLE_IMAGE.name, TRAIN.name),
+    writes=(
+        "database.parquet",
+        "queries.parquet",
+        "ranks.parquet",
+        "recall_overall.csv",
+        "recall_by_range.csv",
+        "recall_curve.csv",
+    ),
+    figures=(
+        Figure("recall_by_range.png", "Recall@1 by query range", key=True),
+        Figure("recall_curves.png", "Recall@K curves", key=True),
+        Figure("retrieval_examples_cl.png", "CL: queries and their top-5 retrievals", key=True, requires="method:cl"),
+        Figure("retrieval_examples_sl.png", "SL: queries and their top-5 retrievals", requires="method:sl"),
+    ),
+    code=("evaluate",),
+    seeded=True,
+)
+
+#: In the order they run.
+STAGES: tuple[Stage, ...] = (DECODE, DETECT, TRACK, POLE_IMAGE, TRAIN, EVALUATE)
+BY_NAME = {s.name: s for s in STAGES}
+BY_VERB = {s.verb: s for s in STAGES}
+
+
+def get(stage: Stage | str) -> Stage:
+    """A stage by its object, name ("02_detect") or verb ("detect")."""
+    if isinstance(stage, Stage):
+        return stage
+    found = BY_NAME.get(stage) or BY_VERB.get(stage)
+    if found is None:
+        raise KeyError(f"unknown stage '{stage}' (known: {', '.join(BY_NAME)})")
+    return found

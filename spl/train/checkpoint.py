@@ -1,0 +1,69 @@
+"""One checkpoint format for every encoder (`model.pt`), the untrained `random` one included.
+
+    {"format", "method", "config", "seed", "n_classes", "epoch", "history", "track_ids",
+     "encoder": state dict, "objective": state dict or None, "optimizer": state dict or None}
+
+`identity` (method, config, seed, n_classes) decides whether a checkpoint may be resumed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from spl.artifacts import atomic_path
+from spl.config import TrainConfig
+from spl.train.model import PoleEncoder
+
+FORMAT = 2
+
+
+def identity(method: str, cfg: TrainConfig, seed: int, n_classes: int) -> dict[str, Any]:
+    return {"method": method, "config": dataclasses.asdict(cfg), "seed": seed, "n_classes": n_classes}
+
+
+def save(
+    path: Path,
+    ident: dict[str, Any],
+    encoder: nn.Module,
+    objective: nn.Module | None,
+    optimizer: torch.optim.Optimizer | None,
+    epoch: int,
+    history: list[dict],
+    track_ids: np.ndarray,
+) -> None:
+    state = {
+        "format": FORMAT,
+        **ident,
+        "epoch": epoch,
+        "history": history,
+        "track_ids": track_ids,
+        "encoder": encoder.state_dict(),
+        "objective": objective.state_dict() if objective is not None else None,
+        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+    }
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def load(path: Path, device: torch.device | str = "cpu") -> dict[str, Any]:
+    return torch.load(path, map_location=device, weights_only=False)
+
+
+def resumable(state: dict[str, Any], ident: dict[str, Any]) -> bool:
+    """A checkpoint of this format and identity (anything else is trained anew)."""
+    return state.get("format") == FORMAT and all(state.get(k) == v for k, v in ident.items())
+
+
+def load_encoder(path: Path, device: torch.device | str = "cpu") -> PoleEncoder:
+    """The encoder saved in a model.pt (in eval mode)."""
+    state = load(path, device)
+    cfg = state["config"]
+    encoder = PoleEncoder(cfg["widths"], cfg["embedding_dim"])
+    encoder.load_state_dict(state["encoder"])
+    return encoder.to(device).eval()

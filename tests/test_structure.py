@@ -1,0 +1,95 @@
+"""The structure's promises: a configuration that imports nothing heavy, one stage registry."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import spl
+from spl import stages
+from spl.artifacts import code_fingerprint
+
+SPL = Path(spl.__file__).resolve().parent
+HEAVY = ("torch", "open3d", "matplotlib", "sklearn", "papermill")
+STAGE_PACKAGES = ("spl.scans", "spl.detect", "spl.track", "spl.pole_image", "spl.train", "spl.evaluate", "spl.twin")
+
+
+def _imported_after(code: str) -> set[str]:
+    out = subprocess.run(
+        [sys.executable, "-c", f"{code}\nimport sys\nprint('\\n'.join(sys.modules))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return set(out.stdout.split())
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        "import spl.config",
+        "from spl.cli import main\nimport contextlib, io\nwith contextlib.redirect_stdout(io.StringIO()):\n"
+        "    main(['config', '--profile', 'quick'])",
+    ],
+)
+def test_configuration_loads_no_stage_and_no_heavy_library(code):
+    modules = _imported_after(code)
+    heavy = sorted(m for m in modules if m.split(".")[0] in HEAVY)
+    assert not heavy, f"{code!r} imported {heavy[:5]}"
+    packages = sorted(m for m in modules if m.startswith(STAGE_PACKAGES))
+    assert not packages, f"{code!r} imported stage packages {packages}"
+
+
+def _string_literals(path: Path):
+    """Every string constant of a module except docstrings."""
+    tree = ast.parse(path.read_text())
+    docstrings = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+                docstrings.add(id(first.value))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+            yield node.lineno, node.value
+
+
+def test_stage_names_are_string_literals_only_in_the_registry():
+    names = [s.name for s in stages.STAGES]
+    offending = []
+    for path in sorted(SPL.rglob("*.py")):
+        if path == SPL / "stages.py":
+            continue
+        for line, value in _string_literals(path):
+            if any(name in value for name in names):
+                offending.append(f"{path.relative_to(SPL)}:{line}: {value!r}")
+    assert not offending, "\n".join(offending)
+
+
+def test_the_literal_scan_finds_a_stage_name(tmp_path):
+    """The scan above can fail: a module that names a stage in a string is found."""
+    bad = tmp_path / "bad.py"
+    bad.write_text('"""Docstrings may mention 03_track."""\nPATH = f"{root}/03_track/x"\n')
+    assert [v for _, v in _string_literals(bad)] == ["/03_track/x"]
+
+
+def test_registry_names_existing_modules_code_and_notebooks():
+    root = SPL.parent
+    for stage in stages.STAGES:
+        for module in (stage.module, stage.figures_module):
+            assert (SPL.parent / (module.replace(".", "/") + ".py")).exists(), module
+        assert code_fingerprint(stage.code)  # every source path exists
+        assert (root / "notebooks" / stage.notebook).exists()
+        assert set(stage.reads) <= {s.name for s in stages.STAGES[: stages.STAGES.index(stage)]}
+        assert stages.get(stage.verb) is stage and stages.get(stage.name) is stage
+    assert len({s.verb for s in stages.STAGES}) == len(stages.STAGES)
+
+
+def test_figure_code_is_not_part_of_a_stage_key():
+    """Redrawing a plot must not recompute data: figures.py is left out of the code fingerprint."""
+    with_figures = code_fingerprint(("detect",), exclude=())
+    assert code_fingerprint(("detect",)) != with_figures
