@@ -324,9 +324,9 @@ class Run:
 
 
 def _per_method_output(stage: Stage, name: str) -> bool:
-    """`<method>/<file>` of a stage that writes one folder per method (05_train)."""
-    method, _, file = name.partition("/")
-    return bool(method) and file in stage.method_files
+    """`<method>/<file>` or `<method>/seed<k>/<file>` of a stage that writes per method (05_train)."""
+    parts = name.split("/")
+    return len(parts) in (2, 3) and all(parts[:-1]) and parts[-1] in stage.method_files
 
 
 @contextlib.contextmanager

@@ -70,26 +70,45 @@ def image_stats(run: Run) -> pd.DataFrame:
     return pd.read_parquet(run.input(POLE_IMAGE, "image_stats.parquet"))
 
 
-def embeddings(run: Run, method: str) -> np.ndarray:
-    """05_train/<method>/embeddings.npy, memory-mapped (row i = observation i)."""
-    return np.load(run.input(TRAIN, f"{method}/embeddings.npy"), mmap_mode="r")
+def split(run: Run) -> pd.DataFrame:
+    """05_train/split.parquet: track_id, role (train, validation, unseen, too_few_views)."""
+    return pd.read_parquet(run.input(TRAIN, "split.parquet"))
 
 
-def has_embeddings(run: Run, method: str) -> bool:
-    return run.path(TRAIN, f"{method}/embeddings.npy").exists()
+def embeddings(run: Run, method: str, k: int = 0) -> np.ndarray:
+    """05_train/<method>/seed<k>/embeddings.npy, memory-mapped (row i = observation i)."""
+    return np.load(run.input(TRAIN, f"{method}/seed{k}/embeddings.npy"), mmap_mode="r")
 
 
-def history(run: Run, method: str) -> pd.DataFrame:
-    """05_train/<method>/history.csv: one row per epoch."""
-    return pd.read_csv(run.input(TRAIN, f"{method}/history.csv"))
+def has_embeddings(run: Run, method: str, k: int = 0) -> bool:
+    return run.path(TRAIN, f"{method}/seed{k}/embeddings.npy").exists()
+
+
+def history(run: Run, method: str, k: int = 0) -> pd.DataFrame:
+    """05_train/<method>/seed<k>/history.csv: one row per epoch (validation scores where scored)."""
+    return pd.read_csv(run.input(TRAIN, f"{method}/seed{k}/history.csv"))
+
+
+def raw_record(run: Run) -> dict:
+    """05_train/raw/method.json: what the raw baseline is, and its validation score."""
+    import json
+
+    return json.loads(run.input(TRAIN, "raw/method.json").read_text())
 
 
 def recall_tables(run: Run) -> dict[str, pd.DataFrame]:
-    """06_range_analysis's recall tables by name (recall_overall, recall_by_range, recall_curve)."""
+    """06_range_analysis's recall tables by name (recall_overall, recall_by_range, recall_curve,
+    recall_paired)."""
     return {
         name: pd.read_csv(run.input(EVALUATE, f"{name}.csv"))
-        for name in ("recall_overall", "recall_by_range", "recall_curve")
+        for name in ("recall_overall", "recall_by_range", "recall_curve", "recall_paired", "recall_sets", "recall_grid")
     }
+
+
+def recall_grid_paired(run: Run) -> pd.DataFrame | None:
+    """06_range_analysis/recall_grid_paired.csv (CL - SL per grid cell), None without both methods."""
+    path = run.path(EVALUATE, "recall_grid_paired.csv")
+    return pd.read_csv(path) if path.exists() else None
 
 
 def draws(run: Run) -> tuple[pd.DataFrame, pd.DataFrame]:

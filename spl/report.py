@@ -16,10 +16,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from spl import stages
+from spl import catalog, stages
 from spl.artifacts import Run, write_text
 from spl.errors import SplError
-from spl.evaluate.tables import paper_style
+from spl.evaluate import summary
+from spl.evaluate.tables import paired_style, paper_style, sets_style
 
 
 class ReportError(SplError):
@@ -94,6 +95,79 @@ def key_figures(run: Run, manifest: dict) -> list[tuple[Path, str]]:
     return found
 
 
+def _recall_sections(run: Run) -> list[str]:
+    """Tables I and II (beside the paper's), CL - SL paired, seen and unseen, other database sizes."""
+    tables, size = catalog.recall_tables(run), run.config.evaluate.database_size
+    few = run.config.evaluate.min_queries
+    overall, by_range, paired = tables["recall_overall"], tables["recall_by_range"], tables["recall_paired"]
+    parts = [
+        '<p class="note">Our rows were measured on the data named above; the grey rows are the source paper\'s '
+        "numbers on real NCLT (2012-05-26 / 2012-08-04, 359 landmarks), for reference only: different data, not a "
+        "like-for-like comparison. Ours: mean over training seeds, draws and queries [95% hierarchical bootstrap "
+        "interval over all three]; the spread of Recall@1 over training seeds and over draws; chance level.</p>"
+    ]
+    for table, title in (
+        (overall, "Table I: Recall@K of SPL queries"),
+        (by_range, "Table II: Recall@K by query range"),
+    ):
+        styled = paper_style(summary.headline(table, size), min_queries=few)
+        parts.append(f"<h2>{title}</h2>" + _table(styled, styled["data"] != "ours"))
+    cl_sl = paired[(paired["database"] == size) & (paired["method_a"] == "cl") & (paired["method_b"] == "sl")]
+    if len(cl_sl):
+        parts.append(
+            "<h2>CL − SL, paired on the same queries</h2><p>Difference of hit@K in percentage points "
+            "[95% interval over training seeds, draws and queries]; McNemar's exact test on hit@1 per "
+            "(training seed, draw).</p>" + _table(paired_style(cl_sl, min_queries=few))
+        )
+    for subset in ("seen", "unseen"):
+        rows = overall[(overall["database"] == size) & (overall["landmarks"] == subset)]
+        parts.append(
+            f"<h2>Landmarks {subset} in training</h2>" + _table(paper_style(rows, with_paper=False, min_queries=few))
+        )
+    parts += _breakdown_section(run, tables, few)
+    for extra in run.config.evaluate.extra_database_sizes:
+        styled = paper_style(summary.headline(overall, extra), min_queries=few)
+        parts.append(
+            f"<h2>Database of {extra} landmarks (the paper's size)</h2>" + _table(styled, styled["data"] != "ours")
+        )
+    return parts
+
+
+BREAKDOWN = (
+    (
+        "recall_grid.png",
+        "Recall@1 of every method in each cell of range (columns) by points on the pole (rows), "
+        "from queries drawn by point count, with the queries per draw in brackets; the last panel is CL - SL paired "
+        "on the same queries, with its 95% interval. Hatched cells have too few queries for a number.",
+    ),
+    (
+        "recall_breakdown_curves.png",
+        "The two one-dimensional views: Recall@1 against range for the point band "
+        "with the most usable cells, and against point count for the range bin with the most (95% intervals).",
+    ),
+)
+
+
+def _breakdown_section(run: Run, tables: dict, few: int) -> list[str]:
+    """The robustness breakdown: recall per query set, the range x point-count grid, the curves."""
+    parts = [
+        "<h2>Robustness breakdown</h2><p>Range and sparsity are confounded (a far pole is also a sparse one), "
+        "so queries are also drawn by point count, against the same database draws: <i>spl</i> (the paper's, "
+        f"fewer than {run.config.track.spl_max_points} points), <i>all</i> (any observation) and one set per "
+        "point band.</p>",
+        _table(sets_style(tables["recall_sets"], few)),
+    ]
+    recorded = set((run.recorded(stages.EVALUATE) or {}).get("figures", []))
+    for name, sentence in BREAKDOWN:
+        path = run.figure(stages.EVALUATE, name)
+        if not path.exists():
+            if f"figures/{name}" in recorded:
+                raise ReportError(f"figure {path} is missing: rerun `spl {stages.EVALUATE.verb}` for {run.dir}")
+            continue
+        parts.append(f"<figure>{_img(path)}<figcaption>{html.escape(sentence)}</figcaption></figure>")
+    return parts
+
+
 def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
     """Write reports/<run_id>/index.html (+ one HTML page per executed notebook)."""
     run_dir = Path(run_dir).resolve()
@@ -118,18 +192,7 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
     )
     analysis = run_dir / stages.EVALUATE.name
     if (analysis / "recall_overall.csv").exists():
-        parts.append(
-            '<p class="note">Our rows were measured on the data named above; the grey rows are the '
-            "source paper's numbers on real NCLT (2012-05-26 / 2012-08-04, 359 landmarks), for "
-            "reference only: different data, not a like-for-like comparison. Ours: mean ± std over "
-            "the draws [95% bootstrap interval].</p>"
-        )
-        for name, title in (
-            ("recall_overall", "Table I: Recall@K of SPL queries"),
-            ("recall_by_range", "Table II: Recall@K by query range"),
-        ):
-            styled = paper_style(pd.read_csv(analysis / f"{name}.csv"))
-            parts.append(f"<h2>{title}</h2>" + _table(styled, styled["data"] != "ours"))
+        parts += _recall_sections(run)
     else:
         parts.append(
             f'<p class="note">This run has no {stages.EVALUATE.name} results yet: the recall tables '

@@ -9,6 +9,7 @@ failing cell is named.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import spl
@@ -50,6 +51,9 @@ def reproduce(config: Config, force: bool = False, report_root: str | Path = "re
     run = Run.create(config)
     out_dir = run.dir / "notebooks"
     out_dir.mkdir(parents=True, exist_ok=True)
+    # papermill's own warnings (an unused comm target of an installed widget library, ...) are
+    # noise in the log; a failing cell still raises, and is reported below.
+    logging.getLogger("papermill").setLevel(logging.ERROR)
     for stage in STAGES:
         target = out_dir / stage.notebook
         print(f"[{stage.name}] executing notebooks/{stage.notebook} -> {target}")

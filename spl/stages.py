@@ -47,7 +47,7 @@ class Stage:
     code: tuple[str, ...] = ()  # sources (relative to spl/) whose change invalidates the outputs
     seeded: bool = False  # the seed is part of the cache key
     extra: dict[str, str] = field(default_factory=dict)  # optional outputs: file -> when it exists
-    method_files: tuple[str, ...] = ()  # files written per method, as `<method>/<file>`
+    method_files: tuple[str, ...] = ()  # files written per method (and seed): `<method>[/seed<k>]/<file>`
 
     @property
     def notebook(self) -> str:
@@ -144,8 +144,14 @@ TRAIN = Stage(
     figures_module="spl.train.figures",
     sections=("train",),
     reads=(TRACK.name, POLE_IMAGE.name),
+    writes=("split.parquet",),
     method_files=("model.pt", "history.csv", "embeddings.npy", "method.json"),
     figures=(
+        Figure(
+            "learning_curves.png",
+            "Validation Recall@1 against epochs (every method and seed; chosen epochs marked)",
+            key=True,
+        ),
         Figure("training_curves.png", "Training loss and accuracy per epoch"),
         Figure("tsne.png", "Test-session embeddings of a few landmarks (t-SNE)"),
     ),
@@ -168,9 +174,21 @@ EVALUATE = Stage(
         "recall_overall.csv",
         "recall_by_range.csv",
         "recall_curve.csv",
+        "recall_paired.csv",
+        "recall_sets.csv",
+        "recall_grid.csv",
     ),
+    extra={"recall_grid_paired.csv": "both CL and SL were evaluated"},
     figures=(
+        Figure(
+            "recall_paired.png",
+            "CL - SL: paired difference of Recall@1 with its interval",
+            key=True,
+            requires="method:cl",
+        ),
         Figure("recall_by_range.png", "Recall@1 by query range", key=True),
+        Figure("recall_grid.png", "Robustness breakdown: Recall@1 by range and point count (CL - SL paired)"),
+        Figure("recall_breakdown_curves.png", "Recall@1 against range and against point count"),
         Figure("recall_curves.png", "Recall@K curves", key=True),
         Figure("retrieval_examples_cl.png", "CL: queries and their top-5 retrievals", key=True, requires="method:cl"),
         Figure("retrieval_examples_sl.png", "SL: queries and their top-5 retrievals", requires="method:sl"),

@@ -29,12 +29,13 @@ KEY_OUTPUTS = (
     ("03_track", "observations.parquet"),
     ("04_pole_image", "images.npy"),
     ("04_pole_image", "image_stats.parquet"),
-    ("05_train", "sl/embeddings.npy"),
-    ("05_train", "cl/embeddings.npy"),
-    ("05_train", "random/embeddings.npy"),
+    ("05_train", "sl/seed0/embeddings.npy"),
+    ("05_train", "cl/seed0/embeddings.npy"),
+    ("05_train", "random/seed0/embeddings.npy"),
     ("06_range_analysis", "ranks.parquet"),
     ("06_range_analysis", "recall_overall.csv"),
     ("06_range_analysis", "recall_by_range.csv"),
+    ("06_range_analysis", "recall_paired.csv"),
 )
 
 

@@ -84,6 +84,36 @@ def test_report_is_self_contained_and_has_both_tables(study):
         assert (index.parent / f"{stage.name}.html").exists()
     overall = pd.read_csv(cfg.run_dir / stages.EVALUATE.name / "recall_overall.csv")
     assert set(overall["method"]) == {"sl", "cl", "raw", "random"}
+    assert "Robustness breakdown" in page and 'alt="recall_grid.png"' in page
+
+
+def test_the_spl_query_set_is_table_one(study):
+    """The breakdown's `spl` set is the paper's queries: its recalls are Table I's, to the last digit."""
+    cfg, _ = study
+    folder = cfg.run_dir / stages.EVALUATE.name
+    overall = pd.read_csv(folder / "recall_overall.csv")
+    table_one = overall[(overall["database"] == 0) & (overall["landmarks"] == "all")].set_index("method")
+    sets = pd.read_csv(folder / "recall_sets.csv")
+    spl = sets[sets["query_set"] == "spl"].set_index("method")
+    for column in ("n_query", "R@1", "R@5", "R@10", "R@1_ci_low", "R@1_ci_high"):
+        pd.testing.assert_series_equal(spl[column], table_one[column], check_names=False)
+    for name, frame in sets.groupby("query_set"):
+        assert (frame["n_query"] > 0).all(), name
+
+
+def test_executed_notebooks_carry_no_noise(study):
+    """What a reader does not need: Open3D's banner, PosixPath reprs, kernel warnings."""
+    cfg, _ = study
+    for stage in stages.STAGES:
+        nb = nbformat.read(cfg.run_dir / "notebooks" / stage.notebook, as_version=4)
+        text = "\n".join(
+            o.get("text", "") if isinstance(o.get("text", ""), str) else "".join(o["text"])
+            for c in nb.cells
+            for o in c.get("outputs", [])
+        )
+        text += "\n".join(str(o.get("data", {}).get("text/plain", "")) for c in nb.cells for o in c.get("outputs", []))
+        for noise in ("WebVisualizer", "PosixPath(", "Traceback"):
+            assert noise not in text, f"{stage.notebook}: {noise}"
 
 
 def test_detection_on_the_quick_twin(study):

@@ -9,9 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from spl import catalog, stages
-from spl.artifacts import Run, write_parquet
+from spl.artifacts import Run, write_json, write_parquet
 from spl.config import load_config
-from spl.evaluate import protocol
+from spl.evaluate import protocol, summary
 from spl.evaluate.tables import paper_style
 from spl.pipeline import run_stage
 
@@ -75,16 +75,56 @@ def test_ties_count_against_the_query():
     assert protocol.correct_ranks(empty, db, np.array([2]), np.arange(4)).tolist() == [3]
 
 
-def test_bootstrap_interval_contains_the_estimate_and_narrows():
+def test_interval_contains_the_estimate_and_narrows_with_more_queries():
     rng = np.random.default_rng(0)
     widths = []
     for n in (40, 400):
-        ranks = rng.integers(0, 20, n)
-        low, high = protocol.bootstrap_interval([ranks], [1, 5], 2000, 0.95)
-        point = protocol.recall_at(ranks, [1, 5])
-        assert (low <= point).all() and (point <= high).all()
-        widths.append(high - low)
-    assert (widths[1] < widths[0]).all()
+        frame = pd.DataFrame({"train_seed": 0, "seed": 0, "landmark_id": np.arange(n), "rank": rng.integers(0, 20, n)})
+        row = summary.recall_row(frame, [1, 5], np.array([0]), np.array([0]), 2000, 0.95, seed=0)
+        for k in (1, 5):
+            assert row[f"R@{k}_ci_low"] <= row[f"R@{k}"] <= row[f"R@{k}_ci_high"]
+            assert row[f"R@{k}"] == pytest.approx(100 * np.mean(frame["rank"] < k))
+        widths.append(row["R@1_ci_high"] - row["R@1_ci_low"])
+    assert widths[1] < widths[0]
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 40), st.integers(0, 2**16))
+def test_a_database_of_size_n_holds_n_landmarks_with_each_query_landmark_once(size, seed):
+    obs = observations(n_landmarks=30)
+    db, q = protocol.draw(obs, "2012-05-26", "2012-08-04", seed=seed, database_size=size)
+    assert len(db) == min(size, 30) and db["landmark_id"].is_unique
+    assert set(q["landmark_id"]) <= set(db["landmark_id"]) and q["landmark_id"].is_unique
+    full_db, full_q = protocol.draw(obs, "2012-05-26", "2012-08-04", seed=seed)
+    assert len(q) == min(size, len(full_q))  # queried landmarks come first
+    kept = full_db[full_db["landmark_id"].isin(db["landmark_id"])].reset_index(drop=True)
+    pd.testing.assert_frame_equal(db, kept)  # the same observations: only the landmark set shrinks
+
+
+def test_paired_table_of_a_method_against_itself_is_exactly_zero():
+    rng = np.random.default_rng(2)
+    rows = [
+        {
+            "method": m,
+            "train_seed": s,
+            "database": 0,
+            "database_entries": 20,
+            "seed": d,
+            "landmark_id": lm,
+            "landmarks": "seen" if lm % 2 else "unseen",
+            "range_bin": "> 10 m",
+            "rank": r,
+        }
+        for s in (0, 1)
+        for d in (0, 1, 2)
+        for lm in range(15)
+        for r in [int(rng.integers(0, 20))]
+        for m in ("cl", "copy")
+    ]
+    table = summary.paired_table(pd.DataFrame(rows), ["cl", "copy"], [1, 5], ["> 10 m"], 300, 0.95, seed=0)
+    for column in ("diff_R@1", "diff_R@1_ci_low", "diff_R@1_ci_high", "diff_R@5", "diff_R@5_ci_high"):
+        assert (table[column] == 0.0).all(), column
+    assert (table["mcnemar_b"] == 0).all() and (table["mcnemar_p_max"] == 1.0).all()
 
 
 def test_range_bins_are_closed_on_the_right():
@@ -100,31 +140,61 @@ def test_stage_writes_tables_for_every_method(tmp_path):
             "output_root": str(tmp_path),
             "evaluate.n_seeds": 3,
             "evaluate.bootstrap": 200,
+            "evaluate.extra_database_sizes": [10],
             "train.methods": ["cl", "raw"],
         },
     )
     run = Run.create(cfg)
     run.stage_dir(stages.TRACK)
     write_parquet(run.path(stages.TRACK, "observations.parquet"), obs)
+    write_parquet(
+        run.path(stages.TRACK, "landmarks.parquet"),
+        pd.DataFrame(
+            {
+                "landmark_id": np.arange(30),
+                "x": 0.0,
+                "y": 0.0,
+                "train_track_id": np.arange(30),
+                "test_track_id": 1000 + np.arange(30),
+            }
+        ),
+    )
     rng = np.random.default_rng(1)
     # Images: a per-landmark pattern, so raw retrieval beats chance; cl: perfect embeddings.
     patterns = rng.integers(0, 2, (31, 80, 360)).astype(np.uint8) * 200
     lm = np.where(obs["landmark_id"] >= 0, obs["landmark_id"], 30)
     run.stage_dir(stages.POLE_IMAGE)
     np.save(run.path(stages.POLE_IMAGE, "images.npy"), patterns[lm])
-    onehot = np.eye(31, dtype=np.float32)[lm]
-    run.path(stages.TRAIN, "cl/embeddings.npy").parent.mkdir(parents=True)
-    np.save(run.path(stages.TRAIN, "cl/embeddings.npy"), onehot)
+    run.path(stages.TRAIN, "cl/seed0/embeddings.npy").parent.mkdir(parents=True)
+    np.save(run.path(stages.TRAIN, "cl/seed0/embeddings.npy"), np.eye(31, dtype=np.float32)[lm])
+    roles = np.where(np.arange(31) < 20, "train", "unseen")
+    write_parquet(run.path(stages.TRAIN, "split.parquet"), pd.DataFrame({"track_id": np.arange(31), "role": roles}))
+    write_json(run.path(stages.TRAIN, "raw/method.json"), {"method": "raw"})
     result = run_stage(stages.EVALUATE, run, progress=False)
     assert result.counts["methods"] == ["cl", "raw"] and result.counts["landmarks"] == 30
     tables = catalog.recall_tables(run)
-    overall = tables["recall_overall"].set_index("method")
-    assert overall.loc["cl", "R@1"] == 100.0 and overall.loc["cl", "seeds"] == 3
-    assert overall.loc["raw", "R@1"] == 100.0  # identical patterns per landmark
-    by_range = tables["recall_by_range"]
-    assert list(by_range["range_bin"].unique()) == ["<= 5 m", "(5, 10] m", "> 10 m"]
-    assert by_range.groupby("method")["n_query"].sum().round(6).eq(overall["n_query"].round(6)).all()
+    overall = tables["recall_overall"].set_index(["database", "landmarks", "method"])
+    assert overall.loc[(0, "all", "cl"), "R@1"] == 100.0 and overall.loc[(0, "all", "cl"), "draws"] == 3
+    assert overall.loc[(0, "all", "raw"), "R@1"] == 100.0  # identical patterns per landmark
+    assert overall.loc[(0, "all", "cl"), "chance_R@1"] == pytest.approx(100 / 30)
+    assert overall.loc[(10, "all", "cl"), "database_entries"] == 10
+    assert overall.loc[(10, "all", "cl"), "chance_R@1"] == pytest.approx(10.0)
+    seen, unseen = overall.loc[(0, "seen", "cl"), "n_query"], overall.loc[(0, "unseen", "cl"), "n_query"]
+    assert seen + unseen == pytest.approx(overall.loc[(0, "all", "cl"), "n_query"])
+    by_range = summary.headline(tables["recall_by_range"], 0)
+    assert set(by_range["range_bin"]) == {"all", "<= 5 m", "(5, 10] m", "> 10 m"}
+    binned = by_range[by_range.range_bin != "all"]
+    assert (
+        binned.groupby("method")["n_query"]
+        .sum()
+        .round(6)
+        .eq(summary.headline(tables["recall_overall"], 0).set_index("method")["n_query"].round(6))
+        .all()
+    )
+    paired = tables["recall_paired"]
+    first = paired.iloc[0]
+    assert (first["method_a"], first["method_b"]) == ("cl", "raw") and first["diff_R@1"] == 0.0
     _, queries = catalog.draws(run)
-    assert sorted(queries["seed"].unique()) == [0, 1, 2]
-    styled = paper_style(tables["recall_overall"])
+    assert sorted(queries["seed"].unique()) == [0, 1, 2] and sorted(queries["database"].unique()) == [0, 10]
+    styled = paper_style(summary.headline(tables["recall_overall"], 0))
     assert {"ours", "paper (NCLT)"} <= set(styled["data"])

@@ -14,11 +14,12 @@ from spl.errors import ConfigError
 from spl.pipeline import run_stage
 from spl.train.checkpoint import load_encoder
 from spl.train.embedding import embed, raw_embeddings
-from spl.train.loop import train_encoder
+from spl.train.loop import replay, train_encoder
 from spl.train.losses import nt_xent
 from spl.train.model import PoleEncoder, RingConv, images_to_tensor
 from spl.train.objectives import SupervisedObjective
 from spl.train.sampler import epoch_batches, training_set
+from spl.train.split import split_tracks, validation_set
 
 
 def nt_xent_numpy(z1: np.ndarray, z2: np.ndarray, tau: float) -> float:
@@ -100,11 +101,11 @@ def test_epoch_visits_every_track_once_with_two_distinct_views():
         assert len(set(ts.labels[b[:n]])) == n
 
 
-@pytest.mark.parametrize("method", ["sl", "cl"])
-def test_each_objective_overfits_a_handful_of_tracks(tmp_path, method):
+@pytest.mark.parametrize(("method", "head"), [("sl", "cosine"), ("sl", "linear"), ("sl", "learnable"), ("cl", "")])
+def test_each_objective_overfits_a_handful_of_tracks(tmp_path, method, head):
     images, obs = synthetic_tracks()
     ts = training_set(obs, "train", 2)
-    cfg = TrainConfig(**FAST)
+    cfg = TrainConfig(**FAST, **({"sl_head": head} if head else {}))
     history = train_encoder(method, images, ts, cfg, seed=0, out_dir=tmp_path)
     assert history["loss"].iloc[-5:].mean() < history["loss"].iloc[:5].mean()  # the loss decreases
     encoder = load_encoder(tmp_path / "model.pt")
@@ -113,7 +114,7 @@ def test_each_objective_overfits_a_handful_of_tracks(tmp_path, method):
     labels = ts.labels[np.argsort(ts.rows)]
     if method == "sl":  # top-1 of the classifier on its own training images
         state = torch.load(tmp_path / "model.pt", weights_only=False)
-        head = SupervisedObjective(cfg.embedding_dim, ts.n_classes)
+        head = SupervisedObjective(cfg.embedding_dim, ts.n_classes, cfg.sl_head, cfg.sl_scale)
         head.load_state_dict(state["objective"])
         with torch.no_grad():
             predicted = head.logits(torch.as_tensor(z)).argmax(1).numpy()
@@ -157,23 +158,141 @@ def test_stage_trains_only_on_the_training_session(tmp_path):
             **{f"train.{k}": v for k, v in FAST.items()},
             "train.epochs": 2,
             "train.batch_tracks": 4,
+            "train.validation_share": 0.0,
+            "train.unseen_share": 0.0,
+            "train.patience": 0,
         },
     )
-    run = Run.create(cfg)
-    run.stage_dir(stages.TRACK)
-    write_parquet(run.path(stages.TRACK, "observations.parquet"), pd.concat([obs, test_obs], ignore_index=True))
-    run.stage_dir(stages.POLE_IMAGE)
-    np.save(run.path(stages.POLE_IMAGE, "images.npy"), np.concatenate([images, test_images]))
+    run = _run_with_inputs(cfg, pd.concat([obs, test_obs], ignore_index=True), np.concatenate([images, test_images]))
     result = run_stage(stages.TRAIN, run, progress=False)
     assert result.counts["training_tracks"] == 4
     for method in ("sl", "cl", "random"):
         z = catalog.embeddings(run, method)
         assert z.shape == (18, 16)
         np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, atol=1e-5)
-        history = pd.read_csv(run.path(stages.TRAIN, f"{method}/history.csv"))
-        assert len(history) == (0 if method == "random" else 2)
+        history = catalog.history(run, method)
+        assert len(history) == (1 if method == "random" else 2)  # random: its one (untrained) state
     assert run.path(stages.TRAIN, "raw/method.json").exists()
     assert run_stage(stages.TRAIN, run, progress=False).reused
+
+
+def _run_with_inputs(cfg, obs: pd.DataFrame, images: np.ndarray) -> Run:
+    run = Run.create(cfg)
+    run.stage_dir(stages.TRACK)
+    write_parquet(run.path(stages.TRACK, "observations.parquet"), obs)
+    run.stage_dir(stages.POLE_IMAGE)
+    np.save(run.path(stages.POLE_IMAGE, "images.npy"), images)
+    return run
+
+
+def test_validation_and_unseen_tracks_never_reach_training_or_each_other():
+    images, obs = synthetic_tracks(n_tracks=20, per_track=4)
+    obs["n_points"] = np.arange(len(obs)) % 15
+    split = split_tracks(obs, "train", 2, 0.15, 0.15, seed=0)
+    role = dict(zip(split.track_id, split.role))
+    assert sorted(split.role.value_counts().items()) == [("train", 14), ("unseen", 3), ("validation", 3)]
+    held = {t for t, r in role.items() if r != "train"}
+    train = [t for t, r in role.items() if r == "train"]
+    ts = training_set(obs, "train", 2, np.array(train))
+    assert held.isdisjoint(ts.track_ids)
+    for batch in epoch_batches(ts, 4, np.random.default_rng(0)):
+        assert held.isdisjoint(obs["track_id"].to_numpy()[ts.rows[batch]])
+    vs = validation_set(obs, "train", [t for t, r in role.items() if r == "validation"], 10, 5, seed=0)
+    used = obs["track_id"].to_numpy()[np.concatenate([vs.db_rows, vs.query_rows])]
+    assert {role[t] for t in used} == {"validation"}  # no unseen (and no training) track is validated on
+    assert len(vs) == 3 and (vs.db_labels == np.sort(vs.db_labels)).all()
+    db_scan = dict(zip(vs.db_labels, obs["utime"].to_numpy()[vs.db_rows]))
+    assert all(obs["utime"].to_numpy()[r] != db_scan[t] for r, t in zip(vs.query_rows, vs.query_labels))
+    again = split_tracks(obs.sample(frac=1.0, random_state=3), "train", 2, 0.15, 0.15, seed=0)
+    pd.testing.assert_frame_equal(again, split)  # the split depends on the seed, not on row order
+
+
+def test_early_stopping_returns_the_best_epoch_of_a_synthetic_history():
+    history = {1: 10.0, 2: 12.0, 3: 11.0, 4: 12.0, 5: 9.0, 6: 8.0, 7: 30.0}
+    assert replay(history, patience=2, epochs=10) == (2, 4)  # a tie is no improvement: stops at 4
+    assert replay(history, patience=5, epochs=10) == (7, 10)
+    assert replay(history, patience=0, epochs=10) == (7, 10)  # no early stopping: the whole budget
+    assert replay({2: 5.0, 4: 6.0, 6: 4.0}, patience=2, epochs=10) == (4, 6)  # validated every 2nd epoch
+
+
+def test_early_stopping_keeps_the_best_checkpoint(tmp_path):
+    images, obs = synthetic_tracks(n_tracks=12, per_track=4)
+    obs["n_points"] = 5
+    split = split_tracks(obs, "train", 2, 0.25, 0.0, seed=0)
+    train = split.track_id[split.role == "train"].to_numpy()
+    ts = training_set(obs, "train", 2, train)
+    vs = validation_set(obs, "train", split.track_id[split.role == "validation"].to_numpy(), 10, 3, seed=0)
+    cfg = TrainConfig(**{**FAST, "epochs": 12, "patience": 3, "validate_every": 1})
+    history = train_encoder("cl", images, ts, cfg, seed=1, out_dir=tmp_path, validation=vs)
+    scored = history[history.val_r1.notna()]
+    assert len(scored) == len(history)  # validated every epoch
+    chosen, last = replay(dict(zip(scored.epoch, scored.val_r1)), 3, 12)
+    assert history.epoch.max() == last and history.loc[history.chosen, "epoch"].tolist() == [chosen]
+    state = torch.load(tmp_path / "model.pt", weights_only=False)
+    assert state["epoch"] == chosen and not (tmp_path / "last.pt").exists()
+
+
+def test_two_training_seeds_give_different_encoders_and_both_are_evaluated(tmp_path):
+    images, obs = synthetic_tracks(n_tracks=8, per_track=3)
+    test_images, test_obs = synthetic_tracks(n_tracks=8, per_track=3)  # the same patterns: the same poles
+    test_obs = test_obs.assign(session="test", obs_id=test_obs["obs_id"] + len(obs), track_id=test_obs.track_id + 100)
+    both = pd.concat([obs, test_obs], ignore_index=True)
+    both["landmark_id"] = both["track_id"] % 100
+    both["x"], both["y"], both["range"] = 0.0, 0.0, 12.0
+    both["n_points"], both["is_spl"] = 5, True
+    cfg = load_config(
+        "quick",
+        overrides={
+            "output_root": str(tmp_path),
+            "data.sessions": ["train", "test"],
+            **{f"train.{k}": v for k, v in FAST.items()},
+            "train.epochs": 2,
+            "train.batch_tracks": 4,
+            "train.seeds": 2,
+            "train.methods": ["cl", "raw"],
+            "train.validation_share": 0.25,
+            "train.unseen_share": 0.0,
+            "evaluate.n_seeds": 2,
+            "evaluate.bootstrap": 50,
+        },
+    )
+    run = _run_with_inputs(cfg, both, np.concatenate([images, test_images]))
+    write_parquet(
+        run.path(stages.TRACK, "landmarks.parquet"),
+        pd.DataFrame(
+            {
+                "landmark_id": np.arange(8),
+                "x": 0.0,
+                "y": 0.0,
+                "train_track_id": 10 + np.arange(8),
+                "test_track_id": 110 + np.arange(8),
+            }
+        ),
+    )
+    run_stage(stages.TRAIN, run, progress=False)
+    a, b = (torch.load(run.path(stages.TRAIN, f"cl/seed{k}/model.pt"), weights_only=False) for k in (0, 1))
+    assert (a["seed"], b["seed"]) == (0, 1)
+    assert any(not torch.equal(a["encoder"][k], b["encoder"][k]) for k in a["encoder"])
+    run_stage(stages.EVALUATE, run, progress=False)
+    ranks = catalog.ranks(run)
+    assert sorted(ranks.loc[ranks.method == "cl", "train_seed"].unique()) == [0, 1]
+    assert ranks.loc[ranks.method == "raw", "train_seed"].unique().tolist() == [-1]
+    overall = catalog.recall_tables(run)["recall_overall"].set_index(["method", "landmarks"])
+    assert overall.loc[("cl", "all"), "train_seeds"] == 2 and overall.loc[("raw", "all"), "train_seeds"] == 1
+
+
+def test_sl_heads_scale_the_cosine_or_learn_the_scale():
+    z = torch.nn.functional.normalize(torch.randn(6, 16), dim=1)
+    labels = torch.arange(6) % 3
+    cosine = SupervisedObjective(16, 3, "cosine", 14.0)
+    logits = cosine.logits(z)
+    assert logits.abs().max() <= 14.0 + 1e-5 and not any(p is cosine.log_scale for p in cosine.parameters())
+    learnable = SupervisedObjective(16, 3, "learnable", 14.0)
+    assert any(p is learnable.log_scale for p in learnable.parameters())
+    learnable(z, labels).loss.backward()
+    assert learnable.log_scale.grad is not None
+    linear = SupervisedObjective(16, 3)
+    assert linear.fc.bias is not None and cosine.fc.bias is None
 
 
 def test_bad_parameters_name_the_key():

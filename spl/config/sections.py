@@ -19,6 +19,8 @@ ENCODINGS = ("max_height", "iris", "count")
 THETA_REFS = ("world", "sensor")
 GROUND_MODES = ("track", "scan", "sensor")
 METHODS = ("sl", "cl", "random", "raw")
+SL_HEADS = ("linear", "cosine", "learnable")
+QUERY_SETS = ("spl", "all", "bands")
 
 
 @dataclass
@@ -219,7 +221,18 @@ class TrainConfig(Section):
     NAME: ClassVar[str] = "train"
 
     methods: list[str] = field(default_factory=lambda: ["sl", "cl", "random", "raw"])
-    epochs: int = 30  # an epoch visits every training track once
+    seeds: int = 1  # training seeds: each method is trained once per seed (seed + 0, seed + 1, ...)
+    # The budget rule (one for every method), from the convergence study in the README: at most
+    # `epochs` epochs (an epoch visits every training track once), validated every `validate_every`,
+    # stopping after `patience` epochs without a better validation Recall@1; the best epoch is kept.
+    epochs: int = 120
+    patience: int = 30  # 0: no early stopping
+    validate_every: int = 2
+    validation_share: float = 0.15  # training-session tracks held out for validation (by track, seeded)
+    unseen_share: float = 0.15  # ... and held out for nothing at all (the test's unseen landmarks)
+    validation_queries: int = 5  # queries per validation track (its sparsest views from other scans)
+    sl_head: str = "cosine"  # SL's classifier: cosine (scaled, NormFace) | learnable (scale learnt) | linear
+    sl_scale: float = 14.285714285714286  # cosine / learnable (initial) logit scale s = 1 / 0.07
     batch_tracks: int = 32  # B tracks x 2 observations per batch (2B images)
     lr: float = 1e-3  # Adam
     weight_decay: float = 0.0
@@ -237,9 +250,34 @@ class TrainConfig(Section):
         unknown = [m for m in self.methods if m not in METHODS]
         if unknown or not self.methods:
             raise ConfigError(f"train.methods must be a non-empty subset of {', '.join(METHODS)}, got {self.methods}")
-        for name in ("epochs", "batch_tracks", "embedding_dim", "eval_batch"):
+        for name in (
+            "seeds",
+            "epochs",
+            "validate_every",
+            "validation_queries",
+            "batch_tracks",
+            "embedding_dim",
+            "eval_batch",
+        ):
             if getattr(self, name) < 1:
                 raise ConfigError(f"train.{name} must be >= 1, got {getattr(self, name)}")
+        if self.patience < 0:
+            raise ConfigError(f"train.patience must be >= 0 (0: no early stopping), got {self.patience}")
+        if not (
+            0 <= self.validation_share < 1
+            and 0 <= self.unseen_share < 1
+            and self.validation_share + self.unseen_share < 1
+        ):
+            raise ConfigError(
+                "train.validation_share and train.unseen_share must be in [0, 1) with a sum below 1, "
+                f"got {self.validation_share} and {self.unseen_share}"
+            )
+        if self.patience and not self.validation_share:
+            raise ConfigError("train.patience needs validation tracks (train.validation_share > 0)")
+        if self.sl_head not in SL_HEADS:
+            raise ConfigError(f"train.sl_head must be one of {', '.join(SL_HEADS)}, got '{self.sl_head}'")
+        if self.sl_scale <= 0:
+            raise ConfigError(f"train.sl_scale must be > 0, got {self.sl_scale}")
         if self.batch_tracks < 2:
             raise ConfigError(f"train.batch_tracks must be >= 2 (contrastive negatives), got {self.batch_tracks}")
         if self.lr <= 0 or self.temperature <= 0 or self.weight_decay < 0:
@@ -267,11 +305,34 @@ class EvaluateConfig(Section):
     ks: list[int] = field(default_factory=lambda: [1, 5, 10])  # the tables' Recall@K
     curve_k: int = 25  # the Recall@K curve runs K = 1..curve_k
     n_seeds: int = 5  # repetitions of the database and query draws (seed + k)
-    bootstrap: int = 1000  # resamples of the queries for the confidence intervals
+    database_size: int = 0  # landmarks per database draw (queries' own always in); 0 = every common landmark
+    extra_database_sizes: list[int] = field(default_factory=list)  # more tables at these sizes (paper: 359)
+    bootstrap: int = 1000  # resamples (training seeds, draws and queries) for the confidence intervals
+    min_queries: int = 20  # a table cell or figure point with fewer queries per draw shows "too few", no number
+    query_sets: list[str] = field(default_factory=lambda: ["spl", "all", "bands"])  # spl | all | bands (per band)
+    point_edges: list[int] = field(default_factory=lambda: [10, 30, 100, 300])  # point-count bands of the grid
+    grid_range_edges: list[float] = field(default_factory=lambda: [5.0, 10.0, 15.0, 20.0, 25.0])  # its range bins
     ci: float = 0.95  # confidence level of the bootstrap intervals
     examples: int = 6  # queries shown with their top-5 retrievals
 
     def check(self) -> None:
+        unknown = [name for name in self.query_sets if name not in QUERY_SETS]
+        if unknown:
+            raise ConfigError(f"evaluate.query_sets: unknown set(s) {unknown} (known: {', '.join(QUERY_SETS)})")
+        for name in ("point_edges", "grid_range_edges"):
+            edges = getattr(self, name)
+            if (
+                not edges
+                or sorted(edges) != list(edges)
+                or len(set(edges)) != len(edges)
+                or edges[0] <= (1 if name == "point_edges" else 0)
+            ):
+                raise ConfigError(
+                    f"evaluate.{name} must be strictly increasing and above "
+                    f"{1 if name == 'point_edges' else 0}, got {edges}"
+                )
+        if self.min_queries < 1:
+            raise ConfigError(f"evaluate.min_queries must be >= 1, got {self.min_queries}")
         if sorted(self.range_edges) != list(self.range_edges) or any(e <= 0 for e in self.range_edges):
             raise ConfigError(f"evaluate.range_edges must be increasing and > 0, got {self.range_edges}")
         if not self.ks or min(self.ks) < 1 or self.curve_k < max(self.ks):
@@ -280,3 +341,9 @@ class EvaluateConfig(Section):
             raise ConfigError("evaluate.n_seeds and evaluate.bootstrap must be >= 1, evaluate.examples >= 0")
         if not 0 < self.ci < 1:
             raise ConfigError(f"evaluate.ci must be in (0, 1), got {self.ci}")
+        sizes = [self.database_size, *self.extra_database_sizes]
+        if min(sizes) < 0 or len(set(sizes)) != len(sizes):
+            raise ConfigError(
+                f"evaluate.database_size and evaluate.extra_database_sizes must be distinct and >= 0 "
+                f"(0 = every common landmark), got {self.database_size} and {self.extra_database_sizes}"
+            )

@@ -25,6 +25,7 @@ from spl.config.twin import TwinConfig, twin_profile
 from spl.errors import ConfigError
 
 PROFILES = ("quick", "paper", "nclt")
+PAPER_DATABASE_SIZE = 359  # landmarks common to NCLT 2012-05-26 and 2012-08-04 in the source paper
 
 
 @dataclass
@@ -106,7 +107,10 @@ def profile_defaults(name: str) -> Config:
     """The named profile's configuration before any override."""
     if name not in PROFILES:
         raise ConfigError(f"profile: unknown profile '{name}' (known: {', '.join(PROFILES)})")
-    if name == "nclt":
-        # Real data: every scan, no twin; data.root must be given.
-        return Config(profile=name, data=DataConfig(source="nclt"), twin=twin_profile("paper"))
-    return Config(profile=name, twin=twin_profile(name))
+    if name == "quick":  # CI: a short budget (the quick stretch has ~40 training tracks)
+        return Config(profile=name, twin=twin_profile(name), train=TrainConfig(epochs=30))
+    # The study proper: three training seeds, and tables at the paper's database size too.
+    study = dict(train=TrainConfig(seeds=3), evaluate=EvaluateConfig(extra_database_sizes=[PAPER_DATABASE_SIZE]))
+    if name == "nclt":  # real data: every scan, no twin; data.root must be given
+        return Config(profile=name, data=DataConfig(source="nclt"), twin=twin_profile("paper"), **study)
+    return Config(profile=name, twin=twin_profile(name), **study)

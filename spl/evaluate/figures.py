@@ -8,9 +8,12 @@ import pandas as pd
 
 from spl import catalog
 from spl.artifacts import Run
+from spl.evaluate import grid, summary
 from spl.evaluate.methods import method_embeddings
-from spl.figures import save_figure
+from spl.figures import placeholder, save_figure
 from spl.pipeline import StageContext
+from spl.pole_image.figures import draw_pole_image
+from spl.stages import EVALUATE
 
 METHOD_STYLE = {
     "cl": ("tab:blue", "CL"),
@@ -22,16 +25,66 @@ METHOD_STYLE = {
 
 def write(ctx: StageContext) -> None:
     config, run = ctx.config, ctx.run
+    size = config.evaluate.database_size
     tables = catalog.recall_tables(run)
     database, _ = catalog.draws(run)
-    n_db = int(database.groupby("seed").size().iloc[0]) if len(database) else None
+    main = database[database["database"] == size]
+    n_db = int(main.groupby("seed").size().iloc[0]) if len(main) else None
     save_figure(recall_curves(tables["recall_curve"], n_db), ctx.figure("recall_curves.png"))
-    save_figure(recall_by_range(tables["recall_by_range"], k=1), ctx.figure("recall_by_range.png"))
-    methods = set(tables["recall_overall"]["method"]) if len(tables["recall_overall"]) else set()
+    by_range = summary.headline(tables["recall_by_range"], size) if len(tables["recall_by_range"]) else None
+    save_figure(
+        recall_by_range(by_range, k=1)
+        if by_range is not None and len(by_range)
+        else placeholder("no queries: no recall by range"),
+        ctx.figure("recall_by_range.png"),
+    )
+    methods = ctx.run.recorded(EVALUATE)["counts"]["methods"] if ctx.run.recorded(EVALUATE) else []
+    if "cl" in methods:
+        paired = tables["recall_paired"]
+        pair = paired[(paired["method_a"] == "cl") & (paired["method_b"] == "sl")] if len(paired) else paired
+        save_figure(
+            paired_difference(pair, min_queries=config.evaluate.min_queries)
+            if len(pair)
+            else placeholder("CL - SL: no SL to pair with"),
+            ctx.figure("recall_paired.png"),
+        )
+    save_figure(grid_heatmaps(tables["recall_grid"], catalog.recall_grid_paired(run)), ctx.figure("recall_grid.png"))
+    save_figure(breakdown_curves(tables["recall_grid"]), ctx.figure("recall_breakdown_curves.png"))
     for method in ("cl", "sl"):
-        if catalog.has_embeddings(run, method) and method in methods:
-            fig = retrieval_examples(run, method, config.evaluate.examples)
+        if method in methods:
+            fig = retrieval_examples(
+                run, method, config.evaluate.examples, database_size=size, radius=config.image.radius
+            )
             save_figure(fig, ctx.figure(f"retrieval_examples_{method}.png"))
+
+
+def paired_difference(pair: pd.DataFrame, k: int = 1, min_queries: int = 20) -> plt.Figure:
+    """CL - SL Recall@k, paired over the same queries, with its hierarchical bootstrap interval:
+    overall and per range bin (x), for all, seen and unseen landmarks, at every database size."""
+    groups = list(pair.groupby(["database", "landmarks"], sort=False))
+    bins = list(dict.fromkeys(pair["range_bin"]))
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    width = 0.8 / max(len(groups), 1)
+    for i, ((database, landmarks), g) in enumerate(groups):
+        g = g.set_index("range_bin").reindex(bins)
+        too_few = g["n_query"].to_numpy() < min_queries
+        g.loc[too_few, [f"diff_R@{k}", f"diff_R@{k}_ci_low", f"diff_R@{k}_ci_high"]] = np.nan
+        x = np.arange(len(bins)) + (i - (len(groups) - 1) / 2) * width
+        y = g[f"diff_R@{k}"].to_numpy()
+        err = np.vstack([y - g[f"diff_R@{k}_ci_low"].to_numpy(), g[f"diff_R@{k}_ci_high"].to_numpy() - y])
+        label = f"{landmarks} landmarks, database {'all' if database == 0 else database}"
+        ax.errorbar(x, y, yerr=err, fmt="o", capsize=3, label=label)
+    counts = pair.drop_duplicates("range_bin").set_index("range_bin").reindex(bins)["n_query"]
+    ax.set_xticks(np.arange(len(bins)), [f"{b}\n({n:.1f} queries, all)" for b, n in zip(bins, counts)])
+    ax.axhline(0, color="k", lw=1)
+    ax.set(
+        xlabel=f"query range (no point: fewer than {min_queries} queries per draw)",
+        ylabel=f"CL - SL Recall@{k} (percentage points)",
+        title=f"Paired difference CL - SL, Recall@{k} (95% interval over training seeds, draws and queries)",
+    )
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
 
 
 def recall_curves(curve: pd.DataFrame, n_db: int | None = None) -> plt.Figure:
@@ -66,19 +119,29 @@ def recall_by_range(by_range: pd.DataFrame, k: int = 1) -> plt.Figure:
     counts = by_range.drop_duplicates("range_bin").set_index("range_bin").reindex(bins)["n_query"]
     ax.set_xticks(np.arange(len(bins)), [f"{b}\n({n:.0f} queries)" for b, n in zip(bins, counts)])
     ax.set(
-        ylabel=f"Recall@{k} (%)", title=f"Recall@{k} by query range (bars: mean over seeds; whiskers: 95% bootstrap CI)"
+        ylabel=f"Recall@{k} (%)",
+        title=f"Recall@{k} by query range (bars: mean; whiskers: 95% interval over seeds, draws, queries)",
     )
     ax.grid(axis="y", alpha=0.3)
     ax.legend()
     return fig
 
 
-def retrieval_examples(run: Run, method: str, n_examples: int = 6, seed: int | None = None) -> plt.Figure:
+def retrieval_examples(
+    run: Run,
+    method: str,
+    n_examples: int = 6,
+    seed: int | None = None,
+    database_size: int = 0,
+    radius: float = 3.0,
+) -> plt.Figure:
     """Queries (left) with their top-5 database entries; green frame = the right landmark.
 
-    Half the rows are successes (R@5 hits), half failures, when both exist.
+    Half the rows are successes (R@5 hits), half failures, when both exist (training seed 0).
     """
     database, queries = catalog.draws(run)
+    database = database[database["database"] == database_size]
+    queries = queries[(queries["database"] == database_size) & (queries["query_set"] == grid.SPL)]
     seed = int(queries["seed"].min()) if seed is None else seed
     q, d = (
         queries[queries["seed"] == seed].reset_index(drop=True),
@@ -97,20 +160,102 @@ def retrieval_examples(run: Run, method: str, n_examples: int = 6, seed: int | N
     chosen = chosen[:n_examples]
     fig, axes = plt.subplots(len(chosen), 6, figsize=(15, 1.9 * len(chosen)), squeeze=False)
     for row, qi in enumerate(chosen):
-        axes[row, 0].imshow(images[q["row"][qi]], cmap="gray", aspect="auto", vmin=0, vmax=255)
-        axes[row, 0].set_title(f"query: {q['n_points'][qi]} pts, {q['range'][qi]:.1f} m", fontsize=8)
+        draw_pole_image(
+            axes[row, 0], images[q["row"][qi]], f"query: {q['n_points'][qi]} pts, {q['range'][qi]:.1f} m", radius
+        )
         for col, di in enumerate(top[qi], start=1):
             ax = axes[row, col]
-            ax.imshow(images[d["row"][di]], cmap="gray", aspect="auto", vmin=0, vmax=255)
+            draw_pole_image(ax, images[d["row"][di]], "", radius)
             right = d["landmark_id"][di] == q["landmark_id"][qi]
             for spine in ax.spines.values():
                 spine.set(color="tab:green" if right else "tab:red", linewidth=3 if right else 1)
             ax.set_title(f"#{col}" + (" (correct)" if right else ""), fontsize=8)
-    for ax in axes.ravel():
-        ax.set_xticks([])
-        ax.set_yticks([])
+    for ax in axes[:, 1:].ravel():
+        ax.set_yticklabels([])
+    for ax in axes[:-1].ravel():
+        ax.set_xticklabels([])
+    axes[-1, 0].set(xlabel="theta (deg)", ylabel="r (m)")
     fig.suptitle(
-        f"{method.upper()}: SPL queries and their top-5 retrievals (seed {seed}); rows: r (radius), columns: theta"
+        f"{method.upper()}: SPL queries and their top-5 retrievals (draw {seed}, training seed 0); "
+        "theta across, r down, height as colour (returns drawn 3 cells wide)"
     )
     fig.tight_layout()
+    return fig
+
+
+def grid_heatmaps(grid_rows: pd.DataFrame, paired_rows: pd.DataFrame | None, k: int = 1) -> plt.Figure:
+    """Recall@k per (range bin, point band) cell for every method, and the paired CL - SL difference;
+    a hatched cell has too few queries to give a number."""
+    methods = list(dict.fromkeys(grid_rows["method"]))
+    bins = list(dict.fromkeys(grid_rows["range_bin"]))
+    bands = list(dict.fromkeys(grid_rows["point_band"]))
+    panels = [(m, grid_rows[grid_rows["method"] == m], f"R@{k}") for m in methods]
+    if paired_rows is not None and len(paired_rows):
+        panels.append(("CL - SL (paired)", paired_rows, f"diff_R@{k}"))
+    cols = min(3, len(panels))
+    rows = int(np.ceil(len(panels) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.6 * rows), squeeze=False)
+    for ax, (title, frame, column) in zip(axes.ravel(), panels):
+        table = frame.set_index(["point_band", "range_bin"])
+        values = np.array([[table.loc[(b, r), column] for r in bins] for b in bands], dtype=float)
+        few = np.array([[bool(table.loc[(b, r), "too_few"]) for r in bins] for b in bands])
+        diff = column.startswith("diff")
+        shown = np.where(few, np.nan, values)
+        cmap = plt.get_cmap("RdBu" if diff else "viridis").copy()
+        cmap.set_bad("#eeeeee")
+        span = np.nanmax(np.abs(shown)) if diff and np.isfinite(shown).any() else None
+        image = ax.imshow(shown, cmap=cmap, aspect="auto", vmin=-span if diff else 0, vmax=span if diff else 100)
+        for i, b in enumerate(bands):
+            for j, r in enumerate(bins):
+                n = table.loc[(b, r), "n_query"]
+                if few[i, j]:
+                    ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///", color="#bbbbbb"))
+                    text = f"too few\n({n:.0f})"
+                elif diff:
+                    low, high = table.loc[(b, r), f"{column}_ci_low"], table.loc[(b, r), f"{column}_ci_high"]
+                    text = f"{values[i, j]:+.1f}\n[{low:+.0f}, {high:+.0f}]\n({n:.0f})"
+                else:
+                    text = f"{values[i, j]:.1f}\n({n:.0f})"
+                ax.text(j, i, text, ha="center", va="center", fontsize=7)
+        ax.set_xticks(range(len(bins)), bins, rotation=30, fontsize=8)
+        ax.set_yticks(range(len(bands)), bands, fontsize=8)
+        ax.set(xlabel="query range", ylabel="points on the pole", title=title.upper() if not diff else title)
+        fig.colorbar(image, ax=ax, shrink=0.8, label=("difference, points" if diff else f"Recall@{k} (%)"))
+    for ax in axes.ravel()[len(panels) :]:
+        ax.axis("off")
+    fig.suptitle(f"Recall@{k} by range and point count (cell: value, (queries per draw); diff: [95% interval])")
+    fig.tight_layout()
+    return fig
+
+
+def breakdown_curves(grid_rows: pd.DataFrame, k: int = 1) -> plt.Figure:
+    """Recall@k against range for the point band with the most usable cells, and against point
+    count for the range bin with the most; per method, with 95% intervals (too few: no point)."""
+    usable = grid_rows[~grid_rows["too_few"]]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2))
+    if usable.empty:
+        plt.close(fig)
+        return placeholder("every cell of the grid has too few queries")
+    band = usable.groupby("point_band").size().idxmax()
+    rbin = usable.groupby("range_bin").size().idxmax()
+    for ax, fixed, column, other in ((left, band, "point_band", "range_bin"), (right, rbin, "range_bin", "point_band")):
+        order = list(dict.fromkeys(grid_rows[other]))
+        for method, g in grid_rows[grid_rows[column] == fixed].groupby("method", sort=False):
+            g = g.set_index(other).reindex(order)
+            ok = ~g["too_few"].astype(bool).to_numpy()
+            x = np.arange(len(order))[ok]
+            y = g[f"R@{k}"].to_numpy()[ok]
+            err = np.vstack([y - g[f"R@{k}_ci_low"].to_numpy()[ok], g[f"R@{k}_ci_high"].to_numpy()[ok] - y])
+            colour, label = METHOD_STYLE.get(method, ("k", method))
+            ax.errorbar(x, y, yerr=err, fmt="-o", ms=4, capsize=3, color=colour, label=label)
+        ax.set_xticks(range(len(order)), order, rotation=20, fontsize=8)
+        ax.set(
+            ylabel=f"Recall@{k} (%)",
+            ylim=(0, 100),
+            xlabel="query range" if other == "range_bin" else "points on the pole",
+        )
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    left.set_title(f"against range, points in {band}")
+    right.set_title(f"against point count, range {rbin}")
     return fig

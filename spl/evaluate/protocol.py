@@ -18,26 +18,70 @@ DRAW_COLUMNS = ["obs_id", "row", "landmark_id", "range", "n_points", "seed"]
 
 
 def draw(
-    observations: pd.DataFrame, train_session: str, test_session: str, seed: int
+    observations: pd.DataFrame, train_session: str, test_session: str, seed: int, database_size: int = 0
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(database, queries) for one seed; `row` is the observation's row (= its image/embedding)."""
+    """(database, queries) for one seed; `row` is the observation's row (= its image/embedding).
+
+    `database_size` N > 0 keeps N landmarks (all there are, if fewer), redrawn per draw from
+    a stream of its own: the landmarks that have a query first (N of them at random if there
+    are more), then others at random as distractors; the queries are those of the kept
+    landmarks. Every query's landmark is thus in the database exactly once and chance Recall@1
+    is 1/N, as in the paper's protocol (its 359 landmarks all had a query).
+    """
     obs = observations.reset_index(drop=True).assign(row=lambda f: np.arange(len(f)))
     common = obs[obs["landmark_id"] >= 0]
     rng = np.random.default_rng(seed)
-
-    def one_per_landmark(frame: pd.DataFrame) -> pd.DataFrame:
-        if frame.empty:
-            return pd.DataFrame({c: pd.Series(dtype="int64") for c in DRAW_COLUMNS}).astype({"range": float})
-        frame = frame.sort_values(["landmark_id", "obs_id"], kind="stable")
-        key = rng.random(len(frame))  # a uniform random pick within each landmark
-        picked = frame.assign(key=key).sort_values(["landmark_id", "key"], kind="stable").drop_duplicates("landmark_id")
-        return picked.assign(seed=seed)[DRAW_COLUMNS].reset_index(drop=True)
-
-    database = one_per_landmark(common[common["session"] == train_session])
-    queries = one_per_landmark(common[(common["session"] == test_session) & common["is_spl"].astype(bool)])
+    database = one_per_landmark(common[common["session"] == train_session], rng, seed)
+    queries = one_per_landmark(common[(common["session"] == test_session) & common["is_spl"].astype(bool)], rng, seed)
     queries = queries[queries["landmark_id"].isin(database["landmark_id"])].reset_index(drop=True)
+    if database_size:
+        keep = subsample_landmarks(
+            queries["landmark_id"].to_numpy(),
+            database["landmark_id"].to_numpy(),
+            database_size,
+            np.random.default_rng([seed, DATABASE_STREAM]),
+        )
+        database = database[database["landmark_id"].isin(keep)].reset_index(drop=True)
+        queries = queries[queries["landmark_id"].isin(keep)].reset_index(drop=True)
     check_draw(database, queries)
     return database, queries
+
+
+DATABASE_STREAM = 7  # the database subsample's random stream: default_rng([seed, DATABASE_STREAM])
+QUERY_STREAM = 8  # query set k's random stream: default_rng([seed, QUERY_STREAM, k])
+
+
+def one_per_landmark(frame: pd.DataFrame, rng: np.random.Generator, seed: int) -> pd.DataFrame:
+    """One uniformly random observation of each landmark in `frame` (DRAW_COLUMNS)."""
+    if frame.empty:
+        return pd.DataFrame({c: pd.Series(dtype="int64") for c in DRAW_COLUMNS}).astype({"range": float})
+    frame = frame.sort_values(["landmark_id", "obs_id"], kind="stable")
+    key = rng.random(len(frame))  # a uniform random pick within each landmark
+    picked = frame.assign(key=key).sort_values(["landmark_id", "key"], kind="stable").drop_duplicates("landmark_id")
+    return picked.assign(seed=seed)[DRAW_COLUMNS].reset_index(drop=True)
+
+
+def draw_queries(
+    observations: pd.DataFrame, test_session: str, database: pd.DataFrame, allowed: np.ndarray, seed: int, stream: int
+) -> pd.DataFrame:
+    """Queries of one query set against a drawn database: one random test-session observation of
+    each database landmark among the `allowed` ones (a mask over observations' rows)."""
+    obs = observations.reset_index(drop=True).assign(row=lambda f: np.arange(len(f)))
+    pool = obs[allowed & (obs["landmark_id"] >= 0).to_numpy() & (obs["session"] == test_session).to_numpy()]
+    pool = pool[pool["landmark_id"].isin(database["landmark_id"])]
+    queries = one_per_landmark(pool, np.random.default_rng([seed, QUERY_STREAM, stream]), seed)
+    check_draw(database, queries)
+    return queries
+
+
+def subsample_landmarks(queried: np.ndarray, available: np.ndarray, size: int, rng: np.random.Generator) -> np.ndarray:
+    """`size` landmarks of `available`: queried ones first (a random `size` of them if more), then others."""
+    queried = np.sort(queried)
+    if size <= len(queried):
+        return rng.choice(queried, size, replace=False)
+    others = np.setdiff1d(available, queried)
+    extra = rng.choice(others, min(size - len(queried), len(others)), replace=False)
+    return np.concatenate([queried, extra])
 
 
 def check_draw(database: pd.DataFrame, queries: pd.DataFrame) -> None:
@@ -48,6 +92,8 @@ def check_draw(database: pd.DataFrame, queries: pd.DataFrame) -> None:
         raise AssertionError("a landmark has more than one query")
     if set(database["obs_id"]) & set(queries["obs_id"]):
         raise AssertionError("an observation is both a database entry and a query")
+    if not set(queries["landmark_id"]) <= set(database["landmark_id"]):
+        raise AssertionError("a query's landmark is not in the database")
 
 
 def correct_ranks(
@@ -68,24 +114,6 @@ def recall_at(ranks: np.ndarray, ks) -> np.ndarray:
     if len(ranks) == 0:
         return np.full(len(ks), np.nan)
     return (ranks[:, None] < ks[None, :]).mean(axis=0) * 100.0
-
-
-def bootstrap_interval(
-    ranks_per_seed: list[np.ndarray], ks, n_resamples: int, level: float, seed: int = 0
-) -> tuple[np.ndarray, np.ndarray]:
-    """Percentile interval of the seed-averaged Recall@K, resampling each seed's queries."""
-    rng = np.random.default_rng(seed)
-    ks = np.asarray(ks)
-    usable = [r for r in ranks_per_seed if len(r)]
-    if not usable:
-        return np.full(len(ks), np.nan), np.full(len(ks), np.nan)
-    stats = np.zeros((n_resamples, len(ks)))
-    for ranks in usable:
-        pick = rng.integers(0, len(ranks), size=(n_resamples, len(ranks)))
-        stats += (ranks[pick][:, :, None] < ks[None, None, :]).mean(axis=1) * 100.0
-    stats /= len(usable)
-    alpha = (1 - level) / 2
-    return np.quantile(stats, alpha, axis=0), np.quantile(stats, 1 - alpha, axis=0)
 
 
 def range_bin_labels(edges) -> list[str]:

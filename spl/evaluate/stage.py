@@ -1,11 +1,14 @@
-"""Stage 06_range_analysis: database/query retrieval, Recall@K overall and by query range.
+"""Stage 06_range_analysis: database/query retrieval, Recall@K overall, by range, and paired.
 
-Reads `03_track/observations.parquet`, `04_pole_image/images.npy` (for `raw`) and every
-method's `05_train/<method>/embeddings.npy`. Writes `database.parquet` and `queries.parquet`
-(every seed's draw), `ranks.parquet` (each query's rank per method and seed: recompute any
-recall from it), `recall_overall.csv`, `recall_by_range.csv`, `recall_curve.csv` and
-figures. Point estimates are means over `evaluate.n_seeds` draws (± their standard
-deviation); intervals are bootstrap percentiles over queries.
+Reads `03_track/observations.parquet` and `landmarks.parquet`, `04_pole_image/images.npy`
+(for `raw`), `05_train/split.parquet` and every method's embeddings of every training seed.
+For each database size (`evaluate.database_size`, then `extra_database_sizes`) and each of
+`evaluate.n_seeds` draws, every method and training seed ranks the same queries. Writes
+`database.parquet` and `queries.parquet` (every draw), `ranks.parquet` (each query's rank per
+method, training seed, database size and draw: recompute any number from it),
+`recall_overall.csv`, `recall_by_range.csv`, `recall_paired.csv` (spl/evaluate/summary.py)
+and `recall_curve.csv`. Landmarks are `seen` (their training-session track was trained on),
+`unseen` (held out of everything), `validation` or `too_few_views` (05_train's split).
 """
 
 from __future__ import annotations
@@ -16,41 +19,27 @@ import pandas as pd
 from spl import catalog
 from spl.artifacts import write_csv, write_parquet
 from spl.config import Config
-from spl.evaluate import protocol
-from spl.evaluate.methods import available_methods, method_embeddings
+from spl.evaluate import grid, protocol, summary
+from spl.evaluate.methods import available_methods, method_embeddings, training_seeds
 from spl.pipeline import StageContext, StageOutput
 
-
-def summarise(ranks: pd.DataFrame, config: Config, group: str) -> pd.DataFrame:
-    """One row per method (and range bin): mean ± std over seeds and bootstrap interval."""
-    ev = config.evaluate
-    ks = list(ev.ks)
-    rows = []
-    keys = ["method"] + ([group] if group else [])
-    seeds = sorted(ranks["seed"].unique())
-    for key, frame in ranks.groupby(keys, sort=False):
-        key = key if isinstance(key, tuple) else (key,)
-        # Every seed counts, also those whose draw put no query in this bin (0 queries).
-        per_seed = [frame.loc[frame["seed"] == s, "rank"].to_numpy() for s in seeds]
-        with_queries = [r for r in per_seed if len(r)]
-        recalls = np.array([protocol.recall_at(r, ks) for r in with_queries])
-        low, high = protocol.bootstrap_interval(with_queries, ks, ev.bootstrap, ev.ci, seed=config.seed)
-        row = dict(zip(keys, key))
-        row["range_bin"] = row.get("range_bin", "all")
-        row["n_query"] = float(np.mean([len(r) for r in per_seed]))
-        for i, k in enumerate(ks):
-            row[f"R@{k}"] = recalls[:, i].mean()
-        for i, k in enumerate(ks):
-            row[f"R@{k}_std"] = recalls[:, i].std(ddof=1) if len(with_queries) > 1 else np.nan
-            row[f"R@{k}_ci_low"], row[f"R@{k}_ci_high"] = low[i], high[i]
-        row["seeds"] = len(with_queries)
-        rows.append(row)
-    columns = ["method", "range_bin", "n_query"] + [f"R@{k}" for k in ks]
-    out = pd.DataFrame(rows)
-    return out[columns + [c for c in out.columns if c not in columns]] if rows else pd.DataFrame(columns=columns)
-
-
-RANK_COLUMNS = ["method", "seed", "obs_id", "landmark_id", "range", "n_points", "range_bin", "rank"]
+RANK_COLUMNS = [
+    "method",
+    "query_set",
+    "train_seed",
+    "database",
+    "database_entries",
+    "seed",
+    "obs_id",
+    "landmark_id",
+    "landmarks",
+    "range",
+    "n_points",
+    "range_bin",
+    "grid_range_bin",
+    "rank",
+]
+GROUP_OF_ROLE = {"train": "seen", "unseen": "unseen", "validation": "validation", "too_few_views": "too_few_views"}
 
 
 def compute(ctx: StageContext) -> StageOutput:
@@ -58,76 +47,164 @@ def compute(ctx: StageContext) -> StageOutput:
     config, ev = ctx.config, ctx.config.evaluate
     observations = catalog.observations(ctx.run)
     methods = available_methods(config, ctx.run)
-    databases, queries, ranks = _rank_every_draw(ctx, observations, methods)
+    groups = landmark_groups(catalog.landmarks(ctx.run), catalog.split(ctx.run))
+    masks = grid.query_set_masks(observations, config.track.spl_max_points, ev.point_edges)
+    sets = {name: masks[name] for name in query_sets(config)}
+    databases, queries, ranks = [], [], []
+    for size in [ev.database_size, *ev.extra_database_sizes]:
+        d, q, r = _rank_every_draw(ctx, observations, methods, size, groups, sets)
+        databases += d
+        queries += q
+        ranks += r
+    ranks = pd.concat(ranks, ignore_index=True) if ranks else pd.DataFrame(columns=RANK_COLUMNS)
     write_parquet(ctx.output("database.parquet"), pd.concat(databases, ignore_index=True))
     write_parquet(ctx.output("queries.parquet"), pd.concat(queries, ignore_index=True))
     write_parquet(ctx.output("ranks.parquet"), ranks)
-    write_csv(ctx.output("recall_overall.csv"), summarise(ranks, config, ""))
-    write_csv(ctx.output("recall_by_range.csv"), _by_range(ranks, config, methods))
-    curve = pd.DataFrame(
-        [
-            {"method": m, "k": k, "recall": protocol.recall_at(g["rank"].to_numpy(), [k])[0] if len(g) else np.nan}
-            for m, g in ranks.groupby("method", sort=False)
-            for k in range(1, ev.curve_k + 1)
-        ]
-    )
-    write_csv(ctx.output("recall_curve.csv"), curve)
+    stats = _stats(config)
+    spl = ranks[ranks["query_set"] == grid.SPL]  # the paper's queries: Tables I and II, the paired table
+    write_csv(ctx.output("recall_overall.csv"), summary.recall_table(spl, methods, by_range=False, **stats))
+    write_csv(ctx.output("recall_by_range.csv"), summary.recall_table(spl, methods, by_range=True, **stats))
+    write_csv(ctx.output("recall_paired.csv"), summary.paired_table(spl, methods, **stats))
+    write_csv(ctx.output("recall_curve.csv"), _curve(spl, ev.database_size, ev.curve_k))
+    out = StageOutput(outputs=_breakdown(ctx, ranks, methods, list(sets)))
     n_landmarks = int(observations.loc[observations["landmark_id"] >= 0, "landmark_id"].nunique())
     first = queries[0] if queries else pd.DataFrame()
-    return StageOutput(
-        counts={
-            "methods": methods,
-            "landmarks": n_landmarks,
-            "queries_first_seed": len(first),
-            "landmarks_without_spl_query": n_landmarks - len(first),
-            "seeds": ev.n_seeds,
-        }
+    out.counts = {
+        "methods": methods,
+        "training_seeds": config.train.seeds,
+        "landmarks": n_landmarks,
+        "landmarks_by_group": pd.Series(groups).value_counts().to_dict(),
+        "queries_first_draw": int((first["query_set"] == grid.SPL).sum()) if len(first) else 0,
+        "draws": ev.n_seeds,
+        "database_sizes": [ev.database_size, *ev.extra_database_sizes],
+        "query_sets": list(sets),
+    }
+    out.counts["landmarks_without_spl_query"] = n_landmarks - out.counts["queries_first_draw"]
+    return out
+
+
+def query_sets(config: Config) -> list[str]:
+    """The configured query sets in order, `bands` expanded to one set per point band."""
+    names = []
+    for name in config.evaluate.query_sets:
+        names += grid.band_labels(config.evaluate.point_edges) if name == "bands" else [name]
+    return list(dict.fromkeys([grid.SPL, *names]))  # spl always: it is the headline
+
+
+def _stats(config: Config) -> dict:
+    ev = config.evaluate
+    labels = protocol.range_bin_labels(ev.range_edges)
+    return dict(ks=list(ev.ks), range_labels=labels, n_resamples=ev.bootstrap, level=ev.ci, seed=config.seed)
+
+
+def _breakdown(ctx: StageContext, ranks: pd.DataFrame, methods: list[str], sets: list[str]) -> list[str]:
+    """recall_sets.csv (every query set, headline database, all landmarks), recall_grid.csv (range x
+    point band) and, with CL and SL, recall_grid_paired.csv."""
+    config, ev = ctx.config, ctx.config.evaluate
+    main = ranks[ranks["database"] == ev.database_size]
+    stats = _stats(config)
+    per_set = [
+        summary.headline(
+            summary.recall_table(main[main["query_set"] == name], methods, by_range=False, **stats), ev.database_size
+        ).assign(query_set=name)
+        for name in sets
+    ]
+    write_csv(ctx.output("recall_sets.csv"), pd.concat(per_set, ignore_index=True))
+    bands = [b for b in grid.band_labels(ev.point_edges) if b in sets]
+    cells = dict(
+        bands=bands,
+        range_labels=protocol.range_bin_labels(ev.grid_range_edges),
+        n_resamples=ev.bootstrap,
+        level=ev.ci,
+        seed=config.seed,
+        min_queries=ev.min_queries,
     )
+    write_csv(ctx.output("recall_grid.csv"), grid.grid_table(main, methods, [1, 5], **cells))
+    if {"cl", "sl"} <= set(methods):
+        write_csv(ctx.output("recall_grid_paired.csv"), grid.paired_grid(main, "cl", "sl", [1, 5], **cells))
+        return ["recall_grid_paired.csv"]
+    return []
 
 
-def _rank_every_draw(ctx: StageContext, observations: pd.DataFrame, methods: list[str]):
-    """(databases, queries, ranks) over `evaluate.n_seeds` draws, every method on the same draws."""
+def landmark_groups(landmarks: pd.DataFrame, split: pd.DataFrame) -> dict[int, str]:
+    """landmark_id -> seen | unseen | validation | too_few_views, from its training-session track."""
+    role = dict(zip(split["track_id"].to_numpy(np.int64), split["role"]))
+    return {
+        int(lm): GROUP_OF_ROLE[role.get(int(t), "too_few_views")]
+        for lm, t in zip(landmarks["landmark_id"], landmarks["train_track_id"])
+    }
+
+
+def _rank_every_draw(
+    ctx: StageContext,
+    observations: pd.DataFrame,
+    methods: list[str],
+    size: int,
+    groups: dict[int, str],
+    sets: dict[str, np.ndarray],
+):
+    """(databases, queries, ranks) of `evaluate.n_seeds` draws at one database size; every query set,
+    method and training seed on the same database draws."""
     config, ev = ctx.config, ctx.config.evaluate
     databases, queries, ranks = [], [], []
     for k in range(ev.n_seeds):
         seed = config.seed + k
-        database, query = protocol.draw(observations, config.train_session, config.test_session, seed)
-        databases.append(database)
-        queries.append(query)
-        if query.empty:
-            continue
-        bins = protocol.range_bins(query["range"].to_numpy(), ev.range_edges)
-        for method in methods:
-            q = method_embeddings(ctx.run, method, query["row"].to_numpy())
-            d = method_embeddings(ctx.run, method, database["row"].to_numpy())
-            r = protocol.correct_ranks(q, d, query["landmark_id"].to_numpy(), database["landmark_id"].to_numpy())
-            ranks.append(
-                pd.DataFrame(
-                    {
-                        "method": method,
-                        "seed": seed,
-                        "obs_id": query["obs_id"],
-                        "landmark_id": query["landmark_id"],
-                        "range": query["range"],
-                        "n_points": query["n_points"],
-                        "range_bin": bins,
-                        "rank": r,
-                    }
-                )
+        database, spl = protocol.draw(observations, config.train_session, config.test_session, seed, size)
+        databases.append(database.assign(database=size))
+        for stream, (name, allowed) in enumerate(sets.items()):
+            query = (
+                spl
+                if name == grid.SPL
+                else protocol.draw_queries(observations, config.test_session, database, allowed, seed, stream)
             )
-    ranks = pd.concat(ranks, ignore_index=True) if ranks else pd.DataFrame(columns=RANK_COLUMNS)
+            queries.append(query.assign(database=size, query_set=name))
+            if not query.empty:
+                ranks += _rank(
+                    ctx, methods, database, query, _query_meta(query, name, size, len(database), seed, groups, ev)
+                )
     return databases, queries, ranks
 
 
-def _by_range(ranks: pd.DataFrame, config: Config, methods: list[str]) -> pd.DataFrame:
-    """summarise by range bin, methods as configured and bins from near to far."""
-    by_range = summarise(ranks, config, "range_bin")
-    if by_range.empty:
-        return by_range
-    labels = protocol.range_bin_labels(config.evaluate.range_edges)
-    return (
-        by_range.assign(m=by_range["method"].map(methods.index), b=by_range["range_bin"].map(labels.index))
-        .sort_values(["m", "b"])
-        .drop(columns=["m", "b"])
-        .reset_index(drop=True)
+def _query_meta(query: pd.DataFrame, name: str, size: int, entries: int, seed: int, groups: dict[int, str], ev):
+    return pd.DataFrame(
+        {
+            "query_set": name,
+            "database": size,
+            "database_entries": entries,
+            "seed": seed,
+            "obs_id": query["obs_id"],
+            "landmark_id": query["landmark_id"],
+            "landmarks": query["landmark_id"].map(groups),
+            "range": query["range"],
+            "n_points": query["n_points"],
+            "range_bin": protocol.range_bins(query["range"].to_numpy(), ev.range_edges),
+            "grid_range_bin": protocol.range_bins(query["range"].to_numpy(), ev.grid_range_edges),
+        }
+    )
+
+
+def _rank(
+    ctx: StageContext, methods: list[str], database: pd.DataFrame, query: pd.DataFrame, meta: pd.DataFrame
+) -> list[pd.DataFrame]:
+    """Every method's and training seed's ranks of one draw's queries."""
+    out = []
+    for method in methods:
+        for train_seed, k_seed in training_seeds(ctx.config, method):
+            q = method_embeddings(ctx.run, method, query["row"].to_numpy(), k_seed)
+            d = method_embeddings(ctx.run, method, database["row"].to_numpy(), k_seed)
+            r = protocol.correct_ranks(q, d, query["landmark_id"].to_numpy(), database["landmark_id"].to_numpy())
+            out.append(meta.assign(method=method, train_seed=train_seed, rank=r)[RANK_COLUMNS])
+    return out
+
+
+def _curve(ranks: pd.DataFrame, database: int, curve_k: int) -> pd.DataFrame:
+    """Recall@K for K = 1..curve_k per method (every seed's and draw's queries pooled) at the headline size."""
+    main = ranks[ranks["database"] == database]
+    return pd.DataFrame(
+        [
+            {"method": m, "k": k, "recall": protocol.recall_at(g["rank"].to_numpy(), [k])[0]}
+            for m, g in main.groupby("method", sort=False)
+            for k in range(1, curve_k + 1)
+        ],
+        columns=["method", "k", "recall"],
     )

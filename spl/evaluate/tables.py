@@ -18,8 +18,9 @@ PAPER = pd.DataFrame(
 )
 
 
-def paper_style(table: pd.DataFrame, ks=(1, 5, 10)) -> pd.DataFrame:
-    """Our recalls as 'mean ± std [CI]' strings, next to the paper's numbers (NCLT)."""
+def paper_style(table: pd.DataFrame, ks=(1, 5, 10), with_paper: bool = True, min_queries: int = 20) -> pd.DataFrame:
+    """Our recalls as 'mean [95% CI]' strings with the spread over training seeds and draws and the
+    chance level, next to the paper's numbers (NCLT) for the range bins both have."""
     rows = []
     for _, r in table.iterrows():
         row = {
@@ -27,21 +28,76 @@ def paper_style(table: pd.DataFrame, ks=(1, 5, 10)) -> pd.DataFrame:
             "method": r["method"].upper(),
             "range": r["range_bin"],
             "#query": f"{r['n_query']:.1f}",
-            "draws": f"{r['seeds']}",
+            "database": f"{int(r['database_entries'])}",
+            "seeds x draws": f"{r['train_seeds']} x {r['draws']}",
         }
         for k in ks:
-            std = f" ± {r[f'R@{k}_std']:.2f}" if pd.notna(r[f"R@{k}_std"]) else ""
-            row[f"R@{k}"] = f"{r[f'R@{k}']:.2f}{std} [{r[f'R@{k}_ci_low']:.1f}, {r[f'R@{k}_ci_high']:.1f}]"
+            row[f"R@{k}"] = _cell(r, k) if r["n_query"] >= min_queries else f"too few ({r['n_query']:.1f})"
+        row["R@1 sd seeds / draws"] = f"{_num(r['R@1_seed_std'])} / {_num(r['R@1_draw_std'])}"
+        row["chance R@1"] = f"{r['chance_R@1']:.2f}"
         rows.append(row)
-    for _, r in PAPER[PAPER["range_bin"].isin(table["range_bin"].unique())].iterrows():
+    if with_paper:
+        for _, r in PAPER[PAPER["range_bin"].isin(table["range_bin"].unique())].iterrows():
+            row = {
+                "data": "paper (NCLT)",
+                "method": r["method"].upper(),
+                "range": r["range_bin"],
+                "#query": str(r["n_query"]),
+                "database": "359",
+                "seeds x draws": "1 x 1",
+            }
+            for k in ks:
+                row[f"R@{k}"] = f"{r[f'R@{k}']:.2f}"
+            row["R@1 sd seeds / draws"] = ""
+            row["chance R@1"] = f"{100 / 359:.2f}"
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def paired_style(table: pd.DataFrame, ks=(1, 5, 10), min_queries: int = 20) -> pd.DataFrame:
+    """A - B paired differences as 'diff [95% CI]' (percentage points) with McNemar's test on hit@1."""
+    rows = []
+    for _, r in table.iterrows():
         row = {
-            "data": "paper (NCLT)",
-            "method": r["method"].upper(),
+            "A - B": f"{r['method_a'].upper()} - {r['method_b'].upper()}",
+            "landmarks": r["landmarks"],
             "range": r["range_bin"],
-            "#query": str(r["n_query"]),
-            "draws": "1",
+            "#query": f"{r['n_query']:.1f}",
         }
+        few = r["n_query"] < min_queries
         for k in ks:
-            row[f"R@{k}"] = f"{r[f'R@{k}']:.2f}"
+            row[f"R@{k} diff"] = (
+                f"too few ({r['n_query']:.1f})"
+                if few
+                else f"{r[f'diff_R@{k}']:+.2f} [{r[f'diff_R@{k}_ci_low']:+.1f}, {r[f'diff_R@{k}_ci_high']:+.1f}]"
+            )
+        row["McNemar b / c"] = "" if few else f"{r['mcnemar_b']} / {r['mcnemar_c']}"
+        row["McNemar p (median, max)"] = (
+            "" if few else f"{_num(r['mcnemar_p_median'], 3)}, {_num(r['mcnemar_p_max'], 3)}"
+        )
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _cell(r: pd.Series, k: int) -> str:
+    if pd.isna(r[f"R@{k}"]):
+        return "no query"
+    return f"{r[f'R@{k}']:.2f} [{_num(r[f'R@{k}_ci_low'], 1)}, {_num(r[f'R@{k}_ci_high'], 1)}]"
+
+
+def _num(value, digits: int = 2) -> str:
+    return "-" if pd.isna(value) else f"{value:.{digits}f}"
+
+
+def sets_style(table: pd.DataFrame, min_queries: int = 20) -> pd.DataFrame:
+    """Recall@1 and @5 of every query set, methods as columns ('mean [95% CI] (queries)')."""
+    rows = []
+    for query_set, g in table.groupby("query_set", sort=False):
+        row = {"query set": query_set, "#query": f"{g['n_query'].iloc[0]:.1f}"}
+        for _, r in g.iterrows():
+            for k in (1, 5):
+                row[f"{r['method'].upper()} R@{k}"] = (
+                    _cell(r, k) if r["n_query"] >= min_queries else f"too few ({r['n_query']:.1f})"
+                )
         rows.append(row)
     return pd.DataFrame(rows)

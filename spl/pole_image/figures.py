@@ -5,6 +5,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from scipy import ndimage
 
 from spl import catalog
 from spl.figures import placeholder, save_figure
@@ -59,13 +60,44 @@ def _cmap():
     return cmap
 
 
-def _show(ax: plt.Axes, image: np.ndarray, title: str, vmax: float = 255, vmin: float = 0.5) -> None:
+def draw_pole_image(
+    ax: plt.Axes,
+    image: np.ndarray,
+    title: str = "",
+    radius: float = 3.0,
+    vmax: float = 255,
+    vmin: float = 0.5,
+    spread: int = 1,
+) -> None:
+    """A Pole-Image as a reader can see it: theta (deg) across, r (m) down, empty cells white,
+    each occupied cell drawn `spread` cells wider on every side (display only: a sparse view's
+    few returns are single cells of 1 deg x 3.75 cm, invisible at figure size)."""
+    shown = np.asarray(image)
+    if spread:
+        size = 2 * spread + 1  # theta wraps around the pole, r does not
+        shown = ndimage.maximum_filter1d(
+            ndimage.maximum_filter1d(shown, size, axis=1, mode="wrap"), size, axis=0, mode="nearest"
+        )
     # vmin above 0: empty cells fall under it (white), value 1 (a point on the ground) stays visible.
-    ax.imshow(image, cmap=_cmap(), vmin=vmin, vmax=vmax, aspect="auto", interpolation="nearest")
+    ax.imshow(
+        shown, cmap=_cmap(), vmin=vmin, vmax=vmax, aspect="auto", interpolation="nearest", extent=(0, 360, radius, 0)
+    )
     ax.set_title(title, fontsize=8)
-    ax.set_xticks([0, 90, 180, 270, 359])
-    ax.set_yticks([0, 40, 79])
+    ax.set_xticks([0, 90, 180, 270, 360])
+    ax.set_yticks([0, radius / 2, radius])
     ax.tick_params(labelsize=6)
+
+
+def _show(
+    ax: plt.Axes,
+    image: np.ndarray,
+    title: str,
+    vmax: float = 255,
+    vmin: float = 0.5,
+    spread: int = 1,
+    radius: float = 3.0,
+) -> None:
+    draw_pole_image(ax, image, title, radius, vmax, vmin, spread)
 
 
 def gallery(
@@ -142,7 +174,7 @@ def mean_by_range_figure(means: np.ndarray, counts: np.ndarray, bins=RANGE_BINS)
     fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 2.4 * nrows), squeeze=False)
     vmax = max(float(means.max()), 1.0)
     for ax, mean, n, label in zip(axes.flat, means, counts, range_bin_labels(bins)):
-        _show(ax, mean, f"range {label}: {n} images", vmax=vmax, vmin=1e-3)
+        _show(ax, mean, f"range {label}: {n} images", vmax=vmax, vmin=1e-3, spread=0)
     for ax in axes.flat[len(means) :]:
         ax.axis("off")
     fig.suptitle("Mean Pole-Image per range bin (shared colour scale; white: never occupied)", fontsize=10)

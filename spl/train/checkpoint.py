@@ -1,7 +1,10 @@
 """One checkpoint format for every encoder (`model.pt`), the untrained `random` one included.
 
-    {"format", "method", "config", "seed", "n_classes", "epoch", "history", "track_ids",
+    {"format", "method", "config", "seed", "n_classes", "epoch", "history", "track_ids", "best",
      "encoder": state dict, "objective": state dict or None, "optimizer": state dict or None}
+
+`model.pt` is the finished encoder (the chosen epoch, BatchNorm re-estimated); during training
+`last.pt` holds the resumable state and `best.pt` the best validated weights.
 
 `identity` (method, config, seed, n_classes) decides whether a checkpoint may be resumed.
 """
@@ -20,7 +23,7 @@ from spl.artifacts import atomic_path
 from spl.config import TrainConfig
 from spl.train.model import PoleEncoder
 
-FORMAT = 2
+FORMAT = 3
 
 
 def identity(method: str, cfg: TrainConfig, seed: int, n_classes: int) -> dict[str, Any]:
@@ -36,12 +39,14 @@ def save(
     epoch: int,
     history: list[dict],
     track_ids: np.ndarray,
+    best: dict | None = None,
 ) -> None:
     state = {
         "format": FORMAT,
         **ident,
         "epoch": epoch,
         "history": history,
+        "best": best,
         "track_ids": track_ids,
         "encoder": encoder.state_dict(),
         "objective": objective.state_dict() if objective is not None else None,
@@ -55,9 +60,18 @@ def load(path: Path, device: torch.device | str = "cpu") -> dict[str, Any]:
     return torch.load(path, map_location=device, weights_only=False)
 
 
+#: Settings that say how to compute, not what: a checkpoint resumes across them.
+HOW_NOT_WHAT = ("threads", "device", "eval_batch")
+
+
 def resumable(state: dict[str, Any], ident: dict[str, Any]) -> bool:
-    """A checkpoint of this format and identity (anything else is trained anew)."""
-    return state.get("format") == FORMAT and all(state.get(k) == v for k, v in ident.items())
+    """A checkpoint of this format and identity (anything else is trained anew); the threads,
+    device and evaluation batch a run used do not count."""
+
+    def what(values: dict[str, Any]) -> dict[str, Any]:
+        return {**values, "config": {k: v for k, v in (values.get("config") or {}).items() if k not in HOW_NOT_WHAT}}
+
+    return state.get("format") == FORMAT and all(what(state).get(k) == v for k, v in what(ident).items())
 
 
 def load_encoder(path: Path, device: torch.device | str = "cpu") -> PoleEncoder:

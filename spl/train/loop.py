@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +22,9 @@ from spl.train.augment import augment
 from spl.train.model import PoleEncoder, images_to_tensor
 from spl.train.objectives import build_objective
 from spl.train.sampler import TrainingSet, epoch_batches
+from spl.train.split import ValidationSet
 
-HISTORY_COLUMNS = ["epoch", "loss", "accuracy", "seconds"]
+HISTORY_COLUMNS = ["epoch", "loss", "accuracy", "seconds", "val_r1", "val_r5", "val_r10", "chosen"]
 
 
 def pick_device(name: str = "auto") -> torch.device:
@@ -59,13 +61,19 @@ def train_encoder(
     cfg: TrainConfig,
     seed: int,
     out_dir: Path,
+    validation: ValidationSet | None = None,
     stop_after: int | None = None,
     progress: bool = False,
 ) -> pd.DataFrame:
-    """Train (or resume) one encoder; checkpoint `out_dir/model.pt` after every epoch.
+    """Train (or resume, or reuse) one encoder under the budget rule; write `out_dir/model.pt`.
 
-    `stop_after` ends the run after that many epochs in total (simulates an interruption).
-    Returns the history (epoch, loss, accuracy, seconds).
+    The rule, the same for every method: at most `cfg.epochs` epochs; with a validation set,
+    every `cfg.validate_every` epochs (and at the last) validation Recall@K is scored, the best
+    Recall@1 so far is kept (`best.pt`; ties keep the earlier epoch), and with `cfg.patience`
+    training stops after that many epochs without a better one. `model.pt` then holds the best
+    epoch's weights (the last epoch's without a validation set), BatchNorm re-estimated. A
+    resumable state is written after every epoch (`last.pt`); `stop_after` ends the run after
+    that many epochs in total without finishing (an interruption). Returns the history.
     """
     from tqdm.auto import tqdm
 
@@ -76,20 +84,104 @@ def train_encoder(
     optimizer = torch.optim.Adam(
         list(encoder.parameters()) + list(objective.parameters()), lr=cfg.lr, weight_decay=cfg.weight_decay
     )
-    path, ident = out_dir / "model.pt", checkpoint.identity(method, cfg, seed, ts.n_classes)
+    ident = checkpoint.identity(method, cfg, seed, ts.n_classes)
+    final, last, best_path = out_dir / "model.pt", out_dir / "last.pt", out_dir / "best.pt"
+    if final.exists() and checkpoint.resumable(done := checkpoint.load(final, device), ident):
+        return history_frame(done["history"])
     history, first_epoch = [], 1
-    if path.exists() and checkpoint.resumable(state := checkpoint.load(path, device), ident):
+    rule = EarlyStopping(cfg.patience if validation is not None else 0)
+    if last.exists() and checkpoint.resumable(state := checkpoint.load(last, device), ident):
         encoder.load_state_dict(state["encoder"])
         objective.load_state_dict(state["objective"])
         optimizer.load_state_dict(state["optimizer"])
-        history, first_epoch = state["history"], state["epoch"] + 1
-    last = cfg.epochs if stop_after is None else min(cfg.epochs, stop_after)
-    for epoch in tqdm(range(first_epoch, last + 1), desc=f"train {method}", disable=not progress, unit="epoch"):
-        history.append(_epoch(encoder, objective, optimizer, images, ts, cfg, seed, epoch, device))
-        if epoch == cfg.epochs:
-            recalibrate_batchnorm(encoder, images, ts.rows, cfg.eval_batch, seed=seed)
-        checkpoint.save(path, ident, encoder, objective, optimizer, epoch, history, ts.track_ids)
-    return pd.DataFrame(history, columns=HISTORY_COLUMNS)
+        history, first_epoch, rule = state["history"], state["epoch"] + 1, EarlyStopping(**state["best"])
+    end = cfg.epochs if stop_after is None else min(cfg.epochs, stop_after)
+    stopped = False
+    for epoch in tqdm(range(first_epoch, end + 1), desc=f"train {method}", disable=not progress, unit="epoch"):
+        row = _epoch(encoder, objective, optimizer, images, ts, cfg, seed, epoch, device)
+        if validation is not None and (epoch % cfg.validate_every == 0 or epoch == cfg.epochs):
+            row.update(validate(encoder, images, validation, cfg.eval_batch))
+            if rule.observe(epoch, row["val_r1"]):
+                checkpoint.save(best_path, ident, encoder, objective, None, epoch, [], ts.track_ids)
+        history.append(row)
+        stopped = rule.should_stop(epoch)
+        checkpoint.save(last, ident, encoder, objective, optimizer, epoch, history, ts.track_ids, best=rule.state())
+        if stopped:
+            break
+    if not (stopped or (history and history[-1]["epoch"] == cfg.epochs)):
+        return history_frame(history)  # interrupted: resumable from last.pt
+    chosen = rule.best_epoch if rule.best_epoch else history[-1]["epoch"]
+    if chosen != history[-1]["epoch"]:
+        kept = checkpoint.load(best_path, device)
+        encoder.load_state_dict(kept["encoder"])
+        objective.load_state_dict(kept["objective"])
+    recalibrate_batchnorm(encoder, images, ts.rows, cfg.eval_batch, seed=seed)
+    for row in history:
+        row["chosen"] = row["epoch"] == chosen
+    checkpoint.save(final, ident, encoder, objective, None, chosen, history, ts.track_ids, best=rule.state())
+    best_path.unlink(missing_ok=True)
+    last.unlink(missing_ok=True)
+    return history_frame(history)
+
+
+@dataclass
+class EarlyStopping:
+    """The budget rule's memory: the best validation Recall@1 so far and its epoch (ties keep the
+    earlier epoch); with `patience` > 0, stop once that many epochs passed without a better one."""
+
+    patience: int = 0
+    best_epoch: int = 0
+    best_r1: float = -1.0
+
+    def observe(self, epoch: int, val_r1: float) -> bool:
+        """Record a validation score; True if it is the best so far."""
+        if val_r1 > self.best_r1:
+            self.best_epoch, self.best_r1 = epoch, val_r1
+            return True
+        return False
+
+    def should_stop(self, epoch: int) -> bool:
+        return bool(self.patience and self.best_epoch and epoch - self.best_epoch >= self.patience)
+
+    def state(self) -> dict:
+        return {"patience": self.patience, "best_epoch": self.best_epoch, "best_r1": self.best_r1}
+
+
+def replay(val_r1: dict[int, float], patience: int, epochs: int) -> tuple[int, int]:
+    """(chosen epoch, last epoch run) of the budget rule on a history of validation scores by epoch."""
+    rule = EarlyStopping(patience)
+    for epoch in range(1, epochs + 1):
+        if epoch in val_r1:
+            rule.observe(epoch, val_r1[epoch])
+        if rule.should_stop(epoch):
+            return rule.best_epoch, epoch
+    return (rule.best_epoch or epochs), epochs
+
+
+def history_frame(history: list[dict]) -> pd.DataFrame:
+    frame = pd.DataFrame(history)
+    for column in HISTORY_COLUMNS:
+        if column not in frame:
+            frame[column] = False if column == "chosen" else np.nan
+    return frame[HISTORY_COLUMNS]
+
+
+@torch.no_grad()
+def validate(encoder: nn.Module, images: np.ndarray, validation: ValidationSet, batch: int) -> dict[str, float]:
+    """Validation Recall@1/5/10 (%) of the encoder as it is now (eval mode, running BatchNorm)."""
+    was_training = encoder.training
+    encoder.eval()
+    device = next(encoder.parameters()).device
+    rows = np.concatenate([validation.db_rows, validation.query_rows])
+    z = np.concatenate(
+        [
+            encoder(images_to_tensor(read_batch(images, rows[i : i + batch]), device)).cpu().numpy()
+            for i in range(0, len(rows), batch)
+        ]
+    )
+    recall = validation.recall(z[: len(validation.db_rows)], z[len(validation.db_rows) :])
+    encoder.train(was_training)
+    return recall
 
 
 def _epoch(

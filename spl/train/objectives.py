@@ -9,9 +9,11 @@ in the batch). An objective with parameters (SL's class head) is trained with th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from spl.config import TrainConfig
@@ -26,14 +28,27 @@ class ObjectiveResult:
 
 
 class SupervisedObjective(nn.Module):
-    """SL: cross-entropy over training tracks of a linear classifier on the embedding."""
+    """SL: cross-entropy over training tracks of a classifier on the unit embedding.
 
-    def __init__(self, dim: int, n_classes: int):
+    head "linear": W z + b. On a unit z its logits stay within about +-||w||, so the softmax
+    starts flat and trains slowly (NormFace, Wang et al. 2017). "cosine": s cos(w_c, z) with a
+    fixed scale s (NormFace; CosFace and ArcFace without their margin). "learnable": the same
+    with s learnt, from `scale` (NormFace's learnable scale, as log s).
+    """
+
+    def __init__(self, dim: int, n_classes: int, head: str = "linear", scale: float = 1.0):
         super().__init__()
-        self.fc = nn.Linear(dim, n_classes)
+        self.head = head
+        self.fc = nn.Linear(dim, n_classes, bias=head == "linear")
+        if head == "learnable":
+            self.log_scale = nn.Parameter(torch.tensor(math.log(scale)))
+        else:
+            self.register_buffer("log_scale", torch.tensor(math.log(scale)))
 
     def logits(self, z: torch.Tensor) -> torch.Tensor:
-        return self.fc(z)
+        if self.head == "linear":
+            return self.fc(z)
+        return self.log_scale.exp() * (z @ F.normalize(self.fc.weight, dim=1).T)
 
     def forward(self, z: torch.Tensor, labels: torch.Tensor) -> ObjectiveResult:
         logits = self.logits(z)
@@ -58,7 +73,7 @@ class ContrastiveObjective(nn.Module):
 
 def build_objective(method: str, cfg: TrainConfig, n_classes: int) -> nn.Module:
     if method == "sl":
-        return SupervisedObjective(cfg.embedding_dim, n_classes)
+        return SupervisedObjective(cfg.embedding_dim, n_classes, cfg.sl_head, cfg.sl_scale)
     if method == "cl":
         return ContrastiveObjective(cfg.temperature)
     raise ValueError(f"no training objective for method '{method}' (trained methods: sl, cl)")

@@ -22,10 +22,15 @@ class TrainingSet:
         return len(self.track_ids)
 
 
-def training_set(observations: pd.DataFrame, session: str, min_observations: int) -> TrainingSet:
-    """Tracks of `session` with at least `min_observations` observations from distinct scans."""
+def training_set(
+    observations: pd.DataFrame, session: str, min_observations: int, tracks: np.ndarray | None = None
+) -> TrainingSet:
+    """Tracks of `session` (of `tracks`, when given) with at least `min_observations` observations
+    from distinct scans; rows index the whole observations table (= images.npy)."""
     obs = observations.reset_index(drop=True)
     train = obs[obs["session"] == session]
+    if tracks is not None:
+        train = train[train["track_id"].isin(tracks)]
     scans_per_track = train.groupby("track_id")["utime"].nunique()
     keep = np.sort(scans_per_track.index[scans_per_track >= min_observations].to_numpy())
     train = train[train["track_id"].isin(keep)]

@@ -1,15 +1,19 @@
 """Stage 05_train: train every configured method on the training session, embed every observation.
 
-Reads `03_track/observations.parquet` and `04_pole_image/images.npy` (memory-mapped); writes
-per method `05_train/<method>/` with `model.pt` (spl/train/checkpoint.py), `history.csv`
-(epoch, loss, accuracy, seconds) and `embeddings.npy` (float32, N x dim, row i = observation
-i). `random` is the untrained encoder (BatchNorm statistics estimated like the trained ones);
+Reads `03_track/observations.parquet` and `04_pole_image/images.npy` (memory-mapped). First
+splits the training session's tracks (`split.parquet`: track_id, role; spl/train/split.py):
+the methods train on the `train` tracks only, are validated on the `validation` tracks, and
+never see the `unseen` ones. Then, for every method and training seed (`seed + k`, k <
+`train.seeds`), writes `05_train/<method>/seed<k>/` with `model.pt` (spl/train/checkpoint.py),
+`history.csv` (epoch, loss, accuracy, seconds, validation Recall@1/5/10, the chosen epoch)
+and `embeddings.npy` (float32, N x dim, row i = observation i). `random` is the untrained
+encoder of each seed (BatchNorm statistics estimated like the trained ones, validated once);
 `raw` (cosine similarity of flattened, normalised images) needs no training and writes no
 embeddings: `spl.train.embedding.raw_embeddings` computes them for the rows an evaluation needs.
 
 One loop serves both objectives: a batch is B distinct training tracks x 2 observations
 from different scans; SL applies cross-entropy over track ids to all 2B images, CL applies
-NT-Xent to the B pairs.
+NT-Xent to the B pairs. Every method runs under the same budget rule (spl/train/loop.py).
 """
 
 from __future__ import annotations
@@ -18,22 +22,30 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from spl import catalog
-from spl.artifacts import write_csv, write_json
+from spl.artifacts import write_csv, write_json, write_parquet
 from spl.errors import InputFormatError
 from spl.parallel import progress_enabled
 from spl.pipeline import StageContext, StageOutput
 from spl.stages import POLE_IMAGE, TRAIN
 from spl.train import checkpoint
-from spl.train.embedding import embed
-from spl.train.loop import HISTORY_COLUMNS, build, pick_device, recalibrate_batchnorm, set_threads, train_encoder
+from spl.train.embedding import embed, raw_embeddings
+from spl.train.loop import (
+    build,
+    history_frame,
+    pick_device,
+    recalibrate_batchnorm,
+    set_threads,
+    train_encoder,
+    validate,
+)
 from spl.train.sampler import TrainingSet, training_set
+from spl.train.split import ValidationSet, split_tracks, validation_set
 
 
 def compute(ctx: StageContext) -> StageOutput:
-    """Train every configured method (resuming from checkpoints) and embed all observations."""
+    """Split the tracks, train every method per training seed (resuming), embed all observations."""
     config, cfg = ctx.config, ctx.config.train
     observations, images = catalog.observations(ctx.run), catalog.images(ctx.run)
     if len(images) != len(observations):
@@ -41,68 +53,116 @@ def compute(ctx: StageContext) -> StageOutput:
             f"{ctx.input(POLE_IMAGE, 'images.npy')} has {len(images)} images for "
             f"{len(observations)} observations (expected one per observation)"
         )
-    ts = training_set(observations, config.train_session, cfg.min_track_observations)
+    split = split_tracks(
+        observations,
+        config.train_session,
+        cfg.min_track_observations,
+        cfg.validation_share,
+        cfg.unseen_share,
+        config.seed,
+    )
+    write_parquet(ctx.output("split.parquet"), split)
+    tracks = {role: split.loc[split["role"] == role, "track_id"].to_numpy() for role in ("train", "validation")}
+    ts = training_set(observations, config.train_session, cfg.min_track_observations, tracks["train"])
+    validation = (
+        validation_set(
+            observations,
+            config.train_session,
+            tracks["validation"],
+            config.track.spl_max_points,
+            cfg.validation_queries,
+            config.seed,
+        )
+        if len(tracks["validation"])
+        else None
+    )
     set_threads(cfg.threads)
     out = StageOutput(
         counts={
             "training_tracks": ts.n_classes,
             "training_observations": len(ts.rows),
+            "validation_tracks": len(validation) if validation else 0,
+            "validation_queries": len(validation.query_rows) if validation else 0,
+            "tracks_by_role": split["role"].value_counts().to_dict(),
             "device": str(pick_device(cfg.device)),
-        }
+        },
+        outputs=["split.parquet"],
     )
     for method in cfg.methods:
-        method_dir = ctx.out_dir / method
-        method_dir.mkdir(parents=True, exist_ok=True)
-        if ctx.force and (method_dir / "model.pt").exists():
-            (method_dir / "model.pt").unlink()
         if method == "raw":
-            write_json(
-                method_dir / "method.json",
-                {
-                    "method": "raw",
-                    "embedding": "flattened image, L2-normalised",
-                    "note": "computed on demand by spl.train.embedding.raw_embeddings",
-                },
-            )
-            out.outputs.append(f"{method}/method.json")
+            out.outputs.append(_raw(ctx, images, validation))
             continue
-        start = time.perf_counter()
-        _train_and_embed(ctx, method, images, ts, method_dir)
-        out.counts[f"{method}_seconds"] = round(time.perf_counter() - start, 2)
-        out.outputs += [f"{method}/model.pt", f"{method}/history.csv", f"{method}/embeddings.npy"]
+        for k in range(cfg.seeds):
+            start = time.perf_counter()
+            folder = f"{method}/seed{k}"
+            _train_and_embed(ctx, method, config.seed + k, images, ts, validation, ctx.out_dir / folder)
+            out.counts[f"{method}_seed{k}_seconds"] = round(time.perf_counter() - start, 2)
+            out.outputs += [f"{folder}/model.pt", f"{folder}/history.csv", f"{folder}/embeddings.npy"]
     return out
 
 
-def _train_and_embed(ctx: StageContext, method: str, images: np.ndarray, ts: TrainingSet, method_dir: Path) -> None:
+def _raw(ctx: StageContext, images: np.ndarray, validation: ValidationSet | None) -> str:
+    """raw needs no training: its description and, where there are validation tracks, its score."""
+    record = {
+        "method": "raw",
+        "embedding": "flattened image, L2-normalised",
+        "note": "computed on demand by spl.train.embedding.raw_embeddings",
+    }
+    if validation is not None:
+        record["validation"] = validation.recall(
+            raw_embeddings(images, validation.db_rows), raw_embeddings(images, validation.query_rows)
+        )
+    write_json(ctx.output("raw/method.json"), record)
+    return "raw/method.json"
+
+
+def _train_and_embed(
+    ctx: StageContext,
+    method: str,
+    seed: int,
+    images: np.ndarray,
+    ts: TrainingSet,
+    validation: ValidationSet | None,
+    folder: Path,
+) -> None:
     config, cfg = ctx.config, ctx.config.train
     progress = progress_enabled(ctx.progress)
+    folder.mkdir(parents=True, exist_ok=True)
+    if ctx.force:
+        for name in ("model.pt", "last.pt", "best.pt"):
+            (folder / name).unlink(missing_ok=True)
     if method in ("sl", "cl") and ts.n_classes < 2:
         raise InputFormatError(
             f"{TRAIN.name}: {ts.n_classes} training track(s) with >= {cfg.min_track_observations} "
             f"observations in session {config.train_session}; {method} needs at least 2"
         )
     if method == "random":
-        encoder, _ = build(method, cfg, ts.n_classes, config.seed)
+        encoder, _ = build(method, cfg, ts.n_classes, seed)
         encoder.to(pick_device(cfg.device))
-        recalibrate_batchnorm(encoder, images, ts.rows, cfg.eval_batch, seed=config.seed)  # as trained ones
+        recalibrate_batchnorm(encoder, images, ts.rows, cfg.eval_batch, seed=seed)  # as trained ones
+        row = {
+            "epoch": 0,
+            "chosen": True,
+            **(validate(encoder, images, validation, cfg.eval_batch) if validation is not None else {}),
+        }
         checkpoint.save(
-            method_dir / "model.pt",
-            checkpoint.identity(method, cfg, config.seed, ts.n_classes),
+            folder / "model.pt",
+            checkpoint.identity(method, cfg, seed, ts.n_classes),
             encoder,
             None,
             None,
             0,
-            [],
+            [row],
             ts.track_ids,
         )
-        history = pd.DataFrame(columns=HISTORY_COLUMNS)
+        history = history_frame([row])
     else:
-        history = train_encoder(method, images, ts, cfg, config.seed, method_dir, progress=progress)
-    write_csv(method_dir / "history.csv", history)
+        history = train_encoder(method, images, ts, cfg, seed, folder, validation, progress=progress)
+    write_csv(folder / "history.csv", history)
     embed(
-        checkpoint.load_encoder(method_dir / "model.pt", pick_device(cfg.device)),
+        checkpoint.load_encoder(folder / "model.pt", pick_device(cfg.device)),
         images,
-        method_dir / "embeddings.npy",
+        folder / "embeddings.npy",
         cfg.eval_batch,
         progress=progress,
     )

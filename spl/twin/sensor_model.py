@@ -29,10 +29,16 @@ session (each session's scene is static), rain/snow.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
+
+# The study casts rays and never opens Open3D's browser viewer: without this, importing Open3D
+# in a notebook kernel starts its WebRTC visualizer and prints a banner into the notebook.
+os.environ.setdefault("OPEN3D_DISABLE_WEB_VISUALIZER", "true")
+
+import open3d as o3d  # noqa: E402
 
 from spl import frames, sensor
 from spl.config.twin import TwinConfig

@@ -1,0 +1,92 @@
+"""Statistics of hits on paired data: every method is scored on the same queries of the same draws.
+
+A query's outcome is a hit at K (its landmark ranks within the top K). Hits are arranged as
+a cube H[training seed, draw, landmark] (one query per landmark per draw; the landmarks that
+have a query are the same in every draw). Two sources of randomness can be resampled besides
+the queries: the training seeds (the encoders) and the draws (which observation is the
+database entry and which the query). The hierarchical bootstrap here resamples all three with
+replacement (seeds, draws and landmarks independently), so an interval covers each source
+that was varied; with one seed or one draw that source contributes nothing.
+
+For two methods A and B the statistic is the mean paired difference of hits, A - B, over the
+cube: the same resampled indices for both, so what the two share (a hard query, a lucky
+draw) cancels. McNemar's exact test compares hit@1 of two methods on one set of paired
+queries (one seed, one draw): the two-sided binomial test of the discordant pairs.
+"""
+
+from __future__ import annotations
+
+from math import comb
+
+import numpy as np
+
+
+def resample_weights(n: int, n_resamples: int, rng: np.random.Generator) -> np.ndarray:
+    """(n_resamples, n) how often each of n units is drawn when n are drawn with replacement."""
+    picks = rng.integers(0, n, size=(n_resamples, n))
+    weights = np.zeros((n_resamples, n))
+    np.add.at(weights, (np.arange(n_resamples)[:, None], picks), 1.0)
+    return weights
+
+
+def cube_means(cube: np.ndarray, n_resamples: int, rng: np.random.Generator) -> np.ndarray:
+    """Bootstrap means of a (seeds, draws, landmarks) cube, resampling each axis independently.
+
+    NaN marks a cell without a query (a landmark outside a draw's database, a query outside a
+    range bin): a resample averages the cells it drew that hold one (NaN if it drew none). The
+    weights are drawn seeds first, then draws, then landmarks, so a brute-force loop drawing
+    indices in the same order reproduces every resample exactly.
+    """
+    cube = np.asarray(cube, dtype=np.float64)
+    if cube.ndim != 3 or 0 in cube.shape:
+        raise ValueError(f"expected a non-empty (seeds, draws, landmarks) cube, got shape {cube.shape}")
+    n_s, n_d, n_l = cube.shape
+    w_s = resample_weights(n_s, n_resamples, rng)
+    w_d = resample_weights(n_d, n_resamples, rng)
+    w_l = resample_weights(n_l, n_resamples, rng)
+    held = np.isfinite(cube)
+    total = np.einsum("bl,bl->b", np.einsum("sdl,bs,bd->bl", np.where(held, cube, 0.0), w_s, w_d), w_l)
+    count = np.einsum("bl,bl->b", np.einsum("sdl,bs,bd->bl", held.astype(np.float64), w_s, w_d), w_l)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1e-300), np.nan)
+
+
+def interval(values: np.ndarray, level: float) -> tuple[float, float]:
+    """Percentile interval of bootstrap values (resamples without any query left out)."""
+    values = values[np.isfinite(values)]
+    if not len(values):
+        return float("nan"), float("nan")
+    alpha = (1 - level) / 2
+    return float(np.quantile(values, alpha)), float(np.quantile(values, 1 - alpha))
+
+
+def paired_difference(
+    hits_a: np.ndarray, hits_b: np.ndarray, n_resamples: int, level: float, seed: int = 0
+) -> dict[str, float]:
+    """Mean of A - B over the cube (in % points) with its hierarchical paired bootstrap interval."""
+    diff = (np.asarray(hits_a, dtype=np.float64) - np.asarray(hits_b, dtype=np.float64)) * 100.0
+    means = cube_means(diff, n_resamples, np.random.default_rng(seed))
+    low, high = interval(means, level)
+    return {
+        "diff": float(np.nanmean(diff)) if np.isfinite(diff).any() else float("nan"),
+        "ci_low": low,
+        "ci_high": high,
+    }
+
+
+def mcnemar_exact(hits_a: np.ndarray, hits_b: np.ndarray) -> dict[str, float]:
+    """Exact McNemar test on paired binary outcomes: b = A hit, B miss; c = A miss, B hit.
+
+    p = P(|X - n/2| >= |b - n/2|) for X ~ Binomial(n = b + c, 1/2), two-sided (1 when n = 0).
+    """
+    a, b_ = np.asarray(hits_a, bool), np.asarray(hits_b, bool)
+    b, c = int((a & ~b_).sum()), int((~a & b_).sum())
+    return {"b": b, "c": c, "p": binomial_two_sided(min(b, c), b + c)}
+
+
+def binomial_two_sided(k: int, n: int) -> float:
+    """Two-sided exact binomial p-value of k successes (k <= n / 2) in n trials at p = 1/2."""
+    if n == 0:
+        return 1.0
+    tail = sum(comb(n, i) for i in range(0, k + 1)) / 2.0**n
+    return float(min(1.0, 2.0 * tail))

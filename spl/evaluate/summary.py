@@ -1,0 +1,214 @@
+"""Recall tables from ranks: per method, and per pair of methods on the same queries.
+
+`ranks.parquet` holds one row per (method, training seed, database size, draw, query). For a
+group of rows (a method, a database size, a landmark subset, a range bin) the hits at K form
+a cube over (training seeds, draws, landmarks) with NaN where a landmark has no query in
+that draw or bin (spl/evaluate/paired.py). Every table reports:
+
+- `n_query`: queries per (training seed, draw), averaged;
+- `R@K`: the mean over every (seed, draw, query); `R@K_seed_std` the spread of the per-seed
+  recalls (training randomness), `R@K_draw_std` that of the per-draw recalls (which
+  observations were drawn); `R@K_ci_low/high` the hierarchical bootstrap interval over
+  seeds, draws and queries;
+- `chance_R@K`: K over the database size (what a random ranking scores).
+
+A method without training randomness (`raw`) has one "seed" (-1), paired with every seed of
+the other method.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pandas as pd
+
+from spl.evaluate import paired
+
+ALL = "all"
+
+
+def hit_cube(frame: pd.DataFrame, k: int, seeds: np.ndarray, draws: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
+    """(seeds, draws, landmarks) hits at K of `frame`'s queries; NaN where there is none."""
+    cube = np.full((len(seeds), len(draws), len(landmarks)), np.nan)
+    s = np.searchsorted(seeds, frame["train_seed"].to_numpy())
+    d = np.searchsorted(draws, frame["seed"].to_numpy())
+    lm = np.searchsorted(landmarks, frame["landmark_id"].to_numpy())
+    cube[s, d, lm] = (frame["rank"].to_numpy() < k).astype(np.float64)
+    return cube
+
+
+def _axis_means(cube: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
+    held = np.isfinite(cube)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.nansum(cube, axis=axes) / held.sum(axis=axes)
+
+
+def _std(values: np.ndarray) -> float:
+    values = values[np.isfinite(values)]
+    return float(np.std(values, ddof=1)) * 100.0 if len(values) > 1 else np.nan
+
+
+def recall_row(frame: pd.DataFrame, ks: list[int], seeds, draws, n_resamples: int, level: float, seed: int) -> dict:
+    """One table row of a group of rank rows (see the module doc for the columns)."""
+    landmarks = np.unique(frame["landmark_id"].to_numpy())
+    row = {"n_query": len(frame) / (len(seeds) * len(draws))}
+    for i, k in enumerate(ks):
+        cube = hit_cube(frame, k, seeds, draws, landmarks)
+        row[f"R@{k}"] = float(np.nanmean(cube)) * 100.0 if len(frame) else np.nan
+        row[f"R@{k}_seed_std"] = _std(_axis_means(cube, (1, 2)))
+        row[f"R@{k}_draw_std"] = _std(_axis_means(cube, (0, 2)))
+        if len(frame):
+            means = paired.cube_means(cube, n_resamples, np.random.default_rng([seed, i]))
+            row[f"R@{k}_ci_low"], row[f"R@{k}_ci_high"] = (v * 100.0 for v in paired.interval(means, level))
+        else:
+            row[f"R@{k}_ci_low"] = row[f"R@{k}_ci_high"] = np.nan
+    return row
+
+
+def _groups(ranks: pd.DataFrame, range_labels: list[str] | None):
+    """(database, landmarks subset, range bin, the database's rows, the cell's rows) of every table
+    cell; every configured range bin is a cell, with or without queries."""
+    subsets = [(ALL, None), ("seen", "seen"), ("unseen", "unseen")]
+    for database, frame in ranks.groupby("database", sort=False):
+        bins = [(ALL, None)] + [(b, b) for b in (range_labels or [])]
+        for (subset, group), (label, value) in itertools.product(subsets, bins):
+            rows = frame if group is None else frame[frame["landmarks"] == group]
+            rows = rows if value is None else rows[rows["range_bin"] == value]
+            yield database, subset, label, frame, rows
+
+
+def recall_table(
+    ranks: pd.DataFrame,
+    methods: list[str],
+    ks: list[int],
+    range_labels: list[str],
+    n_resamples: int,
+    level: float,
+    seed: int,
+    by_range: bool,
+) -> pd.DataFrame:
+    """Recall@K per method, database size and landmark subset (all, seen, unseen) [and range bin]."""
+    rows = []
+    for method in methods:
+        mine = ranks[ranks["method"] == method]
+        for database, subset, label, frame, group in _groups(mine, range_labels if by_range else None):
+            seeds, draws = np.unique(frame["train_seed"]), np.unique(frame["seed"])
+            entries = int(frame["database_entries"].iloc[0])
+            row = {
+                "method": method,
+                "database": int(database),
+                "database_entries": entries,
+                "landmarks": subset,
+                "range_bin": label,
+            }
+            row.update(recall_row(group, ks, seeds, draws, n_resamples, level, seed))
+            row.update({f"chance_R@{k}": 100.0 * min(k, entries) / entries for k in ks})
+            row.update(train_seeds=len(seeds), draws=len(draws))
+            rows.append(row)
+    table = pd.DataFrame(rows)
+    if table.empty:
+        return table
+    order = {label: i for i, label in enumerate([ALL, *range_labels])}
+    table["_b"] = table["range_bin"].map(order)
+    table["_m"] = table["method"].map(methods.index)
+    table["_s"] = table["landmarks"].map({ALL: 0, "seen": 1, "unseen": 2})
+    return (
+        table.sort_values(["database", "_s", "_m", "_b"], kind="stable")
+        .drop(columns=["_b", "_m", "_s"])
+        .reset_index(drop=True)
+    )
+
+
+def method_pairs(methods: list[str]) -> list[tuple[str, str]]:
+    """Every pair once; CL against SL first (the study's question), then in method order."""
+    pairs = list(itertools.combinations(methods, 2))
+    if "cl" in methods and "sl" in methods:
+        pairs = [("cl", "sl")] + [p for p in pairs if set(p) != {"cl", "sl"}]
+    return pairs
+
+
+def paired_cubes(
+    a: pd.DataFrame,
+    b: pd.DataFrame,
+    k: int,
+    seeds: tuple[np.ndarray, np.ndarray],
+    draws: np.ndarray,
+    landmarks: np.ndarray,
+):
+    """The two methods' hit cubes on the queries both have; a method with one training seed (raw)
+    is paired with every seed of the other."""
+    ca, cb = hit_cube(a, k, seeds[0], draws, landmarks), hit_cube(b, k, seeds[1], draws, landmarks)
+    n = max(len(seeds[0]), len(seeds[1]))
+    ca = np.broadcast_to(ca, (n, *ca.shape[1:])) if len(seeds[0]) == 1 else ca
+    cb = np.broadcast_to(cb, (n, *cb.shape[1:])) if len(seeds[1]) == 1 else cb
+    if ca.shape != cb.shape:
+        raise ValueError(f"cannot pair {len(seeds[0])} and {len(seeds[1])} training seeds")
+    both = np.isfinite(ca) & np.isfinite(cb)
+    return np.where(both, ca, np.nan), np.where(both, cb, np.nan)
+
+
+def paired_table(
+    ranks: pd.DataFrame,
+    methods: list[str],
+    ks: list[int],
+    range_labels: list[str],
+    n_resamples: int,
+    level: float,
+    seed: int,
+) -> pd.DataFrame:
+    """A - B per pair of methods on the same queries: mean paired difference of hit@K with its
+    hierarchical bootstrap interval; McNemar's exact test on hit@1 per (training seed, draw)."""
+    rows = []
+    for a, b in method_pairs(methods):
+        pair = ranks[ranks["method"].isin([a, b])]
+        for database, subset, label, frame, group in _groups(pair, range_labels):
+            draws = np.unique(frame["seed"])
+            seeds = tuple(np.unique(frame.loc[frame["method"] == m, "train_seed"]) for m in (a, b))
+            landmarks = np.unique(group["landmark_id"])
+            ga, gb = group[group["method"] == a], group[group["method"] == b]
+            row = {"method_a": a, "method_b": b, "database": int(database), "landmarks": subset, "range_bin": label}
+            for i, k in enumerate(ks):
+                ca, cb = paired_cubes(ga, gb, k, seeds, draws, landmarks)
+                row["n_query"] = float(np.isfinite(ca).sum() / (ca.shape[0] * ca.shape[1]))
+                stats = (
+                    paired.paired_difference(ca, cb, n_resamples, level, seed=seed + i)
+                    if landmarks.size
+                    else {"diff": np.nan, "ci_low": np.nan, "ci_high": np.nan}
+                )
+                row.update(
+                    {
+                        f"diff_R@{k}": stats["diff"],
+                        f"diff_R@{k}_ci_low": stats["ci_low"],
+                        f"diff_R@{k}_ci_high": stats["ci_high"],
+                    }
+                )
+                if k == 1:
+                    row.update(_mcnemar(ca, cb))
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _mcnemar(ca: np.ndarray, cb: np.ndarray) -> dict:
+    """McNemar on hit@1 for each (training seed, draw): discordant counts summed, p median and max."""
+    tests = []
+    for s, d in itertools.product(range(ca.shape[0]), range(ca.shape[1])):
+        held = np.isfinite(ca[s, d])
+        if held.any():
+            tests.append(paired.mcnemar_exact(ca[s, d, held] > 0, cb[s, d, held] > 0))
+    if not tests:
+        return {"mcnemar_b": 0, "mcnemar_c": 0, "mcnemar_p_median": np.nan, "mcnemar_p_max": np.nan}
+    p = np.array([t["p"] for t in tests])
+    return {
+        "mcnemar_b": sum(t["b"] for t in tests),
+        "mcnemar_c": sum(t["c"] for t in tests),
+        "mcnemar_p_median": float(np.median(p)),
+        "mcnemar_p_max": float(p.max()),
+    }
+
+
+def headline(table: pd.DataFrame, database_size: int) -> pd.DataFrame:
+    """The rows of a recall table at one database size over all landmarks (Tables I and II)."""
+    if table.empty:
+        return table
+    return table[(table["database"] == database_size) & (table["landmarks"] == ALL)].reset_index(drop=True)
