@@ -216,7 +216,10 @@ def grid_heatmaps(grid_rows: pd.DataFrame, paired_rows: pd.DataFrame | None, k: 
                     text = f"{values[i, j]:+.1f}\n[{low:+.0f}, {high:+.0f}]\n({n:.0f})"
                 else:
                     text = f"{values[i, j]:.1f}\n({n:.0f})"
-                ax.text(j, i, text, ha="center", va="center", fontsize=7)
+                dark = not few[i, j] and (
+                    abs(values[i, j]) / span > 0.6 if diff and span else (not diff and values[i, j] < 35)
+                )
+                ax.text(j, i, text, ha="center", va="center", fontsize=7, color="white" if dark else "black")
         ax.set_xticks(range(len(bins)), bins, rotation=30, fontsize=8)
         ax.set_yticks(range(len(bands)), bands, fontsize=8)
         ax.set(xlabel="query range", ylabel="points on the pole", title=title.upper() if not diff else title)

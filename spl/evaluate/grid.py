@@ -82,7 +82,6 @@ def paired_grid(
     min_queries: int,
 ) -> pd.DataFrame:
     """A - B per grid cell, paired on the same queries, with the hierarchical bootstrap interval."""
-    from spl.evaluate import paired
 
     pair = ranks[ranks["method"].isin([a, b])]
     draws = np.unique(pair["seed"])
@@ -93,23 +92,8 @@ def paired_grid(
             cell = pair[(pair["query_set"] == band) & (pair["grid_range_bin"] == label)]
             landmarks = np.unique(cell["landmark_id"])
             row = {"method_a": a, "method_b": b, "range_bin": label, "point_band": band}
-            for i, k in enumerate(ks):
-                ca, cb = summary.paired_cubes(
-                    cell[cell["method"] == a], cell[cell["method"] == b], k, seeds, draws, landmarks
-                )
-                row["n_query"] = float(np.isfinite(ca).sum() / (ca.shape[0] * ca.shape[1]))
-                stats = (
-                    paired.paired_difference(ca, cb, n_resamples, level, seed=seed + i)
-                    if landmarks.size
-                    else {"diff": np.nan, "ci_low": np.nan, "ci_high": np.nan}
-                )
-                row.update(
-                    {
-                        f"diff_R@{k}": stats["diff"],
-                        f"diff_R@{k}_ci_low": stats["ci_low"],
-                        f"diff_R@{k}_ci_high": stats["ci_high"],
-                    }
-                )
+            a_rows, b_rows = cell[cell["method"] == a], cell[cell["method"] == b]
+            row.update(summary.paired_cell(a_rows, b_rows, ks, seeds, draws, landmarks, n_resamples, level, seed))
             row["too_few"] = bool(row["n_query"] < min_queries)
             rows.append(row)
     return pd.DataFrame(rows)

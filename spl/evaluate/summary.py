@@ -168,25 +168,43 @@ def paired_table(
             landmarks = np.unique(group["landmark_id"])
             ga, gb = group[group["method"] == a], group[group["method"] == b]
             row = {"method_a": a, "method_b": b, "database": int(database), "landmarks": subset, "range_bin": label}
-            for i, k in enumerate(ks):
-                ca, cb = paired_cubes(ga, gb, k, seeds, draws, landmarks)
-                row["n_query"] = float(np.isfinite(ca).sum() / (ca.shape[0] * ca.shape[1]))
-                stats = (
-                    paired.paired_difference(ca, cb, n_resamples, level, seed=seed + i)
-                    if landmarks.size
-                    else {"diff": np.nan, "ci_low": np.nan, "ci_high": np.nan}
-                )
-                row.update(
-                    {
-                        f"diff_R@{k}": stats["diff"],
-                        f"diff_R@{k}_ci_low": stats["ci_low"],
-                        f"diff_R@{k}_ci_high": stats["ci_high"],
-                    }
-                )
-                if k == 1:
-                    row.update(_mcnemar(ca, cb))
+            row.update(paired_cell(ga, gb, ks, seeds, draws, landmarks, n_resamples, level, seed, mcnemar=True))
             rows.append(row)
     return pd.DataFrame(rows)
+
+
+def paired_cell(
+    a: pd.DataFrame,
+    b: pd.DataFrame,
+    ks: list[int],
+    seeds,
+    draws: np.ndarray,
+    landmarks: np.ndarray,
+    n_resamples: int,
+    level: float,
+    seed: int,
+    mcnemar: bool = False,
+) -> dict:
+    """n_query and, per K, A - B with its interval for one table cell (and McNemar on hit@1)."""
+    out = {}
+    for i, k in enumerate(ks):
+        ca, cb = paired_cubes(a, b, k, seeds, draws, landmarks)
+        out["n_query"] = float(np.isfinite(ca).sum() / (ca.shape[0] * ca.shape[1]))
+        stats = (
+            paired.paired_difference(ca, cb, n_resamples, level, seed=seed + i)
+            if landmarks.size
+            else {"diff": np.nan, "ci_low": np.nan, "ci_high": np.nan}
+        )
+        out.update(
+            {
+                f"diff_R@{k}": stats["diff"],
+                f"diff_R@{k}_ci_low": stats["ci_low"],
+                f"diff_R@{k}_ci_high": stats["ci_high"],
+            }
+        )
+        if mcnemar and k == 1:
+            out.update(_mcnemar(ca, cb))
+    return out
 
 
 def _mcnemar(ca: np.ndarray, cb: np.ndarray) -> dict:

@@ -33,7 +33,9 @@ def paper_style(table: pd.DataFrame, ks=(1, 5, 10), with_paper: bool = True, min
         }
         for k in ks:
             row[f"R@{k}"] = _cell(r, k) if r["n_query"] >= min_queries else f"too few ({r['n_query']:.1f})"
-        row["R@1 sd seeds / draws"] = f"{_num(r['R@1_seed_std'])} / {_num(r['R@1_draw_std'])}"
+        row["R@1 sd seeds / draws"] = (
+            "" if r["n_query"] < min_queries else f"{_num(r['R@1_seed_std'])} / {_num(r['R@1_draw_std'])}"
+        )
         row["chance R@1"] = f"{r['chance_R@1']:.2f}"
         rows.append(row)
     if with_paper:

@@ -50,6 +50,7 @@ def learning_curves(histories: dict[tuple[str, int], pd.DataFrame], baselines: d
         if v.empty:
             continue
         scored = True
+        n_seeds = sum(1 for m, _ in histories if m == method)
         ax.plot(
             v["epoch"],
             v["val_r1"],
@@ -57,7 +58,7 @@ def learning_curves(histories: dict[tuple[str, int], pd.DataFrame], baselines: d
             lw=1.2,
             alpha=0.85,
             color=COLOURS.get(method, "k"),
-            label=f"{method.upper()} seed {k}" if k == 0 else None,
+            label=f"{method.upper()} ({n_seeds} seed{'s' if n_seeds > 1 else ''})" if k == 0 else None,
         )
         chosen = h[h["chosen"].astype(bool)]
         ax.plot(chosen["epoch"], chosen["val_r1"], "*", ms=11, color=COLOURS.get(method, "k"), mec="k")
