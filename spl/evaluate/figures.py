@@ -33,7 +33,7 @@ def write(ctx: StageContext) -> None:
     save_figure(recall_curves(tables["recall_curve"], n_db), ctx.figure("recall_curves.png"))
     by_range = summary.headline(tables["recall_by_range"], size) if len(tables["recall_by_range"]) else None
     save_figure(
-        recall_by_range(by_range, k=1)
+        recall_by_range(by_range, k=1, min_queries=config.evaluate.min_queries)
         if by_range is not None and len(by_range)
         else placeholder("no queries: no recall by range"),
         ctx.figure("recall_by_range.png"),
@@ -102,14 +102,16 @@ def recall_curves(curve: pd.DataFrame, n_db: int | None = None) -> plt.Figure:
     return fig
 
 
-def recall_by_range(by_range: pd.DataFrame, k: int = 1) -> plt.Figure:
-    """Recall@k per range bin with bootstrap intervals, methods side by side."""
+def recall_by_range(by_range: pd.DataFrame, k: int = 1, min_queries: int = 20) -> plt.Figure:
+    """Recall@k per range bin with bootstrap intervals, methods side by side; a bin with fewer
+    than `min_queries` queries per draw gets no bar (the tables say "too few" there too)."""
     fig, ax = plt.subplots(figsize=(7, 4.5))
     bins = list(dict.fromkeys(by_range["range_bin"]))
     methods = list(dict.fromkeys(by_range["method"]))
     width = 0.8 / max(len(methods), 1)
     for i, method in enumerate(methods):
         g = by_range[by_range["method"] == method].set_index("range_bin").reindex(bins)
+        g.loc[g["n_query"] < min_queries, [f"R@{k}", f"R@{k}_ci_low", f"R@{k}_ci_high"]] = np.nan
         x = np.arange(len(bins)) + (i - (len(methods) - 1) / 2) * width
         y = g[f"R@{k}"].to_numpy()
         err = np.vstack([y - g[f"R@{k}_ci_low"].to_numpy(), g[f"R@{k}_ci_high"].to_numpy() - y])
@@ -117,8 +119,9 @@ def recall_by_range(by_range: pd.DataFrame, k: int = 1) -> plt.Figure:
         ax.bar(x, y, width, color=colour, alpha=0.8, label=label)
         ax.errorbar(x, y, yerr=err, fmt="none", ecolor="k", capsize=3, lw=1)
     counts = by_range.drop_duplicates("range_bin").set_index("range_bin").reindex(bins)["n_query"]
-    ax.set_xticks(np.arange(len(bins)), [f"{b}\n({n:.0f} queries)" for b, n in zip(bins, counts)])
+    ax.set_xticks(np.arange(len(bins)), [f"{b}\n({n:.1f} queries)" for b, n in zip(bins, counts)])
     ax.set(
+        xlabel=f"query range (no bar: fewer than {min_queries} queries per draw)",
         ylabel=f"Recall@{k} (%)",
         title=f"Recall@{k} by query range (bars: mean; whiskers: 95% interval over seeds, draws, queries)",
     )
