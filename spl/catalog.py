@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from spl.artifacts import Run
-from spl.stages import DECODE, DETECT, EVALUATE, POLE_IMAGE, TRACK, TRAIN
+from spl.stages import DECODE, DETECT, EVALUATE, POLE_IMAGE, RANGE_SWEEP, TRACK, TRAIN
 
 
 def scans(run: Run) -> pd.DataFrame:
@@ -121,3 +121,29 @@ def draws(run: Run) -> tuple[pd.DataFrame, pd.DataFrame]:
 
 def ranks(run: Run) -> pd.DataFrame:
     return pd.read_parquet(run.input(EVALUATE, "ranks.parquet"))
+
+
+def sweep_observations(run: Run) -> pd.DataFrame:
+    """07_range_sweep/observations.parquet (row i = sweep image i)."""
+    return pd.read_parquet(run.input(RANGE_SWEEP, "observations.parquet"))
+
+
+def sweep_images(run: Run) -> np.ndarray:
+    """07_range_sweep/images.npy, memory-mapped read-only."""
+    return np.load(run.input(RANGE_SWEEP, "images.npy"), mmap_mode="r")
+
+
+def sweep_tables(run: Run) -> dict[str, pd.DataFrame]:
+    """07_range_sweep's tables by name (recall_by_distance, points_by_distance, effective_range and,
+    with CL and SL, paired_by_distance); an empty frame for a table with no rows (no sweep)."""
+
+    def read(name: str) -> pd.DataFrame:
+        try:
+            return pd.read_csv(run.input(RANGE_SWEEP, f"{name}.csv"))
+        except pd.errors.EmptyDataError:
+            return pd.DataFrame()
+
+    names = ["recall_by_distance", "points_by_distance", "effective_range"]
+    if run.path(RANGE_SWEEP, "paired_by_distance.csv").exists():
+        names.append("paired_by_distance")
+    return {name: read(name) for name in names}

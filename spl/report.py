@@ -168,6 +168,38 @@ def _breakdown_section(run: Run, tables: dict, few: int) -> list[str]:
     return parts
 
 
+def _sweep_section(run: Run) -> list[str]:
+    """The range sweep (twin only): recall against distance, the effective range, what the sensor saw."""
+    if not run.path(stages.RANGE_SWEEP, "recall_by_distance.csv").exists():
+        return []
+    from spl.sweep.tables import distance_style, effective_style
+
+    tables = catalog.sweep_tables(run)
+    recall = tables["recall_by_distance"]
+    if recall.empty:
+        return []
+    sweep = run.config.sweep
+    parts = [
+        "<h2>Range sweep: the same landmarks from chosen distances</h2><p>Every swept landmark (a true pole of the "
+        f"twin) observed from {', '.join(f'{d:g}' for d in sweep.distances_m)} m at {sweep.bearings} bearings each, "
+        "on free ground of the test-session world, everything else held fixed; the observations are cut and imaged "
+        "as the study does, centred on the true pole centre (below) or on the centre the detector finds in that scan "
+        "(a miss where it finds none), and ranked against 06's database draws. Recall@K [95% interval over training "
+        "seeds, draws and landmarks]; CL − SL paired on the same sweep queries.</p>",
+        _table(distance_style(recall, "true", paired=tables.get("paired_by_distance"))),
+        "<p>Effective range: where Recall@1 first falls below half its value at the nearest distance "
+        f"(&gt; {max(sweep.distances_m):g} m: never within the sweep), and the range to half of the curve's peak.</p>",
+        _table(effective_style(tables["effective_range"], sweep.distances_m)),
+    ]
+    points = run.figure(stages.RANGE_SWEEP, "points_by_distance.png")
+    if points.exists():
+        parts.append(
+            f"<figure>{_img(points)}<figcaption>Points on the pole per sweep observation against distance, "
+            "beside the SPL threshold; shares detected, with a clear line of sight, and SPL.</figcaption></figure>"
+        )
+    return parts
+
+
 def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
     """Write reports/<run_id>/index.html (+ one HTML page per executed notebook)."""
     run_dir = Path(run_dir).resolve()
@@ -198,6 +230,7 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
             f'<p class="note">This run has no {stages.EVALUATE.name} results yet: the recall tables '
             "appear once every stage has run.</p>"
         )
+    parts += _sweep_section(run)
     detect_summary = run.path(stages.DETECT, "score_summary.parquet")
     if detect_summary.exists():
         parts.append("<h2>Pole detection against the reference map</h2>" + _table(pd.read_parquet(detect_summary)))

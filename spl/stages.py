@@ -197,8 +197,39 @@ EVALUATE = Stage(
     seeded=True,
 )
 
+RANGE_SWEEP = Stage(
+    name="07_range_sweep",
+    verb="sweep",
+    summary="the twin's landmarks observed again from chosen distances: recall against distance, effective range",
+    module="spl.sweep.stage",
+    figures_module="spl.sweep.figures",
+    sections=("sweep", "image", "track", "detect", "robot", "evaluate", "train", "twin"),
+    reads=(TRACK.name, POLE_IMAGE.name, TRAIN.name, EVALUATE.name),
+    writes=(
+        "observations.parquet",
+        "images.npy",
+        "ranks.parquet",
+        "recall_by_distance.csv",
+        "points_by_distance.csv",
+        "effective_range.csv",
+    ),
+    extra={"paired_by_distance.csv": "both CL and SL were evaluated"},
+    figures=(
+        Figure(
+            "recall_by_distance.png",
+            "Range sweep: Recall@1 and @5 against distance, the same landmarks from chosen distances",
+            key=True,
+            requires="twin",
+        ),
+        Figure("points_by_distance.png", "Range sweep: points per observation against distance", requires="twin"),
+        Figure("sweep_gallery.png", "Range sweep: one landmark's Pole-Images from every distance", requires="twin"),
+    ),
+    code=("sweep", "twin", "track/observations.py", "pole_image", "detect/extractor.py", "evaluate/protocol.py"),
+    seeded=True,
+)
+
 #: In the order they run.
-STAGES: tuple[Stage, ...] = (DECODE, DETECT, TRACK, POLE_IMAGE, TRAIN, EVALUATE)
+STAGES: tuple[Stage, ...] = (DECODE, DETECT, TRACK, POLE_IMAGE, TRAIN, EVALUATE, RANGE_SWEEP)
 BY_NAME = {s.name: s for s in STAGES}
 BY_VERB = {s.verb: s for s in STAGES}
 

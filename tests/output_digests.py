@@ -36,6 +36,10 @@ KEY_OUTPUTS = (
     ("06_range_analysis", "recall_overall.csv"),
     ("06_range_analysis", "recall_by_range.csv"),
     ("06_range_analysis", "recall_paired.csv"),
+    ("07_range_sweep", "observations.parquet"),
+    ("07_range_sweep", "images.npy"),
+    ("07_range_sweep", "ranks.parquet"),
+    ("07_range_sweep", "recall_by_distance.csv"),
 )
 
 

@@ -14,6 +14,7 @@ import shutil
 from pathlib import Path
 
 import nbformat
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -166,6 +167,44 @@ def test_a_cli_only_run_reports_every_key_figure(study, capsys):
     assert "figures/scored_map.png" in manifest["stages"][stages.DETECT.name]["figures"]
     assert main(["report", str(run_dir), "--out", str(reports)]) == 2
     assert "scored_map.png is missing" in capsys.readouterr().err
+
+
+def test_the_range_sweep_is_reproducible_byte_for_byte(study, tmp_path):
+    """The sweep computed again (same run, same seed) into another folder writes the same bytes."""
+    from spl.artifacts import Run
+    from spl.pipeline import StageContext
+    from spl.sweep import stage as sweep_stage
+
+    cfg, _ = study
+
+    class Elsewhere(StageContext):
+        def output(self, name: str) -> Path:
+            return tmp_path / name
+
+    out = sweep_stage.compute(Elsewhere(stages.RANGE_SWEEP, Run.open(cfg.run_dir), progress=False))
+    assert out.counts["positions"] > 0 and out.counts["landmarks"] == cfg.sweep.max_landmarks
+    first = cfg.run_dir / stages.RANGE_SWEEP.name
+    for name in [*stages.RANGE_SWEEP.writes, *out.outputs]:
+        assert (tmp_path / name).read_bytes() == (first / name).read_bytes(), name
+
+
+def test_the_sweep_observes_every_landmark_from_every_distance(study):
+    cfg, _ = study
+    sweep = cfg.run_dir / stages.RANGE_SWEEP.name
+    obs = pd.read_parquet(sweep / "observations.parquet")
+    assert set(obs["distance"]) == set(cfg.sweep.distances_m)
+    per = obs[obs["variant"] == "true"].groupby(["landmark_id", "distance"]).size()
+    assert per.max() == cfg.sweep.bearings and per.min() >= 1
+    assert len(obs) == len(np.load(sweep / "images.npy", mmap_mode="r"))
+    missed = obs[(obs["variant"] == "detected") & ~obs["detected"]]
+    assert (missed["n_points"] == 0).all()
+    ranks = pd.read_parquet(sweep / "ranks.parquet")
+    missed_ranks = ranks[~ranks["detected"] & (ranks["variant"] == "detected")]
+    assert len(missed_ranks) and (missed_ranks["rank"] == missed_ranks["database_entries"]).all()
+    recall = pd.read_csv(sweep / "recall_by_distance.csv")
+    assert set(recall["method"]) == {"sl", "cl", "random", "raw"}
+    page = (Path(cfg.output_root).parent / "reports" / cfg.resolved_run_id / "index.html").read_text()
+    assert "Range sweep: the same landmarks from chosen distances" in page
 
 
 def test_a_failing_stage_stops_the_run_and_keeps_its_notebook(tmp_path, capsys):

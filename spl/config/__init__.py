@@ -18,6 +18,7 @@ from spl.config.sections import (
     EvaluateConfig,
     PoleImageConfig,
     RobotConfig,
+    SweepConfig,
     TrackConfig,
     TrainConfig,
 )
@@ -40,6 +41,7 @@ __all__ = [
     "EvaluateConfig",
     "PoleImageConfig",
     "RobotConfig",
+    "SweepConfig",
     "TrackConfig",
     "TrainConfig",
     "TwinConfig",

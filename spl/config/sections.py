@@ -347,3 +347,36 @@ class EvaluateConfig(Section):
                 f"evaluate.database_size and evaluate.extra_database_sizes must be distinct and >= 0 "
                 f"(0 = every common landmark), got {self.database_size} and {self.extra_database_sizes}"
             )
+
+
+@dataclass
+class SweepConfig(Section):
+    """07_range_sweep: the twin's landmarks observed again from chosen distances (spl/sweep/)."""
+
+    NAME: ClassVar[str] = "sweep"
+
+    distances_m: list[float] = field(default_factory=lambda: [3.0, 5.0, 7.5, 10.0, 15.0, 20.0, 25.0, 30.0])
+    bearings: int = 4  # virtual sensors per landmark and distance (one per sector of 360 / bearings deg)
+    candidate_bearings: int = 72  # directions tried per landmark and distance (seeded phase)
+    clearance_m: float = 1.0  # free ground: no object within this of the virtual robot
+    max_landmarks: int = 0  # 0 = every eligible landmark; else a seeded subset of this many
+    effective_share: float = 0.5  # effective range: where Recall@1 falls below this share of its nearest value
+    neighbourhood_m: float = 4.0  # rays cast: those that can reach within this of the pole (see spl/sweep/render.py)
+
+    def check(self) -> None:
+        d = self.distances_m
+        if not d or sorted(d) != list(d) or len(set(d)) != len(d) or d[0] <= 0:
+            raise ConfigError(f"sweep.distances_m must be strictly increasing and > 0, got {d}")
+        for name in ("bearings", "candidate_bearings"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"sweep.{name} must be >= 1, got {getattr(self, name)}")
+        if self.candidate_bearings < self.bearings:
+            raise ConfigError(
+                f"sweep.candidate_bearings ({self.candidate_bearings}) must be >= sweep.bearings ({self.bearings})"
+            )
+        if self.clearance_m < 0 or self.max_landmarks < 0:
+            raise ConfigError("sweep.clearance_m and sweep.max_landmarks must be >= 0")
+        if not 0 < self.effective_share < 1:
+            raise ConfigError(f"sweep.effective_share must be in (0, 1), got {self.effective_share}")
+        if self.neighbourhood_m <= 0:
+            raise ConfigError(f"sweep.neighbourhood_m must be > 0, got {self.neighbourhood_m}")

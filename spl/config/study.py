@@ -18,6 +18,7 @@ from spl.config.sections import (
     EvaluateConfig,
     PoleImageConfig,
     RobotConfig,
+    SweepConfig,
     TrackConfig,
     TrainConfig,
 )
@@ -45,6 +46,7 @@ class Config:
     image: PoleImageConfig = field(default_factory=PoleImageConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
+    sweep: SweepConfig = field(default_factory=SweepConfig)
     twin: TwinConfig = field(default_factory=TwinConfig)
 
     @property
@@ -100,15 +102,16 @@ class Config:
         return dataclasses.replace(self, data=data, output_root=str(Path(self.output_root).resolve()))
 
 
-SECTION_NAMES = ("data", "robot", "decode", "detect", "track", "image", "train", "evaluate", "twin")
+SECTION_NAMES = ("data", "robot", "decode", "detect", "track", "image", "train", "evaluate", "sweep", "twin")
 
 
 def profile_defaults(name: str) -> Config:
     """The named profile's configuration before any override."""
     if name not in PROFILES:
         raise ConfigError(f"profile: unknown profile '{name}' (known: {', '.join(PROFILES)})")
-    if name == "quick":  # CI: a short budget (the quick stretch has ~40 training tracks)
-        return Config(profile=name, twin=twin_profile(name), train=TrainConfig(epochs=30))
+    if name == "quick":  # CI: a short budget (the quick stretch has ~40 training tracks), a small sweep
+        sweep = SweepConfig(distances_m=[3.0, 10.0, 20.0, 30.0], bearings=2, max_landmarks=12)
+        return Config(profile=name, twin=twin_profile(name), train=TrainConfig(epochs=30), sweep=sweep)
     # The study proper: three training seeds, and tables at the paper's database size too.
     study = dict(train=TrainConfig(seeds=3), evaluate=EvaluateConfig(extra_database_sizes=[PAPER_DATABASE_SIZE]))
     if name == "nclt":  # real data: every scan, no twin; data.root must be given

@@ -88,7 +88,8 @@ def centre_errors(matches: pd.DataFrame, ax: plt.Axes | None = None) -> plt.Figu
         err = group["centre_error"].to_numpy() * 100
         ax.hist(err, bins=bins, histtype="step", lw=1.5, label=f"{kind} (n={len(err)}, median {np.median(err):.1f} cm)")
     ax.set(xlabel="centre error (cm)", ylabel="poles", title="Merged-map centre error against the reference")
-    ax.legend(fontsize=8)
+    if len(matches):
+        ax.legend(fontsize=8)
     return fig
 
 

@@ -204,8 +204,7 @@ def grid_heatmaps(grid_rows: pd.DataFrame, paired_rows: pd.DataFrame | None, k: 
         few = np.array([[bool(table.loc[(b, r), "too_few"]) for r in bins] for b in bands])
         diff = column.startswith("diff")
         shown = np.where(few, np.nan, values)
-        cmap = plt.get_cmap("RdBu" if diff else "viridis").copy()
-        cmap.set_bad("#eeeeee")
+        cmap = plt.get_cmap("RdBu" if diff else "viridis").with_extremes(bad="#eeeeee")
         span = np.nanmax(np.abs(shown)) if diff and np.isfinite(shown).any() else None
         image = ax.imshow(shown, cmap=cmap, aspect="auto", vmin=-span if diff else 0, vmax=span if diff else 100)
         for i, b in enumerate(bands):

@@ -40,10 +40,17 @@ def cube_means(cube: np.ndarray, n_resamples: int, rng: np.random.Generator) -> 
     cube = np.asarray(cube, dtype=np.float64)
     if cube.ndim != 3 or 0 in cube.shape:
         raise ValueError(f"expected a non-empty (seeds, draws, landmarks) cube, got shape {cube.shape}")
-    n_s, n_d, n_l = cube.shape
-    w_s = resample_weights(n_s, n_resamples, rng)
-    w_d = resample_weights(n_d, n_resamples, rng)
-    w_l = resample_weights(n_l, n_resamples, rng)
+    return weighted_means(cube, bootstrap_weights(cube.shape, n_resamples, rng))
+
+
+def bootstrap_weights(shape: tuple[int, int, int], n_resamples: int, rng: np.random.Generator) -> tuple:
+    """(seed, draw, landmark) resample weights, each (n_resamples, n), drawn in that order."""
+    return tuple(resample_weights(n, n_resamples, rng) for n in shape)
+
+
+def weighted_means(cube: np.ndarray, weights: tuple) -> np.ndarray:
+    """(n_resamples,) means of a (seeds, draws, landmarks) cube under resample weights (NaN: no cell)."""
+    w_s, w_d, w_l = weights
     held = np.isfinite(cube)
     total = np.einsum("bl,bl->b", np.einsum("sdl,bs,bd->bl", np.where(held, cube, 0.0), w_s, w_d), w_l)
     count = np.einsum("bl,bl->b", np.einsum("sdl,bs,bd->bl", held.astype(np.float64), w_s, w_d), w_l)

@@ -55,9 +55,7 @@ def pick_landmark(obs: pd.DataFrame, sessions: list[str]) -> int:
 
 def _cmap():
     """magma for occupied cells (dark = low, bright = high), white for empty ones (value 0)."""
-    cmap = plt.get_cmap("magma").copy()
-    cmap.set_under("white")
-    return cmap
+    return plt.get_cmap("magma").with_extremes(under="white")
 
 
 def draw_pole_image(

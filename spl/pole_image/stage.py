@@ -60,7 +60,11 @@ class ImageTask:
 
 def scan_points_world(path: str, pose: np.ndarray, min_return_range: float) -> np.ndarray:
     """(N, 3) float32 points of one scan in W relative to the scan's position pose[:3], robot returns dropped."""
-    body = read_scan(path).xyz
+    return world_points(read_scan(path).xyz, pose, min_return_range)
+
+
+def world_points(body: np.ndarray, pose: np.ndarray, min_return_range: float) -> np.ndarray:
+    """(N, 3) float32 points in W relative to pose[:3] of float32 body-frame returns, robot returns dropped."""
     keep = ~frames.robot_returns(body, min_return_range)
     # float32 about the scan's own position: +-100 m at 10 um, 500x finer than the data's 5 mm
     # grid, and 6x faster than transforming the strided float32 view in float64.
@@ -74,16 +78,22 @@ def image_scan(task: ImageTask) -> tuple[PoleImageBatch | None, np.ndarray | Non
         points = scan_points_world(task.path, task.pose, task.min_return_range)
     except (ScanFormatError, OSError):
         return None, None, 1
+    return (*image_cloud(points, task), 0)
+
+
+def image_cloud(points: np.ndarray, task: ImageTask) -> tuple[PoleImageBatch | None, np.ndarray]:
+    """(images or None, the ground levels used or the lowest points found) of one scan's points
+    (`world_points`); `task.path` is not read."""
     origin = task.pose[:3]  # images do not change when the scan and the poles move together
     centres = task.centres - origin[:2]
     if task.mode in ("lowest", "scan"):
         low = lowest_points(points, centres, task.params.radius)[0] + origin[2]
         if task.mode == "lowest":
-            return None, low, 0
+            return None, low
         ground = np.where(np.isfinite(low), low, origin[2])  # no point: nothing to image anyway
     else:
         ground = task.ground
-    return pole_images(points, centres, ground - origin[2], task.theta0, task.params), ground, 0
+    return pole_images(points, centres, ground - origin[2], task.theta0, task.params), ground
 
 
 # --------------------------------------------------------------------------- inputs

@@ -62,21 +62,27 @@ def cut_scan(task: CutTask) -> tuple[np.ndarray, np.ndarray, bool]:
         scan = read_scan(task.path)
     except (ScanFormatError, OSError):
         return none, none, False
+    return (*cut_points(scan.xyz, task), True)
+
+
+def cut_points(xyz_body: np.ndarray, task: CutTask) -> tuple[np.ndarray, np.ndarray]:
+    """(track ids, points inside each one's cylinder) of one scan's float32 body-frame returns, hits only."""
+    none = np.zeros(0, np.int64)
     if len(task.track_id) == 0:
-        return none, none, True
+        return none, none
     cyl = task.cylinders
     centre, reach = cyl[:, :2] - task.origin[:2], cyl[:, 2]
     owner, low, cell = _cell_owners(centre, reach)
     # Grid coordinates of every return straight from its body-frame position (one float32
     # matmul: relative to the body origin float32 keeps sub-mm precision at 100 m).
     to_grid = (task.rotation[:2] / cell).astype(np.float32)
-    uv = (to_grid @ scan.xyz.T - (low / cell).astype(np.float32)[:, None]).astype(np.int32)
+    uv = (to_grid @ xyz_body.T - (low / cell).astype(np.float32)[:, None]).astype(np.int32)
     # A return off the grid (or truncated towards zero into it) may alias onto some cell; the
     # exact test below then rejects it. A return inside a cylinder always finds its own cell.
     lab = np.take(owner.ravel(), uv[0] * owner.shape[1] + uv[1], mode="clip")
     cand = np.flatnonzero(lab != -1)
     lab = lab[cand].astype(np.int64)
-    body = scan.xyz[cand].astype(np.float64)
+    body = xyz_body[cand].astype(np.float64)
     world = body @ task.rotation.T + task.origin
     robot = frames.robot_returns(body, task.min_return_range)
     track = np.full(len(cand), -1, dtype=np.int64)
@@ -94,7 +100,7 @@ def cut_scan(task: CutTask) -> tuple[np.ndarray, np.ndarray, bool]:
         track[shared[held]] = nearest[held]
     counts = np.bincount(track[track >= 0], minlength=len(cyl))
     seen = np.flatnonzero(counts)
-    return task.track_id[seen], counts[seen], True
+    return task.track_id[seen], counts[seen]
 
 
 def _in_height(z: np.ndarray, cyl: np.ndarray) -> np.ndarray:

@@ -16,15 +16,22 @@ def embed(encoder: PoleEncoder, images: np.ndarray, out_path: Path, batch: int =
     """Embeddings of every image, streamed in order into `out_path` (float32, N x dim)."""
     from tqdm.auto import tqdm
 
-    device = next(encoder.parameters()).device
     encoder.eval()
     dim = encoder.head.out_features
     with atomic_path(out_path) as tmp:
         out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float32, shape=(len(images), dim))
-        for start in tqdm(range(0, len(images), batch), desc="embed", disable=not progress, unit="batch"):
-            out[start : start + batch] = encoder(images_to_tensor(images[start : start + batch], device)).cpu().numpy()
+        starts = tqdm(range(0, len(images), batch), desc="embed", disable=not progress, unit="batch")
+        for start in starts:
+            out[start : start + batch] = embed_batch(encoder, images[start : start + batch])
         out.flush()
         del out
+
+
+@torch.no_grad()
+def embed_batch(encoder: PoleEncoder, images: np.ndarray) -> np.ndarray:
+    """(n, dim) float32 unit embeddings of a batch of uint8 images (the encoder in eval mode)."""
+    device = next(encoder.parameters()).device
+    return encoder.eval()(images_to_tensor(images, device)).cpu().numpy()
 
 
 def raw_embeddings(images: np.ndarray, rows: np.ndarray) -> np.ndarray:

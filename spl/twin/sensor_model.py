@@ -79,6 +79,16 @@ class RayPattern:
             t, cos = np.full(len(dirs), np.inf), np.zeros(len(dirs))
         return cls(dirs, laser, blind, t, cos)
 
+    def azimuth(self) -> np.ndarray:
+        """(R,) each ray's azimuth in the body frame (rad, atan2(y_right, x_forward))."""
+        return np.arctan2(self.dirs_body[:, 1], self.dirs_body[:, 0])
+
+    def subset(self, rays: np.ndarray) -> RayPattern:
+        """The pattern of the given rays only (indices into this one, in increasing order)."""
+        return RayPattern(
+            self.dirs_body[rays], self.laser[rays], self.blind[rays], self.fixture_t[rays], self.fixture_cos[rays]
+        )
+
 
 def _ray_box(origin: np.ndarray, dirs: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Slab test: entry distance of each ray into an axis-aligned box and |cos| at entry."""
@@ -145,9 +155,19 @@ class Caster:
             t[active], prim[active], normal[active] = start + t2, p2, n2
             active = passing(active)
 
-    def scan(self, xyz_w: np.ndarray, rpy_w: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        """One scan at a body pose in W: body-frame points, intensity, laser, object id, class."""
-        cfg, pat = self.cfg, self.pattern
+    def scan(
+        self, xyz_w: np.ndarray, rpy_w: np.ndarray, rng: np.random.Generator, rays: np.ndarray | None = None
+    ) -> dict[str, np.ndarray]:
+        """One scan at a body pose in W: body-frame points, intensity, laser, object id, class, and
+        the index of the ray each return came from.
+
+        `rays` (indices into the pattern, increasing) casts only those rays; every ray's outcome
+        is drawn independently, so a subset is distributed as the same rays of a whole scan
+        (the range sweep casts only the rays that can reach near its pole).
+        """
+        cfg = self.cfg
+        pat = self.pattern if rays is None else self.pattern.subset(rays)
+        ray_index = np.arange(len(pat.laser)) if rays is None else np.asarray(rays)
         m = frames.body_to_world_matrix(xyz_w, rpy_w)
         origin = m[:3, :3] @ sensor.SENSOR_ORIGIN_BODY + m[:3, 3]
         dirs_w = pat.dirs_body @ m[:3, :3].T
@@ -191,5 +211,6 @@ class Caster:
             "laser": pat.laser[keep],
             "object_id": obj[keep],
             "class": cls[keep],
+            "ray": ray_index[keep],
             "n_rays": len(t),
         }

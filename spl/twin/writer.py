@@ -36,9 +36,9 @@ from spl.config.twin import TwinConfig
 from spl.datasets.nclt import encode_scan, write_groundtruth
 from spl.errors import ConfigError, SplError
 from spl.twin.meshes import CLASSES
-from spl.twin.route import build_route, select_path, session_pieces
+from spl.twin.route import Route, build_route, select_path, session_pieces
 from spl.twin.sensor_model import Caster
-from spl.twin.world import build_world, load_path, load_poles
+from spl.twin.world import World, build_world, load_path, load_poles
 
 #: Per-point label record: object id (0 terrain, 1.. pole_id, 99999 the robot, >=100000
 #: other objects; see objects.csv) and class code (index into CLASSES). 5 bytes per point.
@@ -95,6 +95,13 @@ def _write_csv(path: Path, frame: pd.DataFrame) -> None:
 
 def _same(manifest: dict, identity: dict) -> bool:
     return {k: manifest.get(k) for k in identity} == identity
+
+
+def _differences(manifest: dict, identity: dict) -> str:
+    """What differs between a manifest and an identity, as text ("twin.seed, sessions")."""
+    diff = sorted(k for k in identity["twin"] if manifest.get("twin", {}).get(k) != identity["twin"][k])
+    what = ["twin." + k for k in diff] + [k for k in ("seed", "sessions", "version") if manifest.get(k) != identity[k]]
+    return ", ".join(what[:8]) or "format"
 
 
 def _count_files(folder: Path, suffix: str) -> int:
@@ -161,12 +168,8 @@ def _check_output(out: Path, identity: dict, sessions: Sequence[str], force: boo
     if manifest.get("format") != FORMAT:
         raise TwinOutputError(f"{out / 'twin.json'} is not an NCLT twin manifest; use force=True to overwrite")
     if not _same(manifest, identity):
-        diff = sorted(k for k in identity["twin"] if manifest.get("twin", {}).get(k) != identity["twin"][k])
-        what = ["twin." + k for k in diff] + [
-            k for k in ("seed", "sessions", "version") if manifest.get(k) != identity[k]
-        ]
         raise TwinOutputError(
-            f"output folder {out} holds a twin with other parameters ({', '.join(what[:8]) or 'format'} differ); "
+            f"output folder {out} holds a twin with other parameters ({_differences(manifest, identity)} differ); "
             f"use force=True / --force to replace it, or another folder"
         )
     return "complete" if manifest.get("complete") else "resume"
@@ -231,6 +234,34 @@ def _worker_run(task: tuple) -> tuple[int, int, int]:
     return len(rows), n_bytes, n_rays
 
 
+def world_and_routes(twin: TwinConfig, sessions: Sequence[str], seed: int) -> tuple[World, list[Route]]:
+    """The twin's world and every session's route, exactly as `synth` builds them (one seed
+    decides both, so the range sweep can rebuild the world a twin on disk was cast from)."""
+    sessions = list(sessions)
+    path = select_path(load_path(Path(twin.path_map) if twin.path_map else None), twin)
+    poles_raw = load_poles(Path(twin.pole_map) if twin.pole_map else None)
+    pieces = [session_pieces(path, twin, k) for k in range(len(sessions))]
+    world = build_world(twin, sessions, seed, [np.vstack(p) for p in pieces], poles_raw, path[0])
+    routes = [build_route(pieces[k], world.terrain, twin, date, seed, k) for k, date in enumerate(sessions)]
+    return world, routes
+
+
+def check_written_by(out: str | os.PathLike, twin: TwinConfig, sessions: Sequence[str], seed: int) -> dict:
+    """The manifest of the twin in `out`, checked to be written with exactly these parameters,
+    sessions and seed (else TwinOutputError naming what differs)."""
+    out = Path(out)
+    manifest = _read_manifest(out)
+    identity = _identity(twin, sessions, seed)
+    if manifest is None or manifest.get("format") != FORMAT:
+        raise TwinOutputError(f"{out}: no NCLT twin here (no twin.json); run `spl synth` for this configuration")
+    if not _same(manifest, identity):
+        raise TwinOutputError(
+            f"{out / 'twin.json'}: the twin there was written with other parameters than this run's "
+            f"({_differences(manifest, identity)} differ), so its world cannot be rebuilt from this configuration"
+        )
+    return manifest
+
+
 # --------------------------------------------------------------------------- entry point
 
 
@@ -271,11 +302,7 @@ def synth(
     out.mkdir(parents=True, exist_ok=True)
     _write_json(out / "twin.json", {**identity, "complete": False})
 
-    path = select_path(load_path(Path(twin.path_map) if twin.path_map else None), twin)
-    poles_raw = load_poles(Path(twin.pole_map) if twin.pole_map else None)
-    pieces = [session_pieces(path, twin, k) for k in range(len(sessions))]
-    world = build_world(twin, sessions, seed, [np.vstack(p) for p in pieces], poles_raw, path[0])
-    routes = [build_route(pieces[k], world.terrain, twin, date, seed, k) for k, date in enumerate(sessions)]
+    world, routes = world_and_routes(twin, sessions, seed)
 
     poles = world.poles.copy()
     for k, date in enumerate(sessions):
