@@ -52,7 +52,9 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
     cfg = _resolve(args)
     out = Path(args.out) if args.out else cfg.data_root
-    summary = twin.synth(cfg.twin, out, cfg.data.sessions, seed=cfg.seed, workers=cfg.workers, force=args.force)
+    summary = twin.synth(
+        cfg.twin, out, cfg.data.sessions, seed=cfg.seed, workers=cfg.workers, force=args.force, parallel=cfg.parallel
+    )
     print(f"twin written to {out}: {summary}")
     return 0
 

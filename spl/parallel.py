@@ -1,17 +1,28 @@
-"""A local process pool for per-scan work, with a progress bar; in-process when workers == 1.
+"""Per-scan work mapped in order over a local process pool or Dask distributed, with a progress bar.
 
-Tasks are plain picklable functions of one item, so the same work can be handed to a
-distributed engine (Dask, Ray, Spark: any `map`) when one machine is not enough.
+Tasks are plain picklable functions of one item. `imap` yields fn(item) for every item in
+item order, streaming, whatever the backend (`parallel.backend` in the configuration):
+
+- `local` (default): `workers` processes on this machine (in-process when workers == 1);
+- `dask`: a `distributed` cluster (spl/dask_backend.py). Items are submitted in chunks with at
+  most `parallel.max_in_flight` chunks in flight, and results are yielded as the oldest chunk
+  completes, so no stage ever holds a whole session's results in the client. A worker that
+  dies mid-run has its tasks rerun elsewhere (up to `parallel.allowed_failures` times).
+
+The local backend never imports Dask.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
-from collections.abc import Callable, Iterable, Iterator
-from typing import TypeVar
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import TYPE_CHECKING, TypeVar
 
 from tqdm.auto import tqdm
+
+if TYPE_CHECKING:
+    from spl.config import ParallelConfig
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -33,10 +44,18 @@ def imap(
     desc: str = "",
     chunksize: int = 16,
     progress: bool | None = None,
+    backend: ParallelConfig | None = None,
 ) -> Iterator[R]:
-    """Yield fn(item) for every item, in order, on `workers` processes."""
+    """Yield fn(item) for every item, in order, on `workers` processes (or the Dask cluster)."""
     bar = tqdm(total=total, desc=desc, disable=not progress_enabled(progress), unit="scan")
     try:
+        if backend is not None and backend.backend == "dask":
+            from spl import dask_backend
+
+            for result in dask_backend.imap(fn, items, backend, workers, chunksize):
+                yield result
+                bar.update()
+            return
         if workers <= 1:
             for item in items:
                 yield fn(item)
@@ -53,3 +72,13 @@ def imap(
                 bar.update()
     finally:
         bar.close()
+
+
+def check_reachable(backend: ParallelConfig | None, workers: int, folders: Sequence[str | os.PathLike]) -> None:
+    """With Dask, fail at the start (naming the folder and the worker) when a worker cannot list
+    one of `folders`: workers read scans by path, so they need the same paths as the client."""
+    if backend is None or backend.backend != "dask" or not folders:
+        return
+    from spl import dask_backend
+
+    dask_backend.check_reachable(backend, workers, [str(f) for f in folders])

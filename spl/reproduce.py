@@ -35,7 +35,14 @@ def ensure_twin(config: Config) -> None:
 
     if not twin.is_complete(config.data_root, config.twin, config.data.sessions, config.seed):
         print(f"generating the NCLT twin ({config.profile}) in {config.data_root}")
-        twin.synth(config.twin, config.data_root, config.data.sessions, seed=config.seed, workers=config.workers)
+        twin.synth(
+            config.twin,
+            config.data_root,
+            config.data.sessions,
+            seed=config.seed,
+            workers=config.workers,
+            parallel=config.parallel,
+        )
 
 
 def reproduce(config: Config, force: bool = False, report_root: str | Path = "reports") -> int:

@@ -380,3 +380,32 @@ class SweepConfig(Section):
             raise ConfigError(f"sweep.effective_share must be in (0, 1), got {self.effective_share}")
         if self.neighbourhood_m <= 0:
             raise ConfigError(f"sweep.neighbourhood_m must be > 0, got {self.neighbourhood_m}")
+
+
+BACKENDS = ("local", "dask")
+
+
+@dataclass
+class ParallelConfig(Section):
+    """Where per-scan work runs (spl/parallel.py). How, not what: outputs do not depend on it."""
+
+    NAME: ClassVar[str] = "parallel"
+
+    backend: str = "local"  # local: a process pool of `workers` here | dask: Dask distributed
+    scheduler: str = ""  # dask: "" = a LocalCluster of `workers` processes for the run; else tcp://host:8786
+    max_in_flight: int = 0  # dask: tasks submitted ahead of the one being written; 0 = 4 per worker
+    allowed_failures: int = 3  # dask: a task whose worker died is retried on others this many times
+    connect_timeout_s: float = 10.0  # dask: how long to wait for the scheduler at `scheduler`
+
+    def check(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"parallel.backend must be one of {', '.join(BACKENDS)}, got '{self.backend}'")
+        if self.scheduler and "://" not in self.scheduler:
+            raise ConfigError(
+                f"parallel.scheduler must be a scheduler address such as tcp://host:8786 (or empty), "
+                f"got '{self.scheduler}'"
+            )
+        if self.max_in_flight < 0 or self.allowed_failures < 0 or self.connect_timeout_s <= 0:
+            raise ConfigError(
+                "parallel.max_in_flight and parallel.allowed_failures must be >= 0, parallel.connect_timeout_s > 0"
+            )

@@ -16,6 +16,7 @@ from spl.config.sections import (
     DecodeConfig,
     DetectConfig,
     EvaluateConfig,
+    ParallelConfig,
     PoleImageConfig,
     RobotConfig,
     SweepConfig,
@@ -36,6 +37,7 @@ class Config:
     profile: str = "quick"
     seed: int = 0  # drives every random choice: twin, sampling, initialisation
     workers: int = 2  # processes for per-scan stages; 1 = in-process
+    parallel: ParallelConfig = field(default_factory=ParallelConfig)  # local pool or Dask
     output_root: str = "runs"
     run_id: str = ""  # "" = the profile name, so re-running a profile reuses its stages
     data: DataConfig = field(default_factory=DataConfig)
@@ -67,6 +69,11 @@ class Config:
             f"data.root is required when data.source is '{self.data.source}' "
             "(the folder that holds <date>/velodyne_sync, e.g. --root /data/nclt)"
         )
+
+    @property
+    def session_folders(self) -> list[Path]:
+        """The folders every per-scan stage reads scans from (one per session)."""
+        return [self.data_root / date for date in self.data.sessions]
 
     @property
     def train_session(self) -> str:
@@ -102,7 +109,19 @@ class Config:
         return dataclasses.replace(self, data=data, output_root=str(Path(self.output_root).resolve()))
 
 
-SECTION_NAMES = ("data", "robot", "decode", "detect", "track", "image", "train", "evaluate", "sweep", "twin")
+SECTION_NAMES = (
+    "parallel",
+    "data",
+    "robot",
+    "decode",
+    "detect",
+    "track",
+    "image",
+    "train",
+    "evaluate",
+    "sweep",
+    "twin",
+)
 
 
 def profile_defaults(name: str) -> Config:

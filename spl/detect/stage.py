@@ -53,6 +53,7 @@ def empty_detections() -> pd.DataFrame:
 def compute(ctx: StageContext) -> StageOutput:
     """Detect poles in every configured session's local maps; score them where a reference exists."""
     config, scans = ctx.config, catalog.scans(ctx.run)
+    parallel.check_reachable(config.parallel, config.workers, config.session_folders)
     tables, counts, skipped = [], {}, {}
     for date in config.data.sessions:
         session = scans[scans["session"] == date].reset_index(drop=True)
@@ -63,6 +64,7 @@ def compute(ctx: StageContext) -> StageOutput:
                 detect_local_map,
                 tasks,
                 workers=config.workers,
+                backend=config.parallel,
                 total=len(maps),
                 desc=f"detect {date}",
                 chunksize=4,

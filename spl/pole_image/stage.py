@@ -184,6 +184,7 @@ class ImagePlan:
             image_scan,
             tasks,
             workers=config.workers,
+            backend=config.parallel,
             total=len(self.groups),
             desc=desc,
             chunksize=4,
@@ -194,6 +195,7 @@ class ImagePlan:
 def compute(ctx: StageContext) -> StageOutput:
     """Image every observation of 03_track into `images.npy` and `image_stats.parquet`."""
     obs_path = ctx.input(TRACK, "observations.parquet")
+    parallel.check_reachable(ctx.config.parallel, ctx.config.workers, ctx.config.session_folders)
     plan = _plan(ctx, read_observations(obs_path), obs_path)
     ground = _track_ground(ctx, plan) if ctx.config.image.ground == "track" else None
     used, occupied, ground = _write_images(ctx, plan, ground)

@@ -78,6 +78,7 @@ def compute(ctx: StageContext) -> StageOutput:
     config = ctx.config
     frames, skipped, examples = [], {}, {}
     sessions = open_sessions(config)
+    parallel.check_reachable(config.parallel, config.workers, config.session_folders)
     for date, session in sessions.items():
         skipped[date] = dict(session.skipped)
         examples[date] = {k: v[:5] for k, v in session.skipped_examples.items()}
@@ -87,6 +88,7 @@ def compute(ctx: StageContext) -> StageOutput:
                 _decode_one,
                 poses["path"].tolist(),
                 workers=config.workers,
+                backend=config.parallel,
                 total=len(poses),
                 desc=f"decode {date}",
                 chunksize=32,

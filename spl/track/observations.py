@@ -161,6 +161,7 @@ def extract_observations(
     workers: int = 1,
     progress: bool | None = None,
     desc: str = "observe",
+    backend=None,
 ) -> tuple[pd.DataFrame, int]:
     """One session's observations (OBS_COLUMNS less obs_id, landmark_id, is_spl) and its unreadable scans."""
     if len(tracks) == 0:  # nothing to cut: no need to read the session's scans
@@ -169,7 +170,7 @@ def extract_observations(
     tasks = scan_tasks(scans, sensor_xyz, tracks, max_range, cut_margin, min_return_range)
     scan_row, track_id, n_points, bad = [], [], [], 0
     results = parallel.imap(
-        cut_scan, tasks, workers=workers, total=len(scans), desc=desc, chunksize=8, progress=progress
+        cut_scan, tasks, workers=workers, total=len(scans), desc=desc, chunksize=8, progress=progress, backend=backend
     )
     for i, (ids, counts, readable) in enumerate(results):
         bad += not readable

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from spl import parallel
 from spl.artifacts import file_sha256, write_csv, write_parquet
 from spl.config import Config
 from spl.detect.maps import local_maps
@@ -84,6 +85,7 @@ def compute(ctx: StageContext) -> StageOutput:
     """Track poles, match landmarks across the sessions and extract every scan's observations."""
     config, out = ctx.config, StageOutput()
     scans = _read_input(ctx.input(DECODE, "scans.parquet"), SCAN_INPUT_COLUMNS)
+    parallel.check_reachable(config.parallel, config.workers, config.session_folders)
     detections_path = ctx.input(DETECT, "detections.parquet")
     detections = _read_input(detections_path, DETECTION_INPUT_COLUMNS)
     gt_path = ground_truth_path(config)
@@ -187,6 +189,7 @@ def _observations(
             params.cut_margin,
             config.robot.min_return_range,
             workers=config.workers,
+            backend=config.parallel,
             progress=ctx.progress,
             desc=f"observe {date}",
         )

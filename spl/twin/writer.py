@@ -32,6 +32,7 @@ from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
 from spl import frames
+from spl.config import ParallelConfig
 from spl.config.twin import TwinConfig
 from spl.datasets.nclt import encode_scan, write_groundtruth
 from spl.errors import ConfigError, SplError
@@ -222,6 +223,15 @@ def _worker_init(scene_path: str, cfg_dict: dict, nthreads: int) -> None:
     _WORKER["caster"] = Caster(arrays, TwinConfig(**cfg_dict), nthreads)
 
 
+def _render_anywhere(task: tuple) -> tuple[int, int, int]:
+    """`_worker_run` on any worker (the Dask backend): loads the task's scene once per worker."""
+    scene_path, cfg_dict, nthreads, chunk = task
+    if _WORKER.get("scene") != scene_path:
+        _worker_init(scene_path, cfg_dict, nthreads)
+        _WORKER["scene"] = scene_path
+    return _worker_run(chunk)
+
+
 def _worker_run(task: tuple) -> tuple[int, int, int]:
     """Generate a chunk of scans; returns (scans, bytes, rays)."""
     out, date, seed, session_index, rows = task
@@ -262,6 +272,19 @@ def check_written_by(out: str | os.PathLike, twin: TwinConfig, sessions: Sequenc
     return manifest
 
 
+def _cast_elsewhere(out: Path, scene_path: Path, twin: TwinConfig, tasks: list, workers: int, nthreads: int, dask):
+    """(scans, bytes, rays) of every chunk of scans, cast in spawned processes or on the Dask cluster."""
+    if dask is not None:
+        from spl import parallel as mapper
+
+        mapper.check_reachable(dask, workers, [out / ".twin"])
+        shipped = ((str(scene_path), twin.to_dict(), nthreads, t) for t in tasks)
+        yield from mapper.imap(_render_anywhere, shipped, workers=workers, chunksize=1, progress=False, backend=dask)
+        return
+    with mp.get_context("spawn").Pool(workers, _worker_init, (str(scene_path), twin.to_dict(), nthreads)) as pool:
+        yield from pool.imap_unordered(_worker_run, tasks)
+
+
 # --------------------------------------------------------------------------- entry point
 
 
@@ -273,6 +296,7 @@ def synth(
     workers: int = 1,
     force: bool = False,
     progress: bool = True,
+    parallel: ParallelConfig | None = None,
 ) -> dict:
     """Write (or resume, or reuse) the NCLT twin in `out`; returns a summary dict.
 
@@ -281,7 +305,9 @@ def synth(
     other data, or a twin of other parameters, raises TwinOutputError unless `force`, which
     removes only what a twin writes (twin.json, poles_gt.csv, objects.csv, .twin/, the
     sessions' velodyne_sync/ and labels/ folders and ground-truth files) and starts over.
-    `workers` > 1 casts scans in spawned processes; the bytes do not depend on it.
+    `workers` > 1 casts scans in spawned processes; with `parallel.backend: dask` the scans are
+    cast on the Dask cluster (each worker loads the scene from `<out>/.twin/`, so the workers need
+    `out` under the same path). The bytes do not depend on either.
     """
     t0 = time.perf_counter()
     twin.validate()
@@ -334,7 +360,8 @@ def synth(
         arrays = world.scene(k)
         summary.setdefault("triangles", {})[date] = int(len(arrays["triangles"]))
         bar = tqdm(total=len(rows), desc=f"twin {date}", unit="scan", disable=not progress)
-        if workers == 1:
+        dask = parallel is not None and parallel.backend == "dask"
+        if workers == 1 and not dask:
             caster = Caster(arrays, twin)
             for scan_index, utime, xyz, rpy in rows:
                 result = caster.scan(np.asarray(xyz), np.asarray(rpy), _scan_rng(seed, k, scan_index))
@@ -349,13 +376,11 @@ def synth(
             os.replace(tmp, scene_path)
             chunk = max(1, min(25, len(rows) // (4 * workers) or 1))
             tasks = [(str(out), date, seed, k, rows[i : i + chunk]) for i in range(0, len(rows), chunk)]
-            with mp.get_context("spawn").Pool(
-                workers, _worker_init, (str(scene_path), twin.to_dict(), max(1, (os.cpu_count() or 1) // workers))
-            ) as pool:
-                for n, b, r in pool.imap_unordered(_worker_run, tasks):
-                    summary["bytes"] += b
-                    summary["rays"] += r
-                    bar.update(n)
+            nthreads = max(1, (os.cpu_count() or 1) // workers)
+            for n, b, r in _cast_elsewhere(out, scene_path, twin, tasks, workers, nthreads, parallel if dask else None):
+                summary["bytes"] += b
+                summary["rays"] += r
+                bar.update(n)
             scene_path.unlink(missing_ok=True)
         bar.close()
         del arrays

@@ -1,0 +1,198 @@
+"""The Dask backend of spl.parallel: the same outputs as the local pool, a killed worker survived,
+clear errors for an unreachable scheduler or data a worker cannot see, no Dask for `local`."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from spl import stages
+from spl.artifacts import Run
+from spl.config import ParallelConfig, load_config
+from spl.pipeline import run_stage
+from tests.output_digests import digest
+
+pytest.importorskip("distributed")
+
+PER_SCAN = (stages.DECODE, stages.DETECT, stages.TRACK, stages.POLE_IMAGE)
+OUTPUTS = (
+    ("01_decode", "scans.parquet"),
+    ("02_detect", "detections.parquet"),
+    ("03_track", "observations.parquet"),
+    ("04_pole_image", "images.npy"),
+    ("04_pole_image", "image_stats.parquet"),
+)
+
+
+@pytest.fixture(scope="module")
+def small_twin(tmp_path_factory) -> Path:
+    """A few hundred metres of the quick twin (80 scans per session)."""
+    from spl.twin import synth
+
+    root = tmp_path_factory.mktemp("twin")
+    cfg = load_config("quick", overrides={"twin.max_scans": 80})
+    synth(cfg.twin, root, cfg.data.sessions, seed=cfg.seed, workers=1, progress=False)
+    return root
+
+
+def _run(root: Path, tmp: Path, name: str, **parallel) -> Path:
+    overrides = {f"parallel.{k}": v for k, v in parallel.items()}
+    cfg = load_config(
+        "quick",
+        overrides={
+            "twin.max_scans": 80,
+            "data.root": str(root),
+            "output_root": str(tmp / "runs"),
+            "run_id": name,
+            "workers": 2,
+            **overrides,
+        },
+    )
+    run = Run.create(cfg)
+    for stage in PER_SCAN:
+        run_stage(stage, run, progress=False)
+    return run.dir
+
+
+def test_dask_writes_what_the_local_pool_writes(small_twin, tmp_path):
+    local = _run(small_twin, tmp_path, "local")
+    dask = _run(small_twin, tmp_path, "dask", backend="dask")
+    for stage, name in OUTPUTS:
+        assert digest(dask / stage / name) == digest(local / stage / name), f"{stage}/{name}"
+
+
+def test_a_worker_killed_during_detection_changes_nothing(small_twin, tmp_path):
+    from spl import dask_backend
+
+    local = _run(small_twin, tmp_path, "undisturbed")
+    cfg = load_config(
+        "quick",
+        overrides={
+            "twin.max_scans": 80,
+            "data.root": str(small_twin),
+            "output_root": str(tmp_path / "runs"),
+            "run_id": "killed",
+            "workers": 2,
+            "parallel.backend": "dask",
+            "parallel.max_in_flight": 2,
+        },
+    )
+    run = Run.create(cfg)
+    run_stage(stages.DECODE, run, progress=False)
+    client = dask_backend.client(cfg.parallel, cfg.workers)
+    killed = threading.Event()
+
+    def kill_one_worker_once_busy() -> None:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            busy = client.processing()
+            victims = [address for address, tasks in busy.items() if tasks]
+            if victims:
+                pid = client.run(os.getpid, workers=[victims[0]])[victims[0]]
+                os.kill(pid, signal.SIGKILL)
+                killed.set()
+                return
+            time.sleep(0.01)
+
+    killer = threading.Thread(target=kill_one_worker_once_busy, daemon=True)
+    killer.start()
+    run_stage(stages.DETECT, run, progress=False, force=True)
+    killer.join(timeout=5)
+    assert killed.is_set(), "no worker was busy to kill: the test did not test anything"
+    assert digest(run.dir / "02_detect" / "detections.parquet") == digest(local / "02_detect" / "detections.parquet")
+
+
+def test_an_unreachable_scheduler_is_a_clear_error_within_seconds():
+    from spl.dask_backend import DaskBackendError, client
+
+    backend = ParallelConfig(backend="dask", scheduler="tcp://127.0.0.1:9", connect_timeout_s=2.0)
+    start = time.monotonic()
+    with pytest.raises(DaskBackendError, match=r"tcp://127\.0\.0\.1:9"):
+        client(backend, 1)
+    assert time.monotonic() - start < 15
+
+
+def test_a_worker_that_cannot_see_the_sessions_fails_at_the_start(tmp_path):
+    from spl import parallel
+    from spl.dask_backend import DaskBackendError
+
+    backend = ParallelConfig(backend="dask")
+    with pytest.raises(DaskBackendError, match=r"cannot read .*nowhere.*same path"):
+        parallel.check_reachable(backend, 2, [tmp_path / "nowhere"])
+    parallel.check_reachable(backend, 2, [tmp_path])  # a folder every local worker sees
+
+
+def test_bad_parallel_settings_name_the_key():
+    from spl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="parallel.backend must be one of local, dask"):
+        load_config("quick", overrides={"parallel.backend": "ray"}).validate()
+    with pytest.raises(ConfigError, match="parallel.scheduler must be a scheduler address"):
+        load_config("quick", overrides={"parallel.scheduler": "localhost"}).validate()
+
+
+def test_the_local_backend_never_imports_dask(tmp_path):
+    code = (
+        "import sys\n"
+        "from spl import parallel, pipeline, cli, reproduce\n"
+        "from spl.config import load_config\n"
+        "cfg = load_config('quick')\n"
+        "assert list(parallel.imap(abs, [-1, -2], workers=2, backend=cfg.parallel, progress=False)) == [1, 2]\n"
+        "parallel.check_reachable(cfg.parallel, 2, ['/'])\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
+    assert out.stdout.strip() == "[]"
+
+
+def test_the_twin_cast_on_dask_has_the_same_bytes(small_twin, tmp_path):
+    from spl.twin import synth
+
+    cfg = load_config("quick", overrides={"twin.max_scans": 80, "parallel.backend": "dask"})
+    synth(cfg.twin, tmp_path, cfg.data.sessions, seed=cfg.seed, workers=2, progress=False, parallel=cfg.parallel)
+    for date in cfg.data.sessions:
+        for sub in ("velodyne_sync", "labels"):
+            ours = sorted((tmp_path / date / sub).iterdir())
+            theirs = sorted((small_twin / date / sub).iterdir())
+            assert [p.name for p in ours] == [p.name for p in theirs] and ours
+            assert all(a.read_bytes() == b.read_bytes() for a, b in zip(ours, theirs)), f"{date}/{sub}"
+
+
+def test_a_scan_that_fails_in_its_task_is_counted_like_on_the_local_pool(small_twin, tmp_path):
+    """A scan that cannot be read inside a worker's task is skipped and counted in the manifest,
+    as the local pool counts it (the run goes on)."""
+    import shutil
+
+    root = tmp_path / "twin"
+    shutil.copytree(small_twin, root)
+    skipped = {}
+    for backend in ("local", "dask"):
+        cfg = load_config(
+            "quick",
+            overrides={
+                "twin.max_scans": 80,
+                "data.root": str(root),
+                "output_root": str(tmp_path / "runs"),
+                "run_id": backend,
+                "workers": 2,
+                "parallel.backend": backend,
+            },
+        )
+        run = Run.create(cfg)
+        run_stage(stages.DECODE, run, progress=False)
+        victim = sorted((root / cfg.data.sessions[0] / "velodyne_sync").iterdir())[40]
+        kept = victim.read_bytes()
+        victim.write_bytes(kept[:13])  # truncated after 01_decode read it
+        try:
+            run_stage(stages.DETECT, run, progress=False)
+        finally:
+            victim.write_bytes(kept)
+        skipped[backend] = run.recorded(stages.DETECT)["skipped"]
+    assert skipped["dask"] == skipped["local"] and any(skipped["local"]["counts"].values())
