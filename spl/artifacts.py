@@ -186,6 +186,7 @@ class StageResult:
     seconds: float = 0.0
     figures: list[str] = field(default_factory=list)  # paths relative to the stage folder
     figure_seconds: float = 0.0
+    peak_rss_bytes: int = 0  # peak resident memory of the process tree while computing (spl/memory.py)
 
 
 class Run:
@@ -298,6 +299,7 @@ class Run:
             seconds=record.get("seconds", 0.0),
             figures=record.get("figures", []),
             figure_seconds=record.get("figure_seconds", 0.0),
+            peak_rss_bytes=record.get("peak_rss_bytes", 0),
         )
 
     def record(self, stage: Stage, result: StageResult) -> None:
@@ -310,6 +312,7 @@ class Run:
             "skipped": result.skipped,
             "seconds": round(result.seconds, 3),
             "figure_seconds": round(result.figure_seconds, 3),
+            "peak_rss_bytes": int(result.peak_rss_bytes),
             "finished": datetime.now(UTC).isoformat(timespec="seconds"),
         }
         if not result.reused:

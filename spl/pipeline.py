@@ -23,6 +23,7 @@ from spl import stages
 from spl.artifacts import Run, StageResult, code_fingerprint, fingerprint, folder_fingerprint, timed, write_json
 from spl.config import Config
 from spl.errors import SplError
+from spl.memory import PeakMemory
 from spl.stages import Figure, Stage
 
 FIGURE_RECORD = "_figures.json"
@@ -112,9 +113,10 @@ def run_stage(stage: Stage | str, run: Run, force: bool = False, progress: bool 
         for text in result.counts.get("warnings", []):
             warnings.warn(text, StageWarning, stacklevel=2)
     else:
-        with timed() as clock:
+        with timed() as clock, PeakMemory() as peak:
             output = module.compute(ctx)
         result = _result(stage, run, output, key, clock["seconds"])
+        result.peak_rss_bytes = peak.bytes
     run.record(stage, result)
     _write_figures(ctx, result)
     run.record(stage, result)

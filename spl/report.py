@@ -246,6 +246,7 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
                     "stage": s,
                     "seconds": v.get("seconds"),
                     "figure seconds": v.get("figure_seconds"),
+                    "peak memory (GB)": round(v.get("peak_rss_bytes", 0) / 1e9, 2) if v.get("peak_rss_bytes") else None,
                     "reused": v.get("reused"),
                     "finished": v.get("finished"),
                 }

@@ -57,6 +57,8 @@ def test_run_folder_holds_config_manifest_and_artifacts(study):
     assert set(scans["session"]) == set(cfg.data.sessions)
     assert scans.groupby("session").size().min() >= 100
     for stage in stages.STAGES:
+        peak = manifest["stages"][stage.name]["peak_rss_bytes"]
+        assert isinstance(peak, int) and 50e6 < peak < 8e9, (stage.name, peak)  # a Python with numpy: > 50 MB
         for figure in manifest["stages"][stage.name]["figures"]:
             assert (cfg.run_dir / stage.name / figure).stat().st_size > 5_000
     assert (Path(cfg.output_root) / "latest").resolve() == cfg.run_dir.resolve()
