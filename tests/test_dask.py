@@ -42,9 +42,10 @@ def small_twin(tmp_path_factory) -> Path:
     return root
 
 
-def _run(root: Path, tmp: Path, name: str, **parallel) -> Path:
+def _config(root: Path, tmp: Path, name: str, **parallel):
+    """The quick profile on the small twin, 2 workers, run `name`, with these `parallel.*` settings."""
     overrides = {f"parallel.{k}": v for k, v in parallel.items()}
-    cfg = load_config(
+    return load_config(
         "quick",
         overrides={
             "twin.max_scans": 80,
@@ -55,7 +56,10 @@ def _run(root: Path, tmp: Path, name: str, **parallel) -> Path:
             **overrides,
         },
     )
-    run = Run.create(cfg)
+
+
+def _run(root: Path, tmp: Path, name: str, **parallel) -> Path:
+    run = Run.create(_config(root, tmp, name, **parallel))
     for stage in PER_SCAN:
         run_stage(stage, run, progress=False)
     return run.dir
@@ -72,18 +76,7 @@ def test_a_worker_killed_during_detection_changes_nothing(small_twin, tmp_path):
     from spl import dask_backend
 
     local = _run(small_twin, tmp_path, "undisturbed")
-    cfg = load_config(
-        "quick",
-        overrides={
-            "twin.max_scans": 80,
-            "data.root": str(small_twin),
-            "output_root": str(tmp_path / "runs"),
-            "run_id": "killed",
-            "workers": 2,
-            "parallel.backend": "dask",
-            "parallel.max_in_flight": 2,
-        },
-    )
+    cfg = _config(small_twin, tmp_path, "killed", backend="dask", max_in_flight=2)
     run = Run.create(cfg)
     run_stage(stages.DECODE, run, progress=False)
     client = dask_backend.client(cfg.parallel, cfg.workers)
@@ -174,17 +167,7 @@ def test_a_scan_that_fails_in_its_task_is_counted_like_on_the_local_pool(small_t
     shutil.copytree(small_twin, root)
     skipped = {}
     for backend in ("local", "dask"):
-        cfg = load_config(
-            "quick",
-            overrides={
-                "twin.max_scans": 80,
-                "data.root": str(root),
-                "output_root": str(tmp_path / "runs"),
-                "run_id": backend,
-                "workers": 2,
-                "parallel.backend": backend,
-            },
-        )
+        cfg = _config(root, tmp_path, backend, backend=backend)
         run = Run.create(cfg)
         run_stage(stages.DECODE, run, progress=False)
         victim = sorted((root / cfg.data.sessions[0] / "velodyne_sync").iterdir())[40]
