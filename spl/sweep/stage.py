@@ -72,7 +72,7 @@ def compute(ctx: StageContext) -> StageOutput:
     config, out = ctx.config, StageOutput()
     if config.data.source != "twin":
         ctx.warn(out, "the range sweep needs the twin's world (data.source is not 'twin'): nothing swept")
-        _write(ctx, _empty_observations(), np.zeros((0, config.image.rows, config.image.cols), np.uint8))
+        _write_nothing_swept(ctx)
         return out
     t0 = time.perf_counter()
     world, routes, caster = _test_world(config)
@@ -249,14 +249,13 @@ def _empty_observations() -> pd.DataFrame:
 # --------------------------------------------------------------------------- tables
 
 
-def _write(ctx: StageContext, observations: pd.DataFrame, images: np.ndarray | None = None) -> None:
-    write_parquet(ctx.output("observations.parquet"), observations)
-    if images is not None:
-        with atomic_path(ctx.output("images.npy")) as tmp, open(tmp, "wb") as fh:
-            np.save(fh, images)  # a file object: np.save would append ".npy" to the temporary name
-    empty = pd.DataFrame({c: pd.Series(dtype="float64") for c in RANK_COLUMNS})
-    for name in ("ranks.parquet",):
-        write_parquet(ctx.output(name), empty)
+def _write_nothing_swept(ctx: StageContext) -> None:
+    """Every declared output, empty (real data: no world to sweep)."""
+    image = ctx.config.image
+    write_parquet(ctx.output("observations.parquet"), _empty_observations())
+    with atomic_path(ctx.output("images.npy")) as tmp, open(tmp, "wb") as fh:
+        np.save(fh, np.zeros((0, image.rows, image.cols), np.uint8))  # a file object: np.save would append ".npy"
+    write_parquet(ctx.output("ranks.parquet"), pd.DataFrame({c: pd.Series(dtype="float64") for c in RANK_COLUMNS}))
     for name in ("recall_by_distance.csv", "points_by_distance.csv", "effective_range.csv"):
         write_csv(ctx.output(name), pd.DataFrame())
 
