@@ -184,7 +184,7 @@ def test_observing_the_cut_scan_equals_observing_the_whole_scan(quick_world, qui
 def test_rays_left_out_cannot_pass_near_the_pole(distance, neighbourhood, pole_azimuth):
     azimuth = np.angle(np.exp(1j * np.radians(np.arange(0, 360, 0.12))))
     kept = np.zeros(len(azimuth), bool)
-    kept[sector_rays(azimuth, pole_azimuth, distance, neighbourhood)] = True
+    kept[sector_rays(azimuth, pole_azimuth, distance, neighbourhood, np.radians(0.12))] = True
     offset = np.abs(np.angle(np.exp(1j * (azimuth - pole_azimuth))))
     closest = np.where(offset < np.pi / 2, distance * np.sin(offset), distance)  # of the ray's horizontal line
     assert (closest[~kept] > neighbourhood).all()

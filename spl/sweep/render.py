@@ -68,12 +68,14 @@ class Observed:
     occupied_cells: np.ndarray  # (2,)
 
 
-def sector_rays(azimuth: np.ndarray, pole_azimuth: float, distance: float, neighbourhood: float) -> np.ndarray:
-    """Indices of the rays (body-frame azimuths) that can pass within `neighbourhood` of a pole at
-    `distance` in direction `pole_azimuth` (all of them when the sensor is that close)."""
+def sector_rays(
+    azimuth: np.ndarray, pole_azimuth: float, distance: float, neighbourhood: float, step: float
+) -> np.ndarray:
+    """Indices of the rays (body-frame azimuths, firing columns `step` apart) that can pass within
+    `neighbourhood` of a pole at `distance` in direction `pole_azimuth` (all of them when the
+    sensor is that close)."""
     if distance <= neighbourhood:
         return np.arange(len(azimuth))
-    step = 2 * np.pi / max(len(np.unique(np.round(azimuth, 6))), 1)
     half = np.arcsin(neighbourhood / distance) + step
     offset = np.angle(np.exp(1j * (azimuth - pole_azimuth)))
     return np.flatnonzero(np.abs(offset) <= half)
@@ -85,7 +87,10 @@ def cast(caster, pose: np.ndarray, pole_xy: np.ndarray, neighbourhood: float, rn
     apex = rotation @ sensor.SENSOR_ORIGIN_BODY + pose[:3]
     towards = rotation.T @ np.array([pole_xy[0] - apex[0], pole_xy[1] - apex[1], 0.0])
     distance = float(np.hypot(*(pole_xy - apex[:2])))
-    rays = sector_rays(caster.pattern.azimuth(), float(np.arctan2(towards[1], towards[0])), distance, neighbourhood)
+    pattern = caster.pattern  # its azimuths and column step are computed once per caster
+    rays = sector_rays(
+        pattern.azimuth, float(np.arctan2(towards[1], towards[0])), distance, neighbourhood, pattern.azimuth_step
+    )
     result = caster.scan(pose[:3], pose[3:], rng, rays=rays)
     if not len(result["xyz"]):  # nothing came back (all beyond range or lost): an empty scan, not an error
         return np.zeros((0, 3), np.float32), len(rays), result

@@ -29,6 +29,7 @@ session (each session's scene is static), rain/snow.
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 
@@ -79,9 +80,15 @@ class RayPattern:
             t, cos = np.full(len(dirs), np.inf), np.zeros(len(dirs))
         return cls(dirs, laser, blind, t, cos)
 
+    @functools.cached_property
     def azimuth(self) -> np.ndarray:
         """(R,) each ray's azimuth in the body frame (rad, atan2(y_right, x_forward))."""
         return np.arctan2(self.dirs_body[:, 1], self.dirs_body[:, 0])
+
+    @functools.cached_property
+    def azimuth_step(self) -> float:
+        """The angle between neighbouring firing columns (rad)."""
+        return 2 * np.pi / max(len(np.unique(np.round(self.azimuth, 6))), 1)
 
     def subset(self, rays: np.ndarray) -> RayPattern:
         """The pattern of the given rays only (indices into this one, in increasing order)."""
