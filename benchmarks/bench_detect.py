@@ -1,15 +1,23 @@
 """Detection throughput on a twin session: 1 and 2 workers against decode-only, same run.
 
-    python benchmarks/bench_detect.py [--root data/twin/quick] [--session 2012-05-26]
+    python benchmarks/bench_detect.py [--root data/twin/quick] [--session 2012-05-26] [--scans N]
 
-Reports scans per second (every scan of the session is read once as part of its local map)
-and the ratio to reading the same scans with the vectorised decoder alone.
+`--scans N` takes N consecutive scans from the middle of the session (0: all of it): on the
+paper twin (`spl synth --profile paper`), `--root data/twin/paper --scans 200` measures the
+full-size world at a bounded cost. Reports scans per second (every scan of the stretch is read
+once as part of its local map), the ratio to reading the same scans with the vectorised
+decoder alone, and the share of the single-worker time spent in each step (profiled apart).
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
+import os
+import pstats
 import time
+
+import pandas as pd
 
 from spl import parallel
 from spl.config import load_config
@@ -17,15 +25,56 @@ from spl.datasets.nclt import NCLTSession, read_scan
 from spl.detect.maps import local_maps
 from spl.detect.stage import LocalMapTask, detect_local_map
 
+#: The steps of one local map, as (label, function name in the profile).
+STEPS = [
+    ("read + decode scans", "read_scan"),
+    ("scans to W (load_local_map less reading)", "load_local_map"),
+    ("extract_poles, all of it", "extract_poles"),
+    ("  ground height", "ground_height"),
+    ("  core labelling (ndimage.label)", "label"),
+    ("  canopy sectors", "canopy_sectors"),
+    ("  centre and radius fit", "fit_centre_radius"),
+    ("  ufunc.at scatter (minimum/maximum)", "at"),
+]
+
+
+def middle_stretch(scans: pd.DataFrame, n: int) -> pd.DataFrame:
+    """`n` consecutive scans from the middle of a session (all of them if n is 0 or more)."""
+    if n <= 0 or n >= len(scans):
+        return scans
+    start = (len(scans) - n) // 2
+    return scans.iloc[start : start + n].reset_index(drop=True)
+
+
+def step_shares(tasks: list[LocalMapTask]) -> dict[str, float]:
+    """Share of the single-worker detection time spent in each of STEPS (cumulative, profiled)."""
+    profile = cProfile.Profile()
+    profile.enable()
+    for task in tasks:
+        detect_local_map(task)
+    profile.disable()
+    stats = pstats.Stats(profile).stats
+    total = sum(tt for _, _, tt, _, _ in stats.values())
+    cumulative: dict[str, float] = {}
+    for (_, _, name), (_, _, _, ct, _callers) in stats.items():
+        for _label, wanted in STEPS:
+            if name == wanted or name.endswith(f".{wanted}") or name == f"<method '{wanted}' of 'numpy.ufunc' objects>":
+                cumulative[wanted] = cumulative.get(wanted, 0.0) + ct
+    reading = cumulative.get("read_scan", 0.0)
+    shares = {label: cumulative.get(name, 0.0) / total for label, name in STEPS}
+    shares[STEPS[1][0]] = (cumulative.get("load_local_map", 0.0) - reading) / total
+    return shares
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", default="data/twin/quick", help="NCLT-layout root (default: the quick twin)")
     parser.add_argument("--session", default="2012-05-26")
+    parser.add_argument("--scans", type=int, default=0, help="consecutive scans from the middle (0: all)")
     args = parser.parse_args()
     cfg = load_config("quick", overrides={"data.root": args.root})
     session = NCLTSession(cfg.data_root, args.session)
-    scans = session.poses()
+    scans = middle_stretch(session.poses(), args.scans)
     for path in scans["path"]:
         read_scan(path)  # warm the page cache
     start = time.perf_counter()
@@ -39,11 +88,18 @@ def main() -> None:
         start = time.perf_counter()
         n = sum(len(found) for found, _ in parallel.imap(detect_local_map, tasks, workers=workers, progress=False))
         rates[workers] = len(scans) / (time.perf_counter() - start)
-    print(f"session {args.session} of {args.root}: {len(scans)} scans in {len(maps)} local maps, {n} detections")
+    shares = step_shares(tasks)
+    print(
+        f"session {args.session} of {args.root}: {len(scans)} scans in {len(maps)} local maps "
+        f"({len(scans) / len(maps):.1f} scans per map), {n} detections, load average {os.getloadavg()[0]:.1f}"
+    )
     print(f"decode only            {decode_rate:8.1f} scans/s")
     for workers, rate in rates.items():
         print(f"detect, {workers} worker(s)     {rate:8.1f} scans/s  ratio to decode-only {rate / decode_rate:.3f}")
-    print(f"speed-up 2 workers / 1 : {rates[2] / rates[1]:.2f}x   target: >= 20 scans/s with 2 workers")
+    print(f"speed-up 2 workers / 1 : {rates[2] / rates[1]:.2f}x   target: >= 60 scans/s with 2 workers")
+    print("share of the 1-worker time (profiled):")
+    for label, share in shares.items():
+        print(f"  {label:<44}{100 * share:5.1f} %")
 
 
 if __name__ == "__main__":

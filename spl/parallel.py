@@ -9,7 +9,11 @@ item order, streaming, whatever the backend (`parallel.backend` in the configura
   completes, so no stage ever holds a whole session's results in the client. A worker that
   dies mid-run has its tasks rerun elsewhere (up to `parallel.allowed_failures` times).
 
-The local backend never imports Dask.
+The local backend never imports Dask. Its workers run with one BLAS/OpenMP thread each
+(`one_thread_per_worker`): the pool is the parallelism, and OpenBLAS's own threads, one set per
+worker, spin between calls and starve the other workers of the cores (measured on 2 cores:
+two twin workers cast 10 scans/s each with them, 25 without). Dask's nanny does the same for
+its workers (`distributed.nanny.pre-spawn-environ`).
 """
 
 from __future__ import annotations
@@ -33,6 +37,16 @@ def progress_enabled(progress: bool | None = None) -> bool:
     if progress is not None:
         return progress
     return os.environ.get("SPL_PROGRESS", "1") != "0"
+
+
+def one_thread_per_worker() -> None:
+    """Pool initializer: this process's BLAS and OpenMP thread pools limited to one thread.
+
+    Only thread counts change, not results: a BLAS call splits its output rows among threads,
+    so each element is computed by the same kernel either way (the pinned digests hold)."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
 
 
 def imap(
@@ -66,7 +80,7 @@ def imap(
         # Per-scan stages run numpy/Open3D only, which are fork-safe; elsewhere, spawn.
         method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
         ctx = multiprocessing.get_context(method)
-        with ctx.Pool(workers) as pool:
+        with ctx.Pool(workers, one_thread_per_worker) as pool:
             for result in pool.imap(fn, items, chunksize=chunksize):
                 yield result
                 bar.update()

@@ -217,7 +217,11 @@ _WORKER: dict = {}
 
 
 def _worker_init(scene_path: str, cfg_dict: dict, nthreads: int) -> None:
-    """Spawned worker: load the cached scene once and build its ray caster."""
+    """Spawned worker: load the cached scene once and build its ray caster (one BLAS thread, as
+    every pool worker: `spl.parallel.one_thread_per_worker`)."""
+    from spl.parallel import one_thread_per_worker
+
+    one_thread_per_worker()
     with np.load(scene_path) as npz:
         arrays = {k: npz[k] for k in npz.files}
     _WORKER["caster"] = Caster(arrays, TwinConfig(**cfg_dict), nthreads)
