@@ -12,12 +12,11 @@ decoder alone, and the share of the single-worker time spent in each step (profi
 from __future__ import annotations
 
 import argparse
-import cProfile
 import os
-import pstats
 import time
 
 import pandas as pd
+from _profile import print_shares, step_shares
 
 from spl import parallel
 from spl.config import load_config
@@ -32,6 +31,7 @@ STEPS = [
     ("extract_poles, all of it", "extract_poles"),
     ("  ground height", "ground_height"),
     ("  core labelling (ndimage.label)", "label"),
+    ("  free-ring summed-area table", "_summed_area"),
     ("  canopy sectors", "canopy_sectors"),
     ("  centre and radius fit", "fit_centre_radius"),
     ("  ufunc.at scatter (minimum/maximum)", "at"),
@@ -46,23 +46,11 @@ def middle_stretch(scans: pd.DataFrame, n: int) -> pd.DataFrame:
     return scans.iloc[start : start + n].reset_index(drop=True)
 
 
-def step_shares(tasks: list[LocalMapTask]) -> dict[str, float]:
-    """Share of the single-worker detection time spent in each of STEPS (cumulative, profiled)."""
-    profile = cProfile.Profile()
-    profile.enable()
-    for task in tasks:
-        detect_local_map(task)
-    profile.disable()
-    stats = pstats.Stats(profile).stats
-    total = sum(tt for _, _, tt, _, _ in stats.values())
-    cumulative: dict[str, float] = {}
-    for (_, _, name), (_, _, _, ct, _callers) in stats.items():
-        for _label, wanted in STEPS:
-            if name == wanted or name.endswith(f".{wanted}") or name == f"<method '{wanted}' of 'numpy.ufunc' objects>":
-                cumulative[wanted] = cumulative.get(wanted, 0.0) + ct
-    reading = cumulative.get("read_scan", 0.0)
-    shares = {label: cumulative.get(name, 0.0) / total for label, name in STEPS}
-    shares[STEPS[1][0]] = (cumulative.get("load_local_map", 0.0) - reading) / total
+def detect_shares(tasks: list[LocalMapTask]) -> dict[str, float]:
+    """Share of the single-worker detection time in each of STEPS; reading is taken out of
+    load_local_map so that its line is the transform to W alone."""
+    shares = step_shares(lambda: [detect_local_map(t) for t in tasks], STEPS)
+    shares[STEPS[1][0]] -= shares[STEPS[0][0]]
     return shares
 
 
@@ -88,7 +76,7 @@ def main() -> None:
         start = time.perf_counter()
         n = sum(len(found) for found, _ in parallel.imap(detect_local_map, tasks, workers=workers, progress=False))
         rates[workers] = len(scans) / (time.perf_counter() - start)
-    shares = step_shares(tasks)
+    shares = detect_shares(tasks)
     print(
         f"session {args.session} of {args.root}: {len(scans)} scans in {len(maps)} local maps "
         f"({len(scans) / len(maps):.1f} scans per map), {n} detections, load average {os.getloadavg()[0]:.1f}"
@@ -97,9 +85,7 @@ def main() -> None:
     for workers, rate in rates.items():
         print(f"detect, {workers} worker(s)     {rate:8.1f} scans/s  ratio to decode-only {rate / decode_rate:.3f}")
     print(f"speed-up 2 workers / 1 : {rates[2] / rates[1]:.2f}x   target: >= 60 scans/s with 2 workers")
-    print("share of the 1-worker time (profiled):")
-    for label, share in shares.items():
-        print(f"  {label:<44}{100 * share:5.1f} %")
+    print_shares(shares, "share of the 1-worker time (profiled):")
 
 
 if __name__ == "__main__":

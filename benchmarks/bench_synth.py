@@ -4,7 +4,8 @@
 
 Builds the profile's world (session 0), takes `--scans` consecutive written scans from the
 middle of the route (`--stride 1`: a 10 Hz stretch; default: the profile's `twin.scan_stride`)
-and times, in this process with all cores: the raw casts of the scan pattern at those poses,
+and times, in this process with one thread as one `spl synth` worker runs (Open3D and BLAS
+limited to one thread; `spl synth` runs `workers` of them): the raw casts of the scan pattern at those poses,
 the scan model (`Caster.scan`: casts, foliage, noise, dropout, intensity, labels) and, with
 `--write`, the encoding and atomic writing of the scan and label files as `spl synth` does.
 The ratio scan model / raw cast is what the numpy post-processing costs on top of Open3D's
@@ -21,15 +22,25 @@ from pathlib import Path
 
 import numpy as np
 import open3d as o3d
+from _profile import print_shares, step_shares
 
 from spl import sensor
 from spl.config import twin_profile
+from spl.parallel import one_thread_per_worker
 from spl.twin.route import build_route, select_path, session_pieces
 from spl.twin.sensor_model import Caster
 from spl.twin.world import build_world, load_path, load_poles
 from spl.twin.writer import _scan_rng, _write_scan_files
 
 SESSION = "2012-05-26"
+#: The steps of one written scan, as (label, function name in the profile).
+STEPS = [
+    ("scan model (Caster.scan), all of it", "scan"),
+    ("  Open3D casts (first hits and leaf gaps)", "_cast"),
+    ("  leaf gaps: recasts through crowns", "_through_foliage"),
+    ("encode + write scan and label files", "_write_scan_files"),
+    ("  encode_scan", "encode_scan"),
+]
 
 
 def middle_stretch(written: np.ndarray, n: int) -> np.ndarray:
@@ -61,26 +72,31 @@ def main(profile: str = "quick", n_scans: int = 200, stride: int = 0, write: boo
     t_world = time.perf_counter() - t0
     t0 = time.perf_counter()
     arrays = world.scene(0)
-    caster = Caster(arrays, cfg)
+    caster = Caster(arrays, cfg, nthreads=1)
     t_scene = time.perf_counter() - t0
     idx = middle_stretch(route.written, n_scans)
     n_scans = len(idx)
     rays = [raw_rays(caster, route.xyz_w[i], route.rpy_w[i]) for i in idx]
     t0 = time.perf_counter()
     for r in rays:
-        caster.scene.cast_rays(o3d.core.Tensor(r))
+        caster.scene.cast_rays(o3d.core.Tensor(r), nthreads=1)
     t_cast = time.perf_counter() - t0
     n_rays = sum(len(r) for r in rays)
-    n_points = 0
-    with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(tmp)
-        t0 = time.perf_counter()
+
+    def cast_all(folder: Path) -> int:
+        n_points = 0
         for i in idx:
             out = caster.scan(route.xyz_w[i], route.rpy_w[i], _scan_rng(0, 0, int(i)))
             n_points += len(out["xyz"])
             if write:
                 _write_scan_files(folder / f"{i}.bin", folder / f"{i}.npy", out)
+        return n_points
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        n_points = cast_all(Path(tmp))
         t_scan = time.perf_counter() - t0
+        shares = step_shares(lambda: cast_all(Path(tmp)), STEPS)
     result = {
         "profile": profile,
         "scan_stride": cfg.scan_stride,
@@ -96,6 +112,7 @@ def main(profile: str = "quick", n_scans: int = 200, stride: int = 0, write: boo
         "load_average": round(os.getloadavg()[0], 1),
     }
     print(result)
+    print_shares(shares, "share of the scan-model time (profiled, the same scans again):")
     return result
 
 
@@ -106,4 +123,5 @@ if __name__ == "__main__":
     parser.add_argument("--stride", type=int, default=0, help="twin.scan_stride (default: the profile's)")
     parser.add_argument("--write", action="store_true", help="also encode and write the files, as spl synth")
     args = parser.parse_args()
+    one_thread_per_worker()
     main(args.profile, args.scans, args.stride, args.write)

@@ -64,6 +64,47 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             tmp.unlink()
 
 
+class NpyRowWriter:
+    """An .npy file of a known shape written row block by row block through the file.
+
+    Not a memory map: the rows written go to the page cache, not into this process's resident
+    set (a memmap of the paper profile's 2.8 GB of images kept 3.4 GB resident in 04_pole_image,
+    and writing through its page faults was a third of the stage). The file has its full size
+    from the start, so rows never written read as zeros. The header is numpy's own (format 1.0,
+    as `np.lib.format.open_memmap` writes it): the bytes are those of a memmap filled the same way.
+    """
+
+    def __init__(self, path: str | os.PathLike, shape: tuple[int, ...], dtype) -> None:
+        self.shape, self.dtype = tuple(int(k) for k in shape), np.dtype(dtype)
+        self.row_bytes = int(np.prod(self.shape[1:], dtype=np.int64)) * self.dtype.itemsize
+        header = {"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": self.shape}
+        self._file = open(path, "wb")  # noqa: SIM115 (closed by close() / the context manager)
+        np.lib.format.write_array_header_1_0(self._file, header)
+        self.offset = self._file.tell()
+        self._file.truncate(self.offset + self.shape[0] * self.row_bytes)
+
+    def write(self, rows: np.ndarray, block: np.ndarray) -> None:
+        """Write block[j] into row rows[j] (rows increasing); each consecutive run is one write."""
+        rows = np.asarray(rows, dtype=np.int64)
+        block = np.ascontiguousarray(block, dtype=self.dtype)
+        if block.shape != (len(rows), *self.shape[1:]):
+            raise ValueError(f"block of shape {block.shape} for {len(rows)} rows of {self.shape[1:]}")
+        breaks = np.flatnonzero(np.diff(rows) != 1) + 1
+        for run in np.split(np.arange(len(rows)), breaks):
+            if len(run):
+                self._file.seek(self.offset + int(rows[run[0]]) * self.row_bytes)
+                self._file.write(memoryview(block[run[0] : run[-1] + 1]).cast("B"))
+
+    def close(self) -> None:
+        self._file.close()
+
+    def __enter__(self) -> NpyRowWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def write_text(path: str | os.PathLike, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text)

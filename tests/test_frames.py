@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 from scipy.spatial.transform import Rotation
 
-from spl import frames
+from spl import frames, sensor
 
 angles = st.tuples(
     st.floats(-np.pi + 1e-3, np.pi - 1e-3),  # roll
@@ -68,3 +69,16 @@ def test_rpy_helpers_are_inverse():
     np.testing.assert_allclose(
         frames.rotation_from_rpy(frames.rpy_from_rotation(rot)).as_matrix(), rot.as_matrix(), atol=1e-12
     )
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    points=hnp.arrays(np.float32, st.tuples(st.integers(0, 50), st.just(3)), elements=st.floats(-40, 40, width=32)),
+    radius=st.floats(0.5, 30.0),
+)
+def test_robot_returns_equal_the_distance_to_the_apex(points, radius):
+    """Column by column, the same float64 sums as the plain row reduction (bit for bit)."""
+    d = points.astype(np.float64) - sensor.SENSOR_ORIGIN_BODY
+    expected = (d * d).sum(axis=1) < radius**2
+    np.testing.assert_array_equal(frames.robot_returns(points, radius), expected)
+    np.testing.assert_array_equal(frames.robot_returns(points.astype(np.float64), radius), expected)

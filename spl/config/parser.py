@@ -2,7 +2,8 @@
 
     cfg = load_config("quick", overrides={"decode.max_scans": 50})
 
-Unknown keys and values of the wrong type are `ConfigError`s naming the key.
+Unknown keys and values of the wrong type are `ConfigError`s naming the key. A retired key
+(`RETIRED`) is dropped with a warning, so the config.yaml of an older run still loads.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import typing
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -19,9 +21,19 @@ from spl.config.checks import coerce
 from spl.config.study import Config, profile_defaults
 from spl.errors import ConfigError
 
+#: Keys that once existed and no longer do: what replaced them (their values are ignored).
+RETIRED = {
+    "image.chunk_size": "04_pole_image writes images.npy through the file (spl.artifacts.NpyRowWriter), not in chunks",
+}
+
 
 def _build(cls: type, values: dict[str, Any], prefix: str = "", base: Any = None) -> Any:
     """A `cls` instance from `base` (or defaults) updated with `values`, type-checked."""
+    for name in [n for n in values if f"{prefix}{n}" in RETIRED]:
+        warnings.warn(
+            f"configuration key '{prefix}{name}' is retired and ignored: {RETIRED[prefix + name]}", stacklevel=2
+        )
+        values = {k: v for k, v in values.items() if k != name}
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(values) - names)

@@ -187,7 +187,6 @@ class PoleImageConfig(Section):
     encoding: str = "max_height"  # max_height | iris | count
     theta_ref: str = "world"  # world: theta from +x of W; sensor: theta = 0 towards the sensor
     z_max: float = 8.0  # heights above the pole's ground level mapped to the grey scale (m)
-    chunk_size: int = 4096  # images written per streaming chunk
     ground: str = "track"  # pole's ground level: track (shared by a track's images) | scan | sensor
     ground_quantile: float = 0.25  # track: this quantile of the observations' lowest points
     below_ground: float = 0.25  # points down to this far below the ground are kept (at height 0)
@@ -197,7 +196,7 @@ class PoleImageConfig(Section):
         for name in ("radius", "z_max"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"image.{name} must be > 0, got {getattr(self, name)}")
-        for name in ("rows", "cols", "chunk_size"):
+        for name in ("rows", "cols"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"image.{name} must be >= 1, got {getattr(self, name)}")
         if self.encoding not in ENCODINGS:

@@ -68,8 +68,13 @@ def _box_sums(table: np.ndarray, r0: np.ndarray, c0: np.ndarray, r1: np.ndarray,
 
 
 def _summed_area(grid: np.ndarray) -> np.ndarray:
-    table = np.zeros((grid.shape[0] + 1, grid.shape[1] + 1), dtype=np.int64)
-    table[1:, 1:] = grid.cumsum(0).cumsum(1)
+    """Summed-area table of a boolean grid, padded with a zero row and column.
+
+    int32 (a 661 x 661 grid holds at most 436,921) and cumulated in place: half the time of
+    int64 temporaries, and the grid is rebuilt for every local map."""
+    table = np.zeros((grid.shape[0] + 1, grid.shape[1] + 1), dtype=np.int32)
+    np.cumsum(grid, axis=0, dtype=np.int32, out=table[1:, 1:])
+    np.cumsum(table[1:, 1:], axis=1, out=table[1:, 1:])
     return table
 
 

@@ -202,21 +202,21 @@ def score_local_maps(
     """Per-local-map scores by range bin (utime, sensor x, y from `sensors`); occlusion included."""
     tree = cKDTree(poles[["x", "y"]].to_numpy())
     pole_xy = poles[["x", "y"]].to_numpy()
-    by_utime = dict(tuple(det.groupby("utime")))
-    rows = []
+    by_utime = {utime: group[["x", "y"]].to_numpy() for utime, group in det.groupby("utime")}
+    # Arrays per map, one table at the end: a table per map cost more than the matching.
+    ref_range, ref_hit, det_range = [np.zeros(0)], [np.zeros(0, bool)], [np.zeros(0)]
     for utime, sx, sy in sensors[["utime", "x", "y"]].itertuples(index=False):
-        d = by_utime.get(utime)
+        det_xy = by_utime.get(utime, np.zeros((0, 2)))
         near = np.array(tree.query_ball_point([sx, sy], max_range), dtype=np.int64)
-        det_xy = d[["x", "y"]].to_numpy() if d is not None else np.zeros((0, 2))
-        di, ri = match(det_xy, pole_xy[near], radius)
-        ref_range = np.hypot(pole_xy[near, 0] - sx, pole_xy[near, 1] - sy)
-        det_range = np.hypot(det_xy[:, 0] - sx, det_xy[:, 1] - sy)
-        rows.append(pd.DataFrame({"kind": "ref", "range": ref_range, "hit": np.isin(np.arange(len(near)), ri)}))
-        rows.append(pd.DataFrame({"kind": "det", "range": det_range, "hit": np.isin(np.arange(len(det_xy)), di)}))
-    table = pd.concat(rows, ignore_index=True) if rows else pd.DataFrame({"kind": [], "range": [], "hit": []})
-    table["range_bin"] = _range_bin(table["range"].to_numpy())
+        _, ri = match(det_xy, pole_xy[near], radius)
+        ref_range.append(np.hypot(pole_xy[near, 0] - sx, pole_xy[near, 1] - sy))
+        det_range.append(np.hypot(det_xy[:, 0] - sx, det_xy[:, 1] - sy))
+        ref_hit.append(np.isin(np.arange(len(near)), ri))
+    ref_bins, det_bins = _range_bin(np.concatenate(ref_range)), _range_bin(np.concatenate(det_range))
+    ref_hit = np.concatenate(ref_hit)
     out = []
-    for label, group in table.groupby("range_bin", observed=False):
-        ref, det_ = group[group.kind == "ref"], group[group.kind == "det"]
-        out.append({"range_bin": label, **_prf(int(ref["hit"].sum()), len(det_), len(ref))})
+    for label in ref_bins.categories:
+        in_ref = np.asarray(ref_bins == label)
+        tp, n_det = int(ref_hit[in_ref].sum()), int(np.asarray(det_bins == label).sum())
+        out.append({"range_bin": label, **_prf(tp, n_det, int(in_ref.sum()))})
     return pd.DataFrame(out)

@@ -153,14 +153,18 @@ def sessions_side_by_side(
 def mean_images_by_range(
     images: np.ndarray, ranges: np.ndarray, bins=RANGE_BINS, chunk: int = 2048
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(bins-1, rows, cols) mean image per range bin and the counts, streamed over the memmap in chunks."""
+    """(bins-1, rows, cols) mean image per range bin and the counts, streamed over the memmap in chunks.
+
+    Integer sums per bin (exact, whatever the order), not `np.add.at` (half the stage's time
+    on the paper profile)."""
     which = np.digitize(ranges, bins[1:-1], right=True)
     inside = (ranges > bins[0]) & (ranges <= bins[-1])
-    sums = np.zeros((len(bins) - 1, *images.shape[1:]))
+    sums = np.zeros((len(bins) - 1, *images.shape[1:]), dtype=np.int64)
     for start in range(0, len(images), chunk):
-        block = np.asarray(images[start : start + chunk], dtype=np.float64)
+        block = np.asarray(images[start : start + chunk])
         w, keep = which[start : start + chunk], inside[start : start + chunk]
-        np.add.at(sums, w[keep], block[keep])
+        for b in np.unique(w[keep]):
+            sums[b] += block[keep & (w == b)].sum(axis=0, dtype=np.int64)
     counts = np.bincount(which[inside], minlength=len(bins) - 1)
     return sums / np.maximum(counts, 1)[:, None, None], counts
 

@@ -1,9 +1,9 @@
-"""04_pole_image stage: ground levels, one pool task per scan, images streamed into a memmap.
+"""04_pole_image stage: ground levels, one pool task per scan, images streamed into images.npy.
 
 Every observation is imaged from its own scan: the scans are the tasks of the process pool,
 each decoded once per pass, and all of a scan's observations are imaged together
-(`imaging.pole_images`). Results stream, in order, into a memory-mapped `images.npy` opened
-under a temporary name and renamed when complete.
+(`imaging.pole_images`). Results stream, in order, into `images.npy` (`NpyRowWriter`: written
+through the file, not mapped) under a temporary name, renamed when complete.
 
 The pole's ground level (`image.ground`), which the source leaves open:
 
@@ -32,7 +32,7 @@ import numpy as np
 import pandas as pd
 
 from spl import catalog, frames, parallel
-from spl.artifacts import atomic_path, write_parquet
+from spl.artifacts import NpyRowWriter, atomic_path, write_parquet
 from spl.config import PoleImageConfig
 from spl.datasets.nclt import read_scan
 from spl.errors import InputFormatError, ScanFormatError
@@ -259,27 +259,17 @@ def _write_images(ctx: StageContext, plan: ImagePlan, ground: np.ndarray | None)
         ground = plan.sensor_ground.copy() if params.ground != "scan" else np.full(n, np.nan)
     used = np.zeros(n, dtype=np.int64)
     occupied = np.zeros(n, dtype=np.int64)
-    with atomic_path(ctx.output("images.npy")) as tmp:
-        images = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=(n, params.rows, params.cols))
-        since_flush = 0
+    shape = (n, params.rows, params.cols)
+    with atomic_path(ctx.output("images.npy")) as tmp, NpyRowWriter(tmp, shape, np.uint8) as images:
         for i, (batch, used_ground, bad) in enumerate(
             plan.pool(ctx, None if mode == "scan" else ground, mode, "image")
         ):
             plan.unreadable[i] |= bad
             if batch is None:
-                continue  # the memmap is zero-filled: an unreadable scan's images stay empty (counted)
+                continue  # rows never written read as zeros: an unreadable scan's images stay empty (counted)
             idx = plan.groups[i]
             ground[idx] = used_ground
-            if idx[-1] - idx[0] + 1 == len(idx):  # rows sorted by (session, utime): one slice
-                images[idx[0] : idx[-1] + 1] = batch.images
-            else:
-                images[idx] = batch.images
+            images.write(idx, batch.images)
             used[idx], occupied[idx] = batch.points_used, batch.occupied_cells
-            since_flush += len(idx)
-            if since_flush >= params.chunk_size:  # hand the written chunk to the OS
-                images.flush()
-                since_flush = 0
-        images.flush()
-        del images
     ground = np.where(np.isfinite(ground), ground, plan.sensor_ground)  # scan mode, unreadable scans
     return used, occupied, ground

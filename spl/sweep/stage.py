@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 from spl import catalog
-from spl.artifacts import atomic_path, write_csv, write_parquet
+from spl.artifacts import NpyRowWriter, atomic_path, write_csv, write_parquet
 from spl.config import Config
 from spl.parallel import progress_enabled
 from spl.pipeline import StageContext, StageOutput
@@ -189,10 +189,8 @@ def _observe_all(ctx: StageContext, caster, positions: pd.DataFrame, targets: pd
     by_landmark = {int(t.landmark_id): t for t in targets.itertuples(index=False)}
     n = len(positions) * len(VARIANTS)
     rows = []
-    with atomic_path(ctx.output("images.npy")) as tmp:
-        images = np.lib.format.open_memmap(
-            tmp, mode="w+", dtype=np.uint8, shape=(n, config.image.rows, config.image.cols)
-        )
+    shape = (n, config.image.rows, config.image.cols)
+    with atomic_path(ctx.output("images.npy")) as tmp, NpyRowWriter(tmp, shape, np.uint8) as images:
         bar = tqdm(total=len(positions), desc="sweep", unit="scan", disable=not progress_enabled(ctx.progress))
         for i, p in enumerate(positions.itertuples(index=False)):
             t = by_landmark[int(p.landmark_id)]
@@ -203,13 +201,11 @@ def _observe_all(ctx: StageContext, caster, positions: pd.DataFrame, targets: pd
             )
             body, n_rays, _ = cast(caster, pose, np.array([t.x, t.y]), config.sweep.neighbourhood_m, rng)
             seen = observe(body, pose, target, config)
-            images[2 * i : 2 * i + 2] = seen.images
+            images.write(np.arange(2 * i, 2 * i + 2), seen.images)
             for v, variant in enumerate(VARIANTS):
                 rows.append(_row(2 * i + v, p, variant, seen, v, target, n_rays, config))
             bar.update()
         bar.close()
-        images.flush()
-        del images
     return pd.DataFrame(rows, columns=OBS_COLUMNS) if rows else _empty_observations()
 
 

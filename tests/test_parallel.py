@@ -1,0 +1,55 @@
+"""spl.parallel's local pool and the twin's spawned casters: one BLAS thread per worker process.
+
+OpenBLAS's own threads, one set per worker, spin between calls and starve the other workers
+(measured: two twin workers 10 scans/s each with them, 25 without), so every pool worker runs
+with one; the results do not depend on it (the pinned digests in test_e2e).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+
+import numpy as np
+from threadpoolctl import threadpool_info
+
+from spl import parallel
+from spl.config import twin_profile
+from spl.twin import writer
+
+
+def _blas_threads(_item=None) -> list[int]:
+    return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+
+def test_local_pool_workers_run_one_blas_thread():
+    counts = list(parallel.imap(_blas_threads, range(4), workers=2, chunksize=1, progress=False))
+    assert len(counts) == 4 and all(c and set(c) == {1} for c in counts), counts
+
+
+def test_imap_keeps_item_order_on_the_pool():
+    assert list(parallel.imap(abs, [-3, 1, -2, 5, -4], workers=2, chunksize=2, progress=False)) == [3, 1, 2, 5, 4]
+
+
+def test_the_twins_spawned_casters_run_one_blas_thread(tmp_path):
+    scene = tmp_path / "scene.npz"
+    np.savez(
+        scene,
+        vertices=np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32),
+        triangles=np.array([[0, 1, 2]], np.uint32),
+        tri_object=np.zeros(1, np.uint32),
+        tri_class=np.zeros(1, np.uint8),
+        tri_material=np.zeros(1, np.uint8),
+    )
+    ctx = multiprocessing.get_context("spawn")
+    init = (str(scene), twin_profile("quick").to_dict(), 1)
+    with ctx.Pool(1, writer._worker_init, init) as pool:
+        counts = pool.apply(_blas_threads)
+    assert counts and set(counts) == {1}, counts
+
+
+def test_the_main_process_keeps_its_blas_threads():
+    """Only workers are limited: a lone process (workers=1) keeps what the machine gives it."""
+    before = _blas_threads()
+    assert before
+    list(parallel.imap(abs, [-1, -2], workers=2, progress=False))
+    assert _blas_threads() == before
