@@ -23,7 +23,7 @@ from spl.errors import ConfigError
 
 #: Keys that once existed and no longer do: what replaced them (their values are ignored).
 RETIRED = {
-    "image.chunk_size": "04_pole_image writes images.npy through the file (spl.artifacts.NpyRowWriter), not in chunks",
+    "image.chunk_size": "the Pole-Image stage writes images.npy through the file (spl.artifacts.NpyRowWriter)",
 }
 
 
