@@ -193,7 +193,7 @@ EVALUATE = Stage(
         Figure("retrieval_examples_cl.png", "CL: queries and their top-5 retrievals", key=True, requires="method:cl"),
         Figure("retrieval_examples_sl.png", "SL: queries and their top-5 retrievals", requires="method:sl"),
     ),
-    code=("evaluate",),
+    code=("evaluate", "baselines"),
     seeded=True,
 )
 
@@ -224,7 +224,16 @@ RANGE_SWEEP = Stage(
         Figure("points_by_distance.png", "Range sweep: points per observation against distance", requires="twin"),
         Figure("sweep_gallery.png", "Range sweep: one landmark's Pole-Images from every distance", requires="twin"),
     ),
-    code=("sweep", "twin", "track/observations.py", "pole_image", "detect/extractor.py", "evaluate/protocol.py"),
+    code=(
+        "sweep",
+        "twin",
+        "track/observations.py",
+        "pole_image",
+        "detect/extractor.py",
+        "evaluate/protocol.py",
+        "evaluate/methods.py",
+        "baselines",
+    ),
     seeded=True,
 )
 

@@ -171,11 +171,15 @@ def test_stage_writes_tables_for_every_method(tmp_path):
     write_parquet(run.path(stages.TRAIN, "split.parquet"), pd.DataFrame({"track_id": np.arange(31), "role": roles}))
     write_json(run.path(stages.TRAIN, "raw/method.json"), {"method": "raw"})
     result = run_stage(stages.EVALUATE, run, progress=False)
-    assert result.counts["methods"] == ["cl", "raw"] and result.counts["landmarks"] == 30
+    assert result.counts["methods"] == ["cl", "raw", "fourier", "ringkey"] and result.counts["landmarks"] == 30
     tables = catalog.recall_tables(run)
     overall = tables["recall_overall"].set_index(["database", "landmarks", "method"])
     assert overall.loc[(0, "all", "cl"), "R@1"] == 100.0 and overall.loc[(0, "all", "cl"), "draws"] == 3
     assert overall.loc[(0, "all", "raw"), "R@1"] == 100.0  # identical patterns per landmark
+    assert overall.loc[(0, "all", "fourier"), "R@1"] == 100.0
+    # Half the cells lit in every pattern: every 4 x 6 block holds a return, so all ring keys are
+    # equal and every entry ties with the right one (ties count against the query).
+    assert overall.loc[(0, "all", "ringkey"), "R@1"] == 0.0
     assert overall.loc[(0, "all", "cl"), "chance_R@1"] == pytest.approx(100 / 30)
     assert overall.loc[(10, "all", "cl"), "database_entries"] == 10
     assert overall.loc[(10, "all", "cl"), "chance_R@1"] == pytest.approx(10.0)

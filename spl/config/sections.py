@@ -19,6 +19,7 @@ ENCODINGS = ("max_height", "iris", "count")
 THETA_REFS = ("world", "sensor")
 GROUND_MODES = ("track", "scan", "sensor")
 METHODS = ("sl", "cl", "random", "raw")
+BASELINES = ("fourier", "ringkey")  # hand-made descriptors (spl/baselines/), scored beside METHODS
 SL_HEADS = ("linear", "cosine", "learnable")
 QUERY_SETS = ("spl", "all", "bands")
 
@@ -300,6 +301,7 @@ class EvaluateConfig(Section):
     NAME: ClassVar[str] = "evaluate"
 
     methods: list[str] = field(default_factory=list)  # empty = every method 05_train produced
+    baselines: list[str] = field(default_factory=lambda: list(BASELINES))  # hand-made descriptors scored too
     range_edges: list[float] = field(default_factory=lambda: [5.0, 10.0])  # bins <=5, (5,10], >10 m
     ks: list[int] = field(default_factory=lambda: [1, 5, 10])  # the tables' Recall@K
     curve_k: int = 25  # the Recall@K curve runs K = 1..curve_k
@@ -315,6 +317,10 @@ class EvaluateConfig(Section):
     examples: int = 6  # queries shown with their top-5 retrievals
 
     def check(self) -> None:
+        if any(b not in BASELINES for b in self.baselines) or len(set(self.baselines)) != len(self.baselines):
+            raise ConfigError(
+                f"evaluate.baselines must be distinct names from {', '.join(BASELINES)}, got {self.baselines}"
+            )
         unknown = [name for name in self.query_sets if name not in QUERY_SETS]
         if unknown:
             raise ConfigError(f"evaluate.query_sets: unknown set(s) {unknown} (known: {', '.join(QUERY_SETS)})")

@@ -9,7 +9,7 @@ import pandas as pd
 from spl import catalog
 from spl.artifacts import Run
 from spl.evaluate import grid, summary
-from spl.evaluate.methods import method_embeddings
+from spl.evaluate.methods import method_embeddings, method_similarity
 from spl.figures import placeholder, save_figure
 from spl.pipeline import StageContext
 from spl.pole_image.figures import draw_pole_image
@@ -20,6 +20,8 @@ METHOD_STYLE = {
     "sl": ("tab:orange", "SL"),
     "raw": ("tab:gray", "raw"),
     "random": ("tab:green", "random"),
+    "fourier": ("tab:purple", "fourier"),
+    "ringkey": ("tab:brown", "ringkey"),
 }
 
 
@@ -152,7 +154,8 @@ def retrieval_examples(
     )
     images = catalog.images(run)
     qe, de = method_embeddings(run, method, q["row"].to_numpy()), method_embeddings(run, method, d["row"].to_numpy())
-    top = np.argsort(-(qe @ de.T), axis=1, kind="stable")[:, :5]
+    similarity = method_similarity(method)
+    top = np.argsort(-(qe @ de.T if similarity is None else similarity(qe, de)), axis=1, kind="stable")[:, :5]
     hit = (d["landmark_id"].to_numpy()[top] == q["landmark_id"].to_numpy()[:, None]).any(axis=1)
     rng = np.random.default_rng(0)
     good, bad = np.flatnonzero(hit), np.flatnonzero(~hit)

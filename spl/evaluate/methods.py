@@ -1,34 +1,75 @@
-"""Which methods an evaluation scores, and their unit embeddings of given observation rows."""
+"""Which methods an evaluation scores, their descriptors of given observation rows, and how
+two descriptors compare.
+
+Learned encoders (05_train) and `raw` give unit embeddings compared by cosine; the hand-made
+baselines (`evaluate.baselines`, spl/baselines/) give their own descriptors and similarity.
+"""
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 
 from spl import catalog
 from spl.artifacts import Run
+from spl.baselines import HANDMADE
 from spl.config import Config
 from spl.train.embedding import raw_embeddings
 
+#: Descriptors that need no training: one "training seed" (-1) each.
+UNTRAINED = ("raw", *HANDMADE)
+
 
 def available_methods(config: Config, run: Run) -> list[str]:
-    """`evaluate.methods` (else `train.methods`) that have embeddings; `raw` always."""
+    """`evaluate.methods` (else `train.methods`) that have embeddings, `raw` where asked, then
+    `evaluate.baselines` (`ringkey` only on max-height images: it reads heights from them)."""
     wanted = config.evaluate.methods or config.train.methods
-    return [m for m in wanted if m == "raw" or catalog.has_embeddings(run, m)]
+    methods = [m for m in wanted if m == "raw" or (m not in HANDMADE and catalog.has_embeddings(run, m))]
+    for name in config.evaluate.baselines:
+        if name == "ringkey" and config.image.encoding != "max_height":
+            warnings.warn(
+                f"ringkey left out: it reads heights from max_height images, not image.encoding "
+                f"'{config.image.encoding}'",
+                stacklevel=2,
+            )
+            continue
+        if name not in methods:
+            methods.append(name)
+    return methods
 
 
 def training_seeds(config: Config, method: str) -> list[tuple[int, int]]:
-    """(training seed, folder index k) of a method's encoders; `raw` has none (seed -1)."""
-    if method == "raw":
+    """(training seed, folder index k) of a method's encoders; untrained descriptors have none (seed -1)."""
+    if method in UNTRAINED:
         return [(-1, 0)]
     return [(config.seed + k, k) for k in range(config.train.seeds)]
 
 
+def describe_images(config: Config, method: str, images: np.ndarray) -> np.ndarray:
+    """An untrained method's descriptors of a batch of Pole-Images."""
+    if method == "raw":
+        return raw_embeddings(images, np.arange(len(images)))
+    if method == "ringkey":
+        return HANDMADE[method].describe(images, config.image.z_max)
+    return HANDMADE[method].describe(images)
+
+
 def method_embeddings(run: Run, method: str, rows: np.ndarray, k: int = 0) -> np.ndarray:
-    """Unit embeddings of the given observation rows for one method (training seed folder k)."""
+    """Descriptors of the given observation rows for one method (training seed folder k)."""
     if method == "raw":
         return raw_embeddings(catalog.images(run), rows)
+    if method in HANDMADE:
+        order = np.argsort(rows)
+        out = describe_images(run.config, method, np.asarray(catalog.images(run)[rows[order]]))
+        return out[np.argsort(order)]
     embeddings = catalog.embeddings(run, method, k)
     order = np.argsort(rows)
     out = np.empty((len(rows), embeddings.shape[1]), dtype=np.float32)
     out[order] = embeddings[rows[order]]
     return out
+
+
+def method_similarity(method: str):
+    """(query, database) -> (Q, D) similarity of a method's descriptors; None = cosine of unit embeddings."""
+    return HANDMADE[method].similarity if method in HANDMADE else None

@@ -97,10 +97,16 @@ def check_draw(database: pd.DataFrame, queries: pd.DataFrame) -> None:
 
 
 def correct_ranks(
-    query_emb: np.ndarray, db_emb: np.ndarray, query_landmark: np.ndarray, db_landmark: np.ndarray
+    query_emb: np.ndarray,
+    db_emb: np.ndarray,
+    query_landmark: np.ndarray,
+    db_landmark: np.ndarray,
+    similarity=None,
 ) -> np.ndarray:
-    """0-based rank of each query's own landmark among the database entries (ties pessimistic)."""
-    sim = query_emb @ db_emb.T  # (Q, D) cosine similarity of unit vectors
+    """0-based rank of each query's own landmark among the database entries (ties pessimistic).
+
+    `similarity(query, database) -> (Q, D)` compares descriptors; None: the cosine of unit vectors."""
+    sim = query_emb @ db_emb.T if similarity is None else similarity(query_emb, db_emb)
     column = {lm: j for j, lm in enumerate(db_landmark)}
     correct = np.array([column[lm] for lm in query_landmark], dtype=np.int64)
     correct_sim = sim[np.arange(len(sim)), correct]

@@ -20,7 +20,7 @@ from spl import catalog
 from spl.artifacts import write_csv, write_parquet
 from spl.config import Config
 from spl.evaluate import grid, protocol, summary
-from spl.evaluate.methods import available_methods, method_embeddings, training_seeds
+from spl.evaluate.methods import available_methods, method_embeddings, method_similarity, training_seeds
 from spl.pipeline import StageContext, StageOutput
 
 RANK_COLUMNS = [
@@ -192,7 +192,9 @@ def _rank(
         for train_seed, k_seed in training_seeds(ctx.config, method):
             q = method_embeddings(ctx.run, method, query["row"].to_numpy(), k_seed)
             d = method_embeddings(ctx.run, method, database["row"].to_numpy(), k_seed)
-            r = protocol.correct_ranks(q, d, query["landmark_id"].to_numpy(), database["landmark_id"].to_numpy())
+            r = protocol.correct_ranks(
+                q, d, query["landmark_id"].to_numpy(), database["landmark_id"].to_numpy(), method_similarity(method)
+            )
             out.append(meta.assign(method=method, train_seed=train_seed, rank=r)[RANK_COLUMNS])
     return out
 

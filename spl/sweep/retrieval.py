@@ -1,9 +1,10 @@
 """Sweep observations as queries against 06_range_analysis's database draws, every method and seed.
 
 Each method embeds the sweep's images with its own encoder of each training seed (05_train's
-`model.pt`; `raw` flattens them), and every sweep observation is ranked against each database
-draw of the headline size (`evaluate.database_size`) with the protocol's rule: cosine
-similarity, ties against the query (`protocol.correct_ranks`). A `detected` observation whose
+`model.pt`; `raw` flattens them; the hand-made baselines describe them), and every sweep
+observation is ranked against each database draw of the headline size (`evaluate.database_size`)
+with the protocol's rule: the method's similarity (cosine, or the baseline's own), ties against
+the query (`protocol.correct_ranks`). A `detected` observation whose
 pole the detector missed ranks last (`rank = database_entries`: a miss at every K), and a query
 whose landmark is not in a draw's database (a subsampled database) is left out of that draw.
 `landmarks` is 06's group of the landmark (seen, unseen, validation, too_few_views).
@@ -18,7 +19,14 @@ from spl import catalog, stages
 from spl.artifacts import Run
 from spl.config import Config
 from spl.evaluate import protocol
-from spl.evaluate.methods import available_methods, method_embeddings, training_seeds
+from spl.evaluate.methods import (
+    UNTRAINED,
+    available_methods,
+    describe_images,
+    method_embeddings,
+    method_similarity,
+    training_seeds,
+)
 from spl.evaluate.stage import landmark_groups
 
 RANK_COLUMNS = [
@@ -40,12 +48,10 @@ QUERY_CHUNK = 8192
 
 
 def query_embedder(run: Run, config: Config, method: str, k: int):
-    """A function of a batch of sweep images -> their unit embeddings, by one method's encoder of
-    seed folder k (`raw`: the flattened, normalised images)."""
-    if method == "raw":
-        from spl.train.embedding import raw_embeddings
-
-        return lambda images: raw_embeddings(images, np.arange(len(images)))
+    """A function of a batch of sweep images -> their descriptors, by one method's encoder of seed
+    folder k (untrained methods: `raw`'s flattened, normalised images, the hand-made baselines')."""
+    if method in UNTRAINED:
+        return lambda images: describe_images(config, method, images)
     from spl.train import checkpoint
     from spl.train.embedding import embed_batch
     from spl.train.loop import pick_device
@@ -81,23 +87,24 @@ def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images: np
                 rows = np.arange(start, min(start + QUERY_CHUNK, len(observations)))
                 query = embed(np.asarray(images[rows]))
                 for (seed, entries), db in zip(draws, dbs):
-                    out.append(_rank_chunk(observations, rows, query, db, entries, answered, landmark))
+                    out.append(_rank_chunk(observations, rows, query, (db, method), entries, answered, landmark))
                     out[-1] = out[-1].assign(method=method, train_seed=train_seed, seed=seed)
     if not out:
         return pd.DataFrame({c: pd.Series(dtype="int64") for c in RANK_COLUMNS})
     return pd.concat(out, ignore_index=True)[RANK_COLUMNS]
 
 
-def _rank_chunk(observations, rows, query, db, entries, answered, landmark) -> pd.DataFrame:
-    """Ranks of one chunk of sweep queries against one database draw (queries of landmarks outside
-    it left out; unanswered `detected` queries last)."""
+def _rank_chunk(observations, rows, query, db_of_method, entries, answered, landmark) -> pd.DataFrame:
+    """Ranks of one chunk of sweep queries against one draw's database descriptors of one method
+    (queries of landmarks outside it left out; unanswered `detected` queries last)."""
+    db, method = db_of_method
     landmarks = entries["landmark_id"].to_numpy()
     held = np.isin(landmark[rows], landmarks)
     rows, query = rows[held], query[held]
     rank = np.full(len(rows), len(entries), dtype=np.int64)
     ok = answered[rows]
     if ok.any():
-        rank[ok] = protocol.correct_ranks(query[ok], db, landmark[rows[ok]], landmarks)
+        rank[ok] = protocol.correct_ranks(query[ok], db, landmark[rows[ok]], landmarks, method_similarity(method))
     meta = observations.iloc[rows]
     return pd.DataFrame(
         {

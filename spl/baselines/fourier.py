@@ -1,0 +1,37 @@
+"""`fourier`: the magnitude of each Pole-Image row's discrete Fourier transform along theta.
+
+Source: LiDAR Iris (Wang, Sun, Xu, Zhang, IROS 2020) obtains rotation invariance in the Fourier
+domain: a yaw rotation of the sensor is a circular shift of the image's columns, and a circular
+shift changes only the phase of the DFT along that axis. LiDAR Iris estimates the shift by phase
+correlation and compares LoG-Gabor binary codes by Hamming distance; this baseline keeps the
+invariance alone: the magnitudes |DFT_theta| of every row (rows x (cols // 2 + 1) values),
+flattened, unit-normalised and compared by cosine similarity.
+
+What differs from the original: the image is a pole-centred Pole-Image (80 radial rows of
+3.75 cm, 360 one-degree columns), not a whole scan's bird's-eye iris of height bits; no Gabor
+filtering; the magnitude discards the shift instead of estimating it (so it also forgets how
+the rows' features line up with each other in theta, which a shift search would keep).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+BATCH = 1024  # images transformed at once: (1024, 80, 181) complex64 is 119 MB
+
+
+def describe(images: np.ndarray) -> np.ndarray:
+    """(n, rows * (cols // 2 + 1)) float32 unit descriptors of (n, rows, cols) images."""
+    images = np.asarray(images)
+    n, rows, cols = images.shape
+    out = np.empty((n, rows * (cols // 2 + 1)), dtype=np.float32)
+    for start in range(0, n, BATCH):
+        block = images[start : start + BATCH].astype(np.float32)
+        out[start : start + len(block)] = np.abs(np.fft.rfft(block, axis=-1)).reshape(len(block), -1)
+    norm = np.linalg.norm(out, axis=1, keepdims=True)
+    return out / np.maximum(norm, 1e-12)
+
+
+def similarity(query: np.ndarray, database: np.ndarray) -> np.ndarray:
+    """(Q, D) cosine similarity of unit descriptors."""
+    return query @ database.T

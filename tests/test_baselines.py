@@ -1,0 +1,126 @@
+"""Hand-made baselines (spl/baselines/): ringkey against Scan Context's reference loop and the
+points it bins, its shift search; fourier's invariance to a column roll; their wiring into 06."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from spl.baselines import HANDMADE, fourier, ringkey
+from spl.config import PoleImageConfig, load_config
+from spl.config.sections import BASELINES
+from spl.errors import ConfigError
+from spl.evaluate import protocol
+from spl.pole_image.imaging import pole_images
+
+
+def _scan_context_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Scan Context's reference distance (Kim & Kim's Python code), an explicit loop: every shift,
+    the mean column cosine over the columns non-empty in both, 1 - the best."""
+    best = -np.inf
+    for shift in range(a.shape[1]):
+        rolled = np.roll(b, -shift, axis=1)  # column j of `rolled` is column j + shift of b
+        total, engaged = 0.0, 0
+        for j in range(a.shape[1]):
+            x, y = a[:, j].astype(np.float64), rolled[:, j].astype(np.float64)
+            if not x.any() or not y.any():
+                continue
+            total += x @ y / (np.linalg.norm(x) * np.linalg.norm(y))
+            engaged += 1
+        best = max(best, total / engaged if engaged else 0.0)
+    return 1.0 - best
+
+
+def _sparse_images(rng, n: int, density: float = 0.01) -> np.ndarray:
+    values = rng.integers(1, 256, (n, 80, 360))
+    return ((rng.random((n, 80, 360)) < density) * values).astype(np.uint8)
+
+
+def test_ringkey_equals_scan_contexts_reference_loop():
+    rng = np.random.default_rng(1)
+    grids = ringkey.describe(_sparse_images(rng, 9, density=0.004))  # sparse: empty columns on both sides
+    grids[0] = 0  # an empty descriptor: no shared column at any shift
+    sim = ringkey.similarity(grids[:4], grids[4:])
+    expected = np.array([[1 - _scan_context_distance(q, d) for d in grids[4:]] for q in grids[:4]])
+    np.testing.assert_allclose(sim, expected, atol=1e-12)
+
+
+@settings(max_examples=25, deadline=None)
+@given(k=st.integers(0, ringkey.SECTORS - 1), seed=st.integers(0, 10_000))
+def test_ringkey_of_a_rotated_observation_matches_at_distance_0_with_shift_k(k, seed):
+    """Points about a pole turned by k sectors about its axis: distance 0 at shift k."""
+    rng = np.random.default_rng(seed)
+    params = PoleImageConfig()
+    # Points at the centres of the image's cells, so a turn by whole sectors moves whole cells.
+    row = rng.integers(0, params.rows, 200)
+    col = rng.integers(0, params.cols, 200)
+    r = (row + 0.5) * params.radius / params.rows
+    theta = (col + 0.5) * 2 * np.pi / params.cols
+    z = rng.uniform(0, 6, 200)
+    centre = np.array([[4.0, -2.0]])
+
+    def image(turn: float) -> np.ndarray:
+        points = np.column_stack([4.0 + r * np.cos(theta + turn), -2.0 + r * np.sin(theta + turn), z])
+        return pole_images(points, centre, np.zeros(1), params=params).images
+
+    step = 2 * np.pi / ringkey.SECTORS
+    base, turned = ringkey.describe(image(0.0)), ringkey.describe(image(k * step))
+    sim, shift = ringkey.best_shift(base, turned)
+    assert sim[0, 0] == pytest.approx(1.0, abs=1e-12)
+    assert shift[0, 0] == k or np.isclose(ringkey.shifted_scores(base, turned)[k, 0, 0], 1.0)
+
+
+def test_ringkey_bins_hold_the_maximum_height_of_the_points_in_them():
+    """The grid read from the Pole-Image is the points' maximum height per ring and sector (to the
+    image's 3.1 cm height quantisation)."""
+    rng = np.random.default_rng(4)
+    params = PoleImageConfig()
+    n = 3000
+    r = np.sqrt(rng.uniform(0, params.radius**2, n))
+    theta = rng.uniform(0, 2 * np.pi, n)
+    z = rng.uniform(0, 7.5, n)
+    points = np.column_stack([r * np.cos(theta), r * np.sin(theta), z])
+    grid = ringkey.describe(pole_images(points, np.zeros((1, 2)), np.zeros(1), params=params).images, params.z_max)[0]
+    ring = np.minimum((r / params.radius * ringkey.RINGS).astype(int), ringkey.RINGS - 1)
+    sector = (theta / (2 * np.pi) * ringkey.SECTORS).astype(int) % ringkey.SECTORS
+    expected = np.zeros((ringkey.RINGS, ringkey.SECTORS))
+    np.maximum.at(expected, (ring, sector), z)
+    np.testing.assert_allclose(grid, expected, atol=params.z_max / 254 / 2 + 1e-6)
+
+
+def test_ringkey_refuses_an_image_it_cannot_bin():
+    with pytest.raises(ValueError, match="rows divisible by 20 and cols by 60, got 30 x 360"):
+        ringkey.describe(np.zeros((1, 30, 360), np.uint8))
+
+
+@settings(max_examples=30, deadline=None)
+@given(shift=st.integers(-359, 359), seed=st.integers(0, 10_000))
+def test_fourier_is_invariant_to_a_column_roll(shift, seed):
+    images = _sparse_images(np.random.default_rng(seed), 3)
+    a, b = fourier.describe(images), fourier.describe(np.roll(images, shift, axis=2))
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(a, axis=1), 1.0, rtol=1e-6)
+
+
+def test_fourier_tells_different_images_apart():
+    images = _sparse_images(np.random.default_rng(2), 2, density=0.05)
+    sim = fourier.similarity(fourier.describe(images[:1]), fourier.describe(images))
+    assert sim[0, 0] == pytest.approx(1.0, abs=1e-6) and sim[0, 1] < 0.99
+
+
+def test_ranks_use_the_methods_own_similarity():
+    rng = np.random.default_rng(5)
+    grids = ringkey.describe(_sparse_images(rng, 6))
+    landmarks = np.arange(6)
+    query = np.roll(grids[:3], 11, axis=2)  # the first three entries, turned
+    ranks = protocol.correct_ranks(query, grids, landmarks[:3], landmarks, ringkey.similarity)
+    assert ranks.tolist() == [0, 0, 0]
+
+
+def test_the_baselines_listed_in_the_configuration_are_the_registered_ones():
+    assert tuple(HANDMADE) == BASELINES
+    assert load_config("quick").evaluate.baselines == list(BASELINES)
+    with pytest.raises(ConfigError, match="evaluate.baselines must be distinct names from fourier, ringkey"):
+        load_config("quick", overrides={"evaluate.baselines": ["sift"]}).validate()
