@@ -16,6 +16,7 @@ the rows' features line up with each other in theta, which a shift search would 
 from __future__ import annotations
 
 import numpy as np
+import scipy.fft
 
 BATCH = 1024  # images transformed at once: (1024, 80, 181) complex64 is 119 MB
 
@@ -27,7 +28,8 @@ def describe(images: np.ndarray) -> np.ndarray:
     out = np.empty((n, rows * (cols // 2 + 1)), dtype=np.float32)
     for start in range(0, n, BATCH):
         block = images[start : start + BATCH].astype(np.float32)
-        out[start : start + len(block)] = np.abs(np.fft.rfft(block, axis=-1)).reshape(len(block), -1)
+        # scipy's FFT keeps float32 and runs ~10x numpy's on these small rows
+        out[start : start + len(block)] = np.abs(scipy.fft.rfft(block, axis=-1)).reshape(len(block), -1)
     norm = np.linalg.norm(out, axis=1, keepdims=True)
     return out / np.maximum(norm, 1e-12)
 
