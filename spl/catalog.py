@@ -99,10 +99,16 @@ def raw_record(run: Run) -> dict:
 def recall_tables(run: Run) -> dict[str, pd.DataFrame]:
     """06_range_analysis's recall tables by name (recall_overall, recall_by_range, recall_curve,
     recall_paired)."""
-    return {
-        name: pd.read_csv(run.input(EVALUATE, f"{name}.csv"))
-        for name in ("recall_overall", "recall_by_range", "recall_curve", "recall_paired", "recall_sets", "recall_grid")
-    }
+    names = ("recall_overall", "recall_by_range", "recall_curve", "recall_paired", "recall_sets", "recall_grid")
+    return {name: _read_table(run.input(EVALUATE, f"{name}.csv")) for name in names}
+
+
+def _read_table(path) -> pd.DataFrame:
+    """A CSV table; one with no rows and no columns (recall_grid.csv without point bands) is empty."""
+    try:
+        return pd.read_csv(path)
+    except pd.errors.EmptyDataError:
+        return pd.DataFrame()
 
 
 def recall_grid_paired(run: Run) -> pd.DataFrame | None:

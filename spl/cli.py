@@ -12,7 +12,7 @@ from pathlib import Path
 
 from spl.config import PROFILES, dump_config, load_config, parse_set_flags
 from spl.errors import SplError
-from spl.stages import STAGES
+from spl.stages import EVALUATE, STAGES
 
 
 def _config_args(parser: argparse.ArgumentParser) -> None:
@@ -77,6 +77,20 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return reproduce.reproduce(_resolve(args), force=args.force)
 
 
+def cmd_ablate(args: argparse.Namespace) -> int:
+    from spl.ablate import ablate, parse_vary
+
+    base = _resolve(args)
+    overrides = parse_set_flags(args.sets)
+    for flag in args.vary:
+        key, values = parse_vary(flag)
+        table, variants = ablate(base, key, values, args.config_file, overrides, args.through, args.reports)
+        for v in variants:
+            print(f"{key}={v.value}: {v.run.dir} (linked: {', '.join(v.linked) or 'none'})")
+        print(f"ablation table: {table}")
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from spl.report import build_report
 
@@ -116,6 +130,13 @@ def build_parser() -> argparse.ArgumentParser:
         _config_args(p)
         p.add_argument("--force", action="store_true", help="recompute even if inputs are unchanged")
         p.set_defaults(fn=cmd_stage)
+
+    p = sub.add_parser("ablate", help="one study variant per value of a key, unchanged stages reused; a table")
+    _config_args(p)
+    p.add_argument("--vary", action="append", required=True, metavar="KEY=V1,V2", help="e.g. image.radius=2,3,5")
+    p.add_argument("--through", default=EVALUATE.name, help=f"last stage of every variant (default {EVALUATE.name})")
+    p.add_argument("--reports", default="reports", help="folder of reports (default: reports)")
+    p.set_defaults(fn=cmd_ablate)
 
     p = sub.add_parser("report", help="build reports/<run_id>/index.html from a run folder")
     p.add_argument("run_dir", help="a run folder, e.g. runs/quick or runs/latest")

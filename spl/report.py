@@ -168,6 +168,26 @@ def _breakdown_section(run: Run, tables: dict, few: int) -> list[str]:
     return parts
 
 
+def _ablation_sections(out: Path) -> list[str]:
+    """Every `spl ablate` table written for this run (reports/<run id>/ablation_<key>.csv)."""
+    parts = []
+    for path in sorted(out.glob("ablation_*.csv")):
+        table = pd.read_csv(path)
+        if table.empty:
+            continue
+        key = str(table["key"].iloc[0])
+        shown = [c for c in table.columns if c in ("value", "method", "n_query") or c.startswith(("R@", "diff_R@"))]
+        shown = [c for c in shown if not c.endswith(("_seed_std", "_draw_std")) and not c.startswith("chance")]
+        parts.append(
+            f"<h2>Ablation: {html.escape(key)}</h2><p>One study variant per value (<code>spl ablate</code>), "
+            "every unchanged stage reused from this run; SPL queries, headline database, all landmarks; "
+            "diff: the variant minus this run's value on the same queries, with its 95% interval over "
+            f"training seeds, draws and landmarks. Table: <code>{html.escape(path.name)}</code>.</p>"
+            + _table(table[shown])
+        )
+    return parts
+
+
 def _sweep_section(run: Run) -> list[str]:
     """The range sweep (twin only): recall against distance, the effective range, what the sensor saw."""
     if not run.path(stages.RANGE_SWEEP, "recall_by_distance.csv").exists():
@@ -231,6 +251,7 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
             "appear once every stage has run.</p>"
         )
     parts += _sweep_section(run)
+    parts += _ablation_sections(out)
     detect_summary = run.path(stages.DETECT, "score_summary.parquet")
     if detect_summary.exists():
         parts.append("<h2>Pole detection against the reference map</h2>" + _table(pd.read_parquet(detect_summary)))

@@ -86,7 +86,7 @@ def test_report_is_self_contained_and_has_both_tables(study):
     for stage in stages.STAGES:
         assert (index.parent / f"{stage.name}.html").exists()
     overall = pd.read_csv(cfg.run_dir / stages.EVALUATE.name / "recall_overall.csv")
-    assert set(overall["method"]) == {"sl", "cl", "raw", "random"}
+    assert set(overall["method"]) == {"sl", "cl", "raw", "random", "fourier", "ringkey"}
     assert "Robustness breakdown" in page and 'alt="recall_grid.png"' in page
 
 
@@ -204,7 +204,7 @@ def test_the_sweep_observes_every_landmark_from_every_distance(study):
     missed_ranks = ranks[~ranks["detected"] & (ranks["variant"] == "detected")]
     assert len(missed_ranks) and (missed_ranks["rank"] == missed_ranks["database_entries"]).all()
     recall = pd.read_csv(sweep / "recall_by_distance.csv")
-    assert set(recall["method"]) == {"sl", "cl", "random", "raw"}
+    assert set(recall["method"]) == {"sl", "cl", "random", "raw", "fourier", "ringkey"}
     page = (Path(cfg.output_root).parent / "reports" / cfg.resolved_run_id / "index.html").read_text()
     assert "Range sweep: the same landmarks from chosen distances" in page
 

@@ -15,7 +15,7 @@ from spl.pipeline import run_stage
 from spl.train.checkpoint import load_encoder
 from spl.train.embedding import embed, raw_embeddings
 from spl.train.loop import replay, train_encoder
-from spl.train.losses import nt_xent
+from spl.train.losses import nt_xent, supcon
 from spl.train.model import PoleEncoder, RingConv, images_to_tensor
 from spl.train.objectives import SupervisedObjective
 from spl.train.sampler import epoch_batches, training_set
@@ -44,6 +44,59 @@ def test_nt_xent_matches_the_formula():
     for tau in (0.07, 0.5):
         got = nt_xent(torch.tensor(z1), torch.tensor(z2), tau).item()
         assert got == pytest.approx(nt_xent_numpy(z1, z2, tau), rel=1e-9)
+
+
+def supcon_numpy(z: np.ndarray, labels: np.ndarray, tau: float) -> float:
+    """Khosla et al.'s L_out written out: for each anchor with a positive, the mean over its
+    positives p of -log(exp(z_i.z_p / tau) / sum over every a != i of exp(z_i.z_a / tau))."""
+    losses = []
+    for i in range(len(z)):
+        others = [a for a in range(len(z)) if a != i]
+        positives = [p for p in others if labels[p] == labels[i]]
+        if not positives:
+            continue
+        denominator = np.sum([np.exp(z[i] @ z[a] / tau) for a in others])
+        losses.append(np.mean([-np.log(np.exp(z[i] @ z[p] / tau) / denominator) for p in positives]))
+    return float(np.mean(losses))
+
+
+def _unit(rng, shape):
+    z = rng.normal(size=shape)
+    return z / np.linalg.norm(z, axis=1, keepdims=True)
+
+
+def test_supcon_with_two_views_per_track_is_nt_xent():
+    rng = np.random.default_rng(3)
+    z1, z2 = _unit(rng, (6, 8)), _unit(rng, (6, 8))
+    labels = torch.cat([torch.arange(6), torch.arange(6)])
+    for tau in (0.07, 0.5):
+        got = supcon(torch.tensor(np.concatenate([z1, z2])), labels, tau).item()
+        assert got == pytest.approx(nt_xent(torch.tensor(z1), torch.tensor(z2), tau).item(), rel=1e-12)
+
+
+def test_supcon_matches_the_papers_formula_with_four_views_per_track():
+    rng = np.random.default_rng(4)
+    labels = np.repeat([[0, 1, 2]], 4, axis=0).ravel()  # views 1..4 of tracks 0, 1, 2 in turn
+    labels[-1] = 7  # an anchor without a positive is left out
+    z = _unit(rng, (12, 5))
+    for tau in (0.07, 0.3):
+        got = supcon(torch.tensor(z), torch.tensor(labels), tau).item()
+        assert got == pytest.approx(supcon_numpy(z, labels, tau), rel=1e-9)
+
+
+def test_an_epoch_of_four_views_has_distinct_views_where_a_track_has_them():
+    _, obs = synthetic_tracks(n_tracks=7, per_track=5)
+    obs = obs[~((obs["track_id"] == 10) & (obs["utime"] >= 2000))]  # track 10: two observations only
+    ts = training_set(obs, "train", 2)
+    batches = epoch_batches(ts, 3, np.random.default_rng(2), views=4)
+    assert [len(b) for b in batches] == [12, 12]
+    for b in batches:
+        views = b.reshape(4, 3)  # row v: view v of the batch's three tracks
+        assert (ts.labels[views] == ts.labels[views[0]]).all()
+        for column in views.T:
+            rows = ts.rows[column]
+            size = ts.starts[ts.labels[column[0]] + 1] - ts.starts[ts.labels[column[0]]]
+            assert len(set(rows)) == min(4, size)
 
 
 def test_ring_convolution_is_periodic_in_theta():
@@ -101,7 +154,9 @@ def test_epoch_visits_every_track_once_with_two_distinct_views():
         assert len(set(ts.labels[b[:n]])) == n
 
 
-@pytest.mark.parametrize(("method", "head"), [("sl", "cosine"), ("sl", "linear"), ("sl", "learnable"), ("cl", "")])
+@pytest.mark.parametrize(
+    ("method", "head"), [("sl", "cosine"), ("sl", "linear"), ("sl", "learnable"), ("cl", ""), ("supcon", "")]
+)
 def test_each_objective_overfits_a_handful_of_tracks(tmp_path, method, head):
     images, obs = synthetic_tracks()
     ts = training_set(obs, "train", 2)

@@ -18,7 +18,7 @@ DEFAULT_SESSIONS = ["2012-05-26", "2012-08-04"]  # the paper's train and test se
 ENCODINGS = ("max_height", "iris", "count")
 THETA_REFS = ("world", "sensor")
 GROUND_MODES = ("track", "scan", "sensor")
-METHODS = ("sl", "cl", "random", "raw")
+METHODS = ("sl", "cl", "supcon", "random", "raw")
 BASELINES = ("fourier", "ringkey")  # hand-made descriptors (spl/baselines/), scored beside METHODS
 SL_HEADS = ("linear", "cosine", "learnable")
 QUERY_SETS = ("spl", "all", "bands")
@@ -236,7 +236,8 @@ class TrainConfig(Section):
     batch_tracks: int = 32  # B tracks x 2 observations per batch (2B images)
     lr: float = 1e-3  # Adam
     weight_decay: float = 0.0
-    temperature: float = 0.07  # NT-Xent / InfoNCE
+    temperature: float = 0.07  # NT-Xent / InfoNCE (CL and SupCon)
+    supcon_views: int = 4  # SupCon: views per track in a batch (B tracks x this many; 2 = CL's NT-Xent)
     embedding_dim: int = 128
     widths: list[int] = field(default_factory=lambda: [16, 32, 64, 128])  # channels of the 4 stages
     min_track_observations: int = 2  # a training track needs this many observations (different scans)
@@ -278,6 +279,8 @@ class TrainConfig(Section):
             raise ConfigError(f"train.sl_head must be one of {', '.join(SL_HEADS)}, got '{self.sl_head}'")
         if self.sl_scale <= 0:
             raise ConfigError(f"train.sl_scale must be > 0, got {self.sl_scale}")
+        if self.supcon_views < 2:
+            raise ConfigError(f"train.supcon_views must be >= 2 (a positive per anchor), got {self.supcon_views}")
         if self.batch_tracks < 2:
             raise ConfigError(f"train.batch_tracks must be >= 2 (contrastive negatives), got {self.batch_tracks}")
         if self.lr <= 0 or self.temperature <= 0 or self.weight_decay < 0:

@@ -18,6 +18,7 @@ from spl.stages import EVALUATE
 METHOD_STYLE = {
     "cl": ("tab:blue", "CL"),
     "sl": ("tab:orange", "SL"),
+    "supcon": ("tab:red", "SupCon"),
     "raw": ("tab:gray", "raw"),
     "random": ("tab:green", "random"),
     "fourier": ("tab:purple", "fourier"),
@@ -50,8 +51,14 @@ def write(ctx: StageContext) -> None:
             else placeholder("CL - SL: no SL to pair with"),
             ctx.figure("recall_paired.png"),
         )
-    save_figure(grid_heatmaps(tables["recall_grid"], catalog.recall_grid_paired(run)), ctx.figure("recall_grid.png"))
-    save_figure(breakdown_curves(tables["recall_grid"]), ctx.figure("recall_breakdown_curves.png"))
+    if tables["recall_grid"].empty:  # evaluate.query_sets without point bands
+        for name in ("recall_grid.png", "recall_breakdown_curves.png"):
+            save_figure(placeholder("no point-band query sets (evaluate.query_sets): no grid"), ctx.figure(name))
+    else:
+        save_figure(
+            grid_heatmaps(tables["recall_grid"], catalog.recall_grid_paired(run)), ctx.figure("recall_grid.png")
+        )
+        save_figure(breakdown_curves(tables["recall_grid"]), ctx.figure("recall_breakdown_curves.png"))
     for method in ("cl", "sl"):
         if method in methods:
             fig = retrieval_examples(

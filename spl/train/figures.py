@@ -9,9 +9,9 @@ import pandas as pd
 from spl import catalog
 from spl.figures import placeholder, save_figure
 from spl.pipeline import StageContext
+from spl.train.objectives import TRAINED
 
-TRAINED = ("sl", "cl")
-COLOURS = {"cl": "tab:blue", "sl": "tab:orange", "random": "tab:green", "raw": "tab:gray"}
+COLOURS = {"cl": "tab:blue", "sl": "tab:orange", "supcon": "tab:red", "random": "tab:green", "raw": "tab:gray"}
 
 
 def write(ctx: StageContext) -> None:

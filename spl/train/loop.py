@@ -20,7 +20,7 @@ from spl.config import TrainConfig
 from spl.train import checkpoint
 from spl.train.augment import augment
 from spl.train.model import PoleEncoder, images_to_tensor
-from spl.train.objectives import build_objective
+from spl.train.objectives import TRAINED, build_objective
 from spl.train.sampler import TrainingSet, epoch_batches
 from spl.train.split import ValidationSet
 
@@ -42,7 +42,7 @@ def build(method: str, cfg: TrainConfig, n_classes: int, seed: int) -> tuple[Pol
     """The encoder and (for a trained method) its objective, initialised from `seed` in that order."""
     torch.manual_seed(seed)
     encoder = PoleEncoder(cfg.widths, cfg.embedding_dim)
-    objective = build_objective(method, cfg, n_classes) if method in ("sl", "cl") else None
+    objective = build_objective(method, cfg, n_classes) if method in TRAINED else None
     return encoder, objective
 
 
@@ -200,7 +200,7 @@ def _epoch(
     encoder.train()
     objective.train()
     start, losses, correct, seen = time.perf_counter(), [], 0, 0
-    for positions in epoch_batches(ts, cfg.batch_tracks, rng):
+    for positions in epoch_batches(ts, cfg.batch_tracks, rng, objective.views):
         batch = read_batch(images, ts.rows[positions])
         x = augment(images_to_tensor(batch), cfg.augment_shift_deg, cfg.augment_dropout, generator).to(device)
         result = objective(encoder(x), torch.as_tensor(ts.labels[positions], device=device))

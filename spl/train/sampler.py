@@ -41,12 +41,16 @@ def training_set(
     return TrainingSet(train.index.to_numpy(), labels, starts, keep)
 
 
-def epoch_batches(ts: TrainingSet, batch_tracks: int, rng: np.random.Generator) -> list[np.ndarray]:
-    """One epoch: every class once, in batches of B classes x 2 distinct observations.
+def epoch_batches(ts: TrainingSet, batch_tracks: int, rng: np.random.Generator, views: int = 2) -> list[np.ndarray]:
+    """One epoch: every class once, in batches of B classes x `views` observations.
 
-    Returns a list of (2B,) positions into ts.rows / ts.labels: the B first views, then
-    the B second views.
+    Returns a list of (views B,) positions into ts.rows / ts.labels: the B first views, then the
+    B second views, and so on. Two views are always distinct observations; with more views, a
+    class with fewer observations than views repeats some (in a random order, each at most once
+    more than the others), which augmentation then tells apart.
     """
+    if views > 2:
+        return _many_view_batches(ts, batch_tracks, rng, views)
     order = rng.permutation(ts.n_classes)
     batches = []
     for start in range(0, len(order), batch_tracks):
@@ -58,4 +62,22 @@ def epoch_batches(ts: TrainingSet, batch_tracks: int, rng: np.random.Generator) 
         second = (first + rng.integers(1, size)) % size  # a different observation
         a, b = ts.starts[classes] + first, ts.starts[classes] + second
         batches.append(np.concatenate([a, b]))
+    return batches
+
+
+def _many_view_batches(ts: TrainingSet, batch_tracks: int, rng: np.random.Generator, views: int) -> list[np.ndarray]:
+    """`epoch_batches` for more than two views: a random order of each class's observations,
+    cycled to `views` entries."""
+    order = rng.permutation(ts.n_classes)
+    batches = []
+    for start in range(0, len(order), batch_tracks):
+        classes = order[start : start + batch_tracks]
+        if len(classes) < 2:
+            continue
+        size = ts.starts[classes + 1] - ts.starts[classes]
+        keys = rng.random((len(classes), int(size.max())))
+        keys[np.arange(keys.shape[1])[None, :] >= size[:, None]] = np.inf  # past a class's end: last
+        shuffled = np.argsort(keys, axis=1)
+        picks = np.take_along_axis(shuffled, np.arange(views)[None, :] % size[:, None], axis=1)  # (B, views)
+        batches.append((ts.starts[classes][:, None] + picks).T.ravel())
     return batches

@@ -40,6 +40,7 @@ from spl.train.loop import (
     train_encoder,
     validate,
 )
+from spl.train.objectives import TRAINED
 from spl.train.sampler import TrainingSet, training_set
 from spl.train.split import ValidationSet, split_tracks, validation_set
 
@@ -131,7 +132,7 @@ def _train_and_embed(
     if ctx.force:
         for name in ("model.pt", "last.pt", "best.pt"):
             (folder / name).unlink(missing_ok=True)
-    if method in ("sl", "cl") and ts.n_classes < 2:
+    if method in TRAINED and ts.n_classes < 2:
         raise InputFormatError(
             f"{TRAIN.name}: {ts.n_classes} training track(s) with >= {cfg.min_track_observations} "
             f"observations in session {config.train_session}; {method} needs at least 2"

@@ -1,0 +1,92 @@
+"""`spl ablate`: variant runs that link every unchanged stage from the base run, and the table."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from spl.ablate import ablate, parse_vary
+from spl.config import load_config
+from spl.errors import ConfigError
+
+TINY = {
+    "twin.max_scans": 80,
+    "train.epochs": 2,
+    "train.validate_every": 1,
+    "train.widths": [4, 4, 8, 8],
+    "train.embedding_dim": 8,
+    "train.methods": ["cl", "raw"],
+    "evaluate.bootstrap": 50,
+    "evaluate.n_seeds": 2,
+    "evaluate.query_sets": ["spl"],
+    "evaluate.baselines": [],
+}
+
+
+@pytest.fixture(scope="module")
+def small_twin(tmp_path_factory) -> Path:
+    from spl.twin import synth
+
+    root = tmp_path_factory.mktemp("twin")
+    cfg = load_config("quick", overrides={"twin.max_scans": 80})
+    synth(cfg.twin, root, cfg.data.sessions, seed=cfg.seed, workers=1, progress=False)
+    return root
+
+
+def test_two_values_make_two_variants_that_reuse_the_unchanged_stages(small_twin, tmp_path):
+    overrides = {**TINY, "data.root": str(small_twin), "output_root": str(tmp_path / "runs")}
+    base = load_config("quick", overrides=overrides)
+    table_path, variants = ablate(
+        base,
+        "image.theta_ref",
+        ["world", "sensor"],
+        overrides=overrides,
+        report_root=tmp_path / "reports",
+        progress=False,
+    )
+    world, sensor = variants
+    assert (
+        world.run.dir.name == "quick__image.theta_ref=world" and sensor.run.dir.name == "quick__image.theta_ref=sensor"
+    )
+    # The base's own value: every stage linked, nothing computed; the other: 01-03 linked, 04-06 computed.
+    assert world.computed == [] and world.linked == [
+        "01_decode",
+        "02_detect",
+        "03_track",
+        "04_pole_image",
+        "05_train",
+        "06_range_analysis",
+    ]
+    assert sensor.linked == ["01_decode", "02_detect", "03_track"]
+    assert sensor.computed == ["04_pole_image", "05_train", "06_range_analysis"]
+    base_dir = tmp_path / "runs" / "quick"
+    for variant in variants:
+        stages = json.loads((variant.run.dir / "manifest.json").read_text())["stages"]
+        for name in variant.linked:
+            assert stages[name]["linked_from"] == str(base_dir) and stages[name]["reused"]
+            # hard links: the very same files, no recomputation
+            for path in (base_dir / name).rglob("*"):
+                if path.is_file():
+                    assert (
+                        variant.run.dir / name / path.relative_to(base_dir / name)
+                    ).stat().st_ino == path.stat().st_ino
+        for name in variant.computed:
+            assert "linked_from" not in stages[name]
+    table = pd.read_csv(table_path)
+    assert table_path == tmp_path / "reports" / "quick" / "ablation_image.theta_ref.csv"
+    assert set(table["value"]) == {"world", "sensor"} and set(table["method"]) == {"cl", "raw"}
+    same = table[table["value"] == "world"]
+    assert (same["diff_R@1"] == 0).all() and (same["diff_R@1_ci_low"] == 0).all()
+    other = table[table["value"] == "sensor"]
+    assert other["diff_R@1"].notna().all()
+
+
+def test_bad_vary_flags_say_what_was_expected():
+    assert parse_vary("image.radius=2,3,5") == ("image.radius", [2, 3, 5])
+    with pytest.raises(ConfigError, match="--vary expects KEY=V1,V2"):
+        parse_vary("image.radius")
+    with pytest.raises(ConfigError, match="at least two distinct values"):
+        parse_vary("image.radius=3,3")
