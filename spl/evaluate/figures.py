@@ -114,7 +114,7 @@ def recall_curves(curve: pd.DataFrame, n_db: int | None = None) -> plt.Figure:
 def recall_by_range(by_range: pd.DataFrame, k: int = 1, min_queries: int = 20) -> plt.Figure:
     """Recall@k per range bin with bootstrap intervals, methods side by side; a bin with fewer
     than `min_queries` queries per draw gets no bar (the tables say "too few" there too)."""
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(8.5, 4.5))
     bins = list(dict.fromkeys(by_range["range_bin"]))
     methods = list(dict.fromkeys(by_range["method"]))
     width = 0.8 / max(len(methods), 1)
@@ -135,7 +135,8 @@ def recall_by_range(by_range: pd.DataFrame, k: int = 1, min_queries: int = 20) -
         title=f"Recall@{k} by query range (bars: mean; whiskers: 95% interval over seeds, draws, queries)",
     )
     ax.grid(axis="y", alpha=0.3)
-    ax.legend()
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9)  # beside the bars, never over them
+    fig.tight_layout()
     return fig
 
 
