@@ -52,3 +52,15 @@ def nclt_root(tmp_path: Path) -> Path:
     write_fixture_session(root, "2012-05-26", n_scans=6, seed=1)
     write_fixture_session(root, "2012-08-04", n_scans=4, seed=2)
     return root
+
+
+@pytest.fixture(scope="session")
+def small_twin(tmp_path_factory) -> Path:
+    """A few hundred metres of the quick twin (80 scans per session), written once per test session."""
+    from spl.config import load_config
+    from spl.twin import synth
+
+    root = tmp_path_factory.mktemp("small_twin")
+    cfg = load_config("quick", overrides={"twin.max_scans": 80})
+    synth(cfg.twin, root, cfg.data.sessions, seed=cfg.seed, workers=1, progress=False)
+    return root

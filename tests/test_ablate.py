@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -24,16 +23,6 @@ TINY = {
     "evaluate.query_sets": ["spl"],
     "evaluate.baselines": [],
 }
-
-
-@pytest.fixture(scope="module")
-def small_twin(tmp_path_factory) -> Path:
-    from spl.twin import synth
-
-    root = tmp_path_factory.mktemp("twin")
-    cfg = load_config("quick", overrides={"twin.max_scans": 80})
-    synth(cfg.twin, root, cfg.data.sessions, seed=cfg.seed, workers=1, progress=False)
-    return root
 
 
 def test_two_values_make_two_variants_that_reuse_the_unchanged_stages(small_twin, tmp_path):

@@ -31,17 +31,6 @@ OUTPUTS = (
 )
 
 
-@pytest.fixture(scope="module")
-def small_twin(tmp_path_factory) -> Path:
-    """A few hundred metres of the quick twin (80 scans per session)."""
-    from spl.twin import synth
-
-    root = tmp_path_factory.mktemp("twin")
-    cfg = load_config("quick", overrides={"twin.max_scans": 80})
-    synth(cfg.twin, root, cfg.data.sessions, seed=cfg.seed, workers=1, progress=False)
-    return root
-
-
 def _config(root: Path, tmp: Path, name: str, **parallel):
     """The quick profile on the small twin, 2 workers, run `name`, with these `parallel.*` settings."""
     overrides = {f"parallel.{k}": v for k, v in parallel.items()}
