@@ -106,8 +106,9 @@ def ablate(
     through: str = stages.EVALUATE.name,
     report_root: str | os.PathLike = "reports",
     progress: bool | None = None,
-) -> tuple[Path, list[Variant]]:
-    """Run the base study and one variant per value; write and return the comparison table."""
+) -> tuple[Path | None, list[Variant]]:
+    """Run the base study and one variant per value; write and return the comparison table
+    (None when `through` stops before 06_range_analysis: there is nothing to compare yet)."""
     overrides = dict(overrides or {})
     last = stages.get(through)
     base = Run.create(base_config)
@@ -118,6 +119,8 @@ def ablate(
         variant = run_variant(base, variant_config(base_config, key, value, config_file, overrides), last, progress)
         variant.value = value
         variants.append(variant)
+    if stages.STAGES.index(last) < stages.STAGES.index(stages.EVALUATE):
+        return None, variants  # nothing to compare before 06's recall tables
     table = comparison(base, key, variants)
     out = Path(report_root) / base_config.resolved_run_id / f"ablation_{key}.csv"
     out.parent.mkdir(parents=True, exist_ok=True)

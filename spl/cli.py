@@ -87,7 +87,7 @@ def cmd_ablate(args: argparse.Namespace) -> int:
         table, variants = ablate(base, key, values, args.config_file, overrides, args.through, args.reports)
         for v in variants:
             print(f"{key}={v.value}: {v.run.dir} (linked: {', '.join(v.linked) or 'none'})")
-        print(f"ablation table: {table}")
+        print(f"ablation table: {table}" if table else f"no ablation table: --through {args.through} ends before 06")
     return 0
 
 

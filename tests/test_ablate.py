@@ -79,3 +79,12 @@ def test_bad_vary_flags_say_what_was_expected():
         parse_vary("image.radius")
     with pytest.raises(ConfigError, match="at least two distinct values"):
         parse_vary("image.radius=3,3")
+
+
+def test_variants_that_stop_before_the_evaluation_write_no_table(small_twin, tmp_path):
+    overrides = {**TINY, "data.root": str(small_twin), "output_root": str(tmp_path / "runs")}
+    base = load_config("quick", overrides=overrides)
+    table, variants = ablate(base, "detect.voxel", [0.1, 0.2], overrides=overrides, through="02_detect", progress=False)
+    assert table is None
+    assert [v.linked for v in variants] == [["01_decode", "02_detect"], ["01_decode"]]
+    assert [v.computed for v in variants] == [[], ["02_detect"]]
