@@ -78,7 +78,7 @@ def _link_stage(base: Run, variant: Run, stage: stages.Stage) -> None:
     write_json(variant.dir / "manifest.json", manifest)
 
 
-def run_variant(base: Run, config: Config, through: stages.Stage, progress: bool | None) -> Variant:
+def run_variant(base: Run, config: Config, value, through: stages.Stage, progress: bool | None) -> Variant:
     """Link or compute every stage of one variant, up to `through`."""
     import importlib
 
@@ -94,7 +94,7 @@ def run_variant(base: Run, config: Config, through: stages.Stage, progress: bool
             continue
         run_stage(stage, run, progress=progress)
         computed.append(stage.name)
-    return Variant(None, run, linked, computed)
+    return Variant(value, run, linked, computed)
 
 
 def ablate(
@@ -116,9 +116,8 @@ def ablate(
         run_stage(stage, base, progress=progress)
     variants = []
     for value in values:
-        variant = run_variant(base, variant_config(base_config, key, value, config_file, overrides), last, progress)
-        variant.value = value
-        variants.append(variant)
+        config = variant_config(base_config, key, value, config_file, overrides)
+        variants.append(run_variant(base, config, value, last, progress))
     if stages.STAGES.index(last) < stages.STAGES.index(stages.EVALUATE):
         return None, variants  # nothing to compare before 06's recall tables
     table = comparison(base, key, variants)
