@@ -10,11 +10,19 @@ record is copied into the variant's manifest with `linked_from`. The first stage
 and every stage after it are computed in the variant. Stages run up to `--through` (default
 06_range_analysis: 07 is the twin's sweep, long on the paper profile).
 
-The comparison, `reports/<run id>/ablation_<key>.csv`: for every value and method, 06's headline
-row (SPL queries, the headline database, all landmarks: n_query, R@K with intervals) and, where the
-variant's queries are the base's (they are drawn from 03's observations with the study seed, so
-any key after 03 keeps them), the paired difference of hit@K against the base value with its
-hierarchical bootstrap interval (training seeds, draws and landmarks).
+Several keys that change together are one ablation: `--vary train.augment_dropout+train.augment_shift_deg=0.1+3,0+0`
+sets both keys per value.
+
+`--seeds N` trains N seeds (the first N) in every variant whose value is not the base's, where a
+variant's training is the cost of the ablation; the base's value is the base run itself, every
+stage linked. Every row of the table is then computed over the same training seeds 0..N-1, the
+base's included, so that the comparison is like for like (and says `train_seeds`).
+
+The comparison, `reports/<run id>/ablation_<key>.csv`: for every value and method, the headline
+recall (SPL queries, the headline database, all landmarks: n_query, R@K with intervals over the
+training seeds used, draws and queries) and, where the variant's queries are the base's (they are
+drawn from 03's observations with the study seed, so any key after 03 keeps them), the paired
+difference of hit@K against the base value with its hierarchical bootstrap interval.
 """
 
 from __future__ import annotations
@@ -24,6 +32,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from spl import stages
@@ -45,23 +54,55 @@ class Variant:
 
 
 def parse_vary(text: str) -> tuple[str, list]:
-    """ "image.radius=2,3,5" -> ("image.radius", [2.0, 3.0, 5.0]) (values parsed as --set values)."""
+    """ "image.radius=2,3,5" -> ("image.radius", [2, 3, 5]) (values parsed as --set values);
+    "a.x+a.y=1+2,3+4" -> ("a.x+a.y", [(1, 2), (3, 4)]): keys that change together."""
     key, sep, values = text.partition("=")
-    if not sep or not key.strip() or not values.strip():
-        raise ConfigError(f"--vary expects KEY=V1,V2,..., got '{text}'")
-    parsed = [parse_set_flags([f"{key.strip()}={v.strip()}"])[key.strip()] for v in values.split(",")]
+    key = key.strip()
+    if not sep or not key or not values.strip():
+        raise ConfigError(f"--vary expects KEY=V1,V2,... (or KEY1+KEY2=V1a+V1b,V2a+V2b), got '{text}'")
+    keys = [k.strip() for k in key.split("+")]
+    parsed = []
+    for value in values.split(","):
+        parts = value.split("+") if len(keys) > 1 else [value]
+        if len(parts) != len(keys) or not all(k for k in keys):
+            raise ConfigError(f"--vary {key}: value '{value}' must give {len(keys)} '+'-separated values, one per key")
+        one = [parse_set_flags([f"{k}={v.strip()}"])[k] for k, v in zip(keys, parts, strict=True)]
+        parsed.append(tuple(one) if len(keys) > 1 else one[0])
     if len(parsed) < 2 or len({repr(v) for v in parsed}) != len(parsed):
         raise ConfigError(f"--vary {key}: give at least two distinct values, got {values}")
-    return key.strip(), parsed
+    return key, parsed
 
 
-def variant_config(base: Config, key: str, value, config_file: str | None, overrides: dict) -> Config:
-    """The base configuration with `key` set to `value`, in its own run folder."""
+def key_values(key: str, value) -> dict:
+    """The --set overrides of one ablation value ("a.x+a.y", (1, 2) -> {"a.x": 1, "a.y": 2})."""
+    keys = key.split("+")
+    return dict(zip(keys, value, strict=True)) if len(keys) > 1 else {key: value}
+
+
+def is_base_value(base: Config, key: str, value) -> bool:
+    """Whether `value` is what the base configuration already has for `key`."""
+    return all(_get(base, k) == v for k, v in key_values(key, value).items())
+
+
+def _get(config: Config, dotted: str):
+    section, _, name = dotted.partition(".")
+    obj = getattr(config, section)
+    return getattr(obj, name) if name else obj
+
+
+def variant_config(
+    base: Config, key: str, value, config_file: str | None, overrides: dict, seeds: int | None = None
+) -> Config:
+    """The base configuration with `key` set to `value`, in its own run folder (training `seeds`
+    seeds where given and the value is not the base's own)."""
     label = f"{base.resolved_run_id}__{key}={_label(value)}"
-    return load_config(base.profile, config_file, {**overrides, key: value, "run_id": label})
+    extra = {} if seeds is None or is_base_value(base, key, value) else {"train.seeds": seeds}
+    return load_config(base.profile, config_file, {**overrides, **key_values(key, value), **extra, "run_id": label})
 
 
 def _label(value) -> str:
+    if isinstance(value, tuple):
+        return "+".join(_label(v) for v in value)
     text = "-".join(str(v) for v in value) if isinstance(value, list) else str(value)
     return "".join(c if c.isalnum() or c in ".-_" else "_" for c in text)
 
@@ -106,53 +147,68 @@ def ablate(
     through: str = stages.EVALUATE.name,
     report_root: str | os.PathLike = "reports",
     progress: bool | None = None,
+    seeds: int | None = None,
 ) -> tuple[Path | None, list[Variant]]:
     """Run the base study and one variant per value; write and return the comparison table
     (None when `through` stops before 06_range_analysis: there is nothing to compare yet)."""
     overrides = dict(overrides or {})
+    if seeds is not None and not 1 <= seeds <= base_config.train.seeds:
+        raise ConfigError(f"--seeds {seeds}: expected 1 to the base run's train.seeds ({base_config.train.seeds})")
     last = stages.get(through)
     base = Run.create(base_config)
     for stage in stages.STAGES[: stages.STAGES.index(last) + 1]:
         run_stage(stage, base, progress=progress)
     variants = []
     for value in values:
-        config = variant_config(base_config, key, value, config_file, overrides)
+        config = variant_config(base_config, key, value, config_file, overrides, seeds)
         variants.append(run_variant(base, config, value, last, progress))
     if stages.STAGES.index(last) < stages.STAGES.index(stages.EVALUATE):
         return None, variants  # nothing to compare before 06's recall tables
-    table = comparison(base, key, variants)
+    table = comparison(base, key, variants, seeds)
     out = Path(report_root) / base_config.resolved_run_id / f"ablation_{key}.csv"
     out.parent.mkdir(parents=True, exist_ok=True)
     write_csv(out, table)
     return out, variants
 
 
-def comparison(base: Run, key: str, variants: list[Variant]) -> pd.DataFrame:
-    """One row per (value, method): 06's headline recall and the paired difference against the base."""
+def comparison(base: Run, key: str, variants: list[Variant], seeds: int | None = None) -> pd.DataFrame:
+    """One row per (value, method): the headline recall over training seeds 0..seeds-1 (all where
+    None) and the paired difference against the base on the same queries."""
     config = base.config
     ev = config.evaluate
     stats = dict(n_resamples=ev.bootstrap, level=ev.ci, seed=config.seed)
-    base_ranks = _headline_ranks(base)
+    base_ranks = _headline_ranks(base, seeds)
+    ks = list(ev.ks)
     rows = []
     for variant in variants:
-        overall = summary.headline(
-            pd.read_csv(variant.run.dir / stages.EVALUATE.name / "recall_overall.csv"), ev.database_size
-        )
-        ranks = _headline_ranks(variant.run)
+        ranks = _headline_ranks(variant.run, seeds)
         same_queries = _same_queries(base_ranks, ranks)
-        for _, row in overall[overall["range_bin"] == "all"].iterrows():
-            out = {"key": key, "value": _label(variant.value), "run": variant.run.dir.name, "method": row["method"]}
-            out.update({c: row[c] for c in row.index if c == "n_query" or c.startswith("R@")})
-            out.update(_paired(base_ranks, ranks, row["method"], list(ev.ks), same_queries, stats))
+        for method in _methods(variant.run, ranks):
+            mine = ranks[ranks["method"] == method]
+            train_seeds, draws = np.unique(mine["train_seed"]), np.unique(mine["seed"])
+            out = {"key": key, "value": _label(variant.value), "run": variant.run.dir.name, "method": method}
+            recall = summary.recall_row(mine, ks, train_seeds, draws, **stats)
+            out.update({c: v for c, v in recall.items() if c == "n_query" or c.startswith("R@")})
+            out["train_seeds"] = int((train_seeds >= 0).sum()) or None  # None: no training randomness
+            out.update(_paired(base_ranks, ranks, method, ks, same_queries, stats))
             out["linked_stages"] = " ".join(variant.linked)
             rows.append(out)
     return pd.DataFrame(rows)
 
 
-def _headline_ranks(run: Run) -> pd.DataFrame:
+def _methods(run: Run, ranks: pd.DataFrame) -> list[str]:
+    """The run's evaluated methods in 06's order."""
+    order = pd.read_csv(run.dir / stages.EVALUATE.name / "recall_overall.csv")["method"].drop_duplicates()
+    return [m for m in order if m in set(ranks["method"])]
+
+
+def _headline_ranks(run: Run, seeds: int | None = None) -> pd.DataFrame:
     ranks = pd.read_parquet(run.dir / stages.EVALUATE.name / "ranks.parquet")
     size = run.config.evaluate.database_size
-    return ranks[(ranks["query_set"] == grid.SPL) & (ranks["database"] == size)]
+    keep = (ranks["query_set"] == grid.SPL) & (ranks["database"] == size)
+    if seeds is not None:
+        keep &= ranks["train_seed"] < seeds  # untrained methods have seed -1
+    return ranks[keep]
 
 
 def _same_queries(a: pd.DataFrame, b: pd.DataFrame) -> bool:

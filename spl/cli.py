@@ -84,7 +84,9 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     overrides = parse_set_flags(args.sets)
     for flag in args.vary:
         key, values = parse_vary(flag)
-        table, variants = ablate(base, key, values, args.config_file, overrides, args.through, args.reports)
+        table, variants = ablate(
+            base, key, values, args.config_file, overrides, args.through, args.reports, seeds=args.seeds
+        )
         for v in variants:
             print(f"{key}={v.value}: {v.run.dir} (linked: {', '.join(v.linked) or 'none'})")
         print(f"ablation table: {table}" if table else f"no ablation table: --through {args.through} ends before 06")
@@ -136,6 +138,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vary", action="append", required=True, metavar="KEY=V1,V2", help="e.g. image.radius=2,3,5")
     p.add_argument("--through", default=EVALUATE.name, help=f"last stage of every variant (default {EVALUATE.name})")
     p.add_argument("--reports", default="reports", help="folder of reports (default: reports)")
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        help="train this many seeds in the variants (default: the base's train.seeds); the table compares seeds 0..N-1",
+    )
     p.set_defaults(fn=cmd_ablate)
 
     p = sub.add_parser("report", help="build reports/<run_id>/index.html from a run folder")

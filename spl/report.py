@@ -176,7 +176,8 @@ def _ablation_sections(out: Path) -> list[str]:
         if table.empty:
             continue
         key = str(table["key"].iloc[0])
-        shown = [c for c in table.columns if c in ("value", "method", "n_query") or c.startswith(("R@", "diff_R@"))]
+        plain = ("value", "method", "n_query", "train_seeds")
+        shown = [c for c in table.columns if c in plain or c.startswith(("R@", "diff_R@"))]
         shown = [c for c in shown if not c.endswith(("_seed_std", "_draw_std")) and not c.startswith("chance")]
         parts.append(
             f"<h2>Ablation: {html.escape(key)}</h2><p>One study variant per value (<code>spl ablate</code>), "

@@ -71,6 +71,42 @@ def test_two_values_make_two_variants_that_reuse_the_unchanged_stages(small_twin
     assert (same["diff_R@1"] == 0).all() and (same["diff_R@1_ci_low"] == 0).all()
     other = table[table["value"] == "sensor"]
     assert other["diff_R@1"].notna().all()
+    # every seed used, the table's recall is 06's own headline row
+    overall = pd.read_csv(base_dir / "06_range_analysis" / "recall_overall.csv")
+    head = overall[(overall["landmarks"] == "all") & (overall["range_bin"] == "all")]
+    head = head[head["database"] == base.evaluate.database_size].set_index("method")
+    for _, row in same.iterrows():
+        assert row["R@1"] == pytest.approx(head.loc[row["method"], "R@1"], abs=1e-9)
+        assert row["R@5_ci_low"] == pytest.approx(head.loc[row["method"], "R@5_ci_low"], abs=1e-9)
+
+
+def test_fewer_seeds_train_only_the_new_values_and_compare_the_same_seeds(small_twin, tmp_path):
+    overrides = {**TINY, "train.seeds": 2, "data.root": str(small_twin), "output_root": str(tmp_path / "runs")}
+    base = load_config("quick", overrides=overrides)
+    key = "train.augment_dropout+train.augment_shift_deg"
+    table_path, (on, off) = ablate(base, key, [(0.1, 3), (0.0, 0)], overrides=overrides, progress=False, seeds=1)
+    assert on.computed == [] and off.computed == ["05_train", "06_range_analysis"]
+    assert off.run.config.train.seeds == 1 and on.run.config.train.seeds == 2
+    assert (off.run.config.train.augment_dropout, off.run.config.train.augment_shift_deg) == (0.0, 0)
+    assert sorted(p.name for p in (off.run.dir / "05_train" / "cl").iterdir()) == ["seed0"]
+    table = pd.read_csv(table_path)
+    assert table_path.name == f"ablation_{key}.csv"
+    assert list(table["value"].unique()) == ["0.1+3", "0.0+0"]
+    cl = table[table["method"] == "cl"].set_index("value")
+    assert (cl["train_seeds"] == 1).all()
+    # the base's own value over seed 0 only: not 06's two-seed headline in general, and paired with itself
+    ranks = pd.read_parquet(tmp_path / "runs" / "quick" / "06_range_analysis" / "ranks.parquet")
+    seed0 = ranks[(ranks["method"] == "cl") & (ranks["train_seed"] == 0) & (ranks["query_set"] == "spl")]
+    seed0 = seed0[seed0["database"] == base.evaluate.database_size]
+    assert cl.loc["0.1+3", "R@1"] == pytest.approx(100.0 * (seed0["rank"] < 1).mean())
+    assert cl.loc["0.1+3", "diff_R@1"] == 0.0
+    assert table[table["method"] == "raw"]["train_seeds"].isna().all()
+
+
+def test_seeds_beyond_the_base_run_are_refused(tmp_path):
+    base = load_config("quick", overrides={"output_root": str(tmp_path)})
+    with pytest.raises(ConfigError, match="--seeds 3: expected 1 to the base run's train.seeds"):
+        ablate(base, "image.radius", [2, 3], seeds=3)
 
 
 def test_bad_vary_flags_say_what_was_expected():
@@ -79,6 +115,12 @@ def test_bad_vary_flags_say_what_was_expected():
         parse_vary("image.radius")
     with pytest.raises(ConfigError, match="at least two distinct values"):
         parse_vary("image.radius=3,3")
+    assert parse_vary("train.augment_dropout+train.augment_shift_deg=0.1+3,0+0") == (
+        "train.augment_dropout+train.augment_shift_deg",
+        [(0.1, 3), (0, 0)],
+    )
+    with pytest.raises(ConfigError, match="must give 2 '\\+'-separated values"):
+        parse_vary("train.augment_dropout+train.augment_shift_deg=0.1,0")
 
 
 def test_variants_that_stop_before_the_evaluation_write_no_table(small_twin, tmp_path):
