@@ -1,5 +1,6 @@
 """Hand-made baselines (spl/baselines/): ringkey against Scan Context's reference loop and the
-points it bins, its shift search; fourier's invariance to a column roll; their wiring into 06."""
+points it bins, its shift search; fourier's invariance to a column roll; fpfh against Open3D's
+own call and the Pole-Image's cut; their wiring into 06."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl.baselines import HANDMADE, fourier, ringkey
+from spl.baselines import HANDMADE, fourier, fpfh, ringkey
 from spl.config import PoleImageConfig, load_config
 from spl.config.sections import BASELINES
 from spl.errors import ConfigError
@@ -122,5 +123,101 @@ def test_ranks_use_the_methods_own_similarity():
 def test_the_baselines_listed_in_the_configuration_are_the_registered_ones():
     assert tuple(HANDMADE) == BASELINES
     assert load_config("quick").evaluate.baselines == list(BASELINES)
-    with pytest.raises(ConfigError, match="evaluate.baselines must be distinct names from fourier, ringkey"):
+    with pytest.raises(ConfigError, match="evaluate.baselines must be distinct names from fourier, ringkey, fpfh"):
         load_config("quick", overrides={"evaluate.baselines": ["sift"]}).validate()
+
+
+# --------------------------------------------------------------------------- fpfh
+
+
+def _pole_and_ground(rng: np.random.Generator, n_pole: int = 300, n_ground: int = 400) -> np.ndarray:
+    """A 0.15 m pole 4 m tall standing on rough ground, pole frame, radius 3 m."""
+    a = rng.uniform(0, 2 * np.pi, n_pole)
+    pole = np.column_stack([0.15 * np.cos(a), 0.15 * np.sin(a), rng.uniform(0, 4, n_pole)])
+    r, b = 3 * np.sqrt(rng.uniform(0, 1, n_ground)), rng.uniform(0, 2 * np.pi, n_ground)
+    ground = np.column_stack([r * np.cos(b), r * np.sin(b), rng.normal(0, 0.01, n_ground)])
+    return np.vstack([pole, ground])
+
+
+@pytest.mark.parametrize("n_pole, n_ground", [(40, 30), (300, 400)])
+def test_fpfh_is_open3ds_own_feature_of_the_centre(n_pole, n_ground):
+    import open3d as o3d
+
+    rng = np.random.default_rng(0)
+    points, robot = _pole_and_ground(rng, n_pole, n_ground), np.array([-12.0, 3.0, -0.2])
+    ours = fpfh.describe_cloud(points, robot, 3.0, 100, 0.5, 30)
+    # Open3D's own calls on the same input: the axis point first, every point's feature computed
+    # (ours asks for the centre's alone)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.vstack([[0.0, 0.0, points[:, 2].mean()], points])))
+    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.5, max_nn=30))
+    cloud.orient_normals_towards_camera_location(robot)
+    every = o3d.pipelines.registration.compute_fpfh_feature(
+        cloud, o3d.geometry.KDTreeSearchParamHybrid(radius=3.0, max_nn=100)
+    )
+    expected = np.asarray(every.data)[:, 0]
+    assert ours.shape == (fpfh.BINS,) and ours.dtype == np.float32
+    np.testing.assert_allclose(ours, expected, rtol=1e-6, atol=1e-4)
+    assert ours.sum() == pytest.approx(600.0, rel=1e-4)  # three histograms, each of SPFH + neighbours' mean
+
+
+def test_fpfh_of_nothing_is_zero_and_equal_descriptors_tie_exactly():
+    zero = fpfh.describe_cloud(np.zeros((0, 3)), np.zeros(3), 3.0, 100, 0.5, 30)
+    assert (zero == 0).all()
+    rng = np.random.default_rng(1)
+    d = rng.uniform(0, 50, (5, fpfh.BINS)).astype(np.float32)
+    sim = fpfh.similarity(d[[2, 2]], d)
+    explicit = -np.array([[np.linalg.norm(q.astype(np.float64) - e) for e in d.astype(np.float64)] for q in d[[2, 2]]])
+    np.testing.assert_allclose(sim, explicit, rtol=1e-12)
+    assert (sim[:, 2] == 0.0).all() and (sim[:, [0, 1, 3, 4]] < 0).all()
+
+
+def test_fpfh_tells_a_pole_from_a_wall():
+    rng = np.random.default_rng(2)
+    pole = _pole_and_ground(rng)
+    wall = _pole_and_ground(rng)
+    wall[:300, :2] = np.column_stack([rng.uniform(-1.5, 1.5, 300), np.full(300, 0.4)])  # a plane, not a pole
+    robot = np.array([-10.0, 0.0, 0.0])
+    a, b, c = (fpfh.describe_cloud(x, robot, 3.0, 100, 0.5, 30) for x in (pole, _pole_and_ground(rng), wall))
+    assert np.linalg.norm(a - b) < np.linalg.norm(a - c)
+
+
+def test_fpfh_describes_the_pole_images_cut(small_twin, tmp_path):
+    """The points fpfh describes are exactly those the Pole-Image was made of (04's points_used)."""
+    from spl import catalog, stages
+    from spl.artifacts import Run
+    from spl.evaluate.points import FpfhTask, PointDescriptors, pole_frame_clouds
+    from spl.pipeline import run_stage
+    from spl.pole_image.stage import scan_groups, scan_points_world
+
+    config = load_config(
+        "quick", overrides={"data.root": str(small_twin), "output_root": str(tmp_path), "twin.max_scans": 80}
+    )
+    run = Run.create(config)
+    for stage in (stages.DECODE, stages.DETECT, stages.TRACK, stages.POLE_IMAGE):
+        run_stage(stage, run, progress=False)
+    obs, image_stats = catalog.observations(run), catalog.image_stats(run)
+    rows = np.random.default_rng(0).choice(len(obs), 60, replace=False)
+    store = PointDescriptors(run)
+    got = store.get(rows)
+    assert got.shape == (60, fpfh.BINS) and store.done[rows].all() and store.done.sum() == 60
+    scans, groups = scan_groups(obs.iloc[rows], catalog.scans(run), tmp_path / "obs")
+    ground = image_stats["ground_z"].to_numpy()
+    for (_, scan), idx in zip(scans.iterrows(), groups):
+        pose = scan[["x", "y", "z", "roll", "pitch", "yaw"]].to_numpy(np.float64)
+        task = FpfhTask(
+            scan["path"],
+            pose,
+            obs[["x", "y"]].to_numpy()[rows[idx]],
+            ground[rows[idx]],
+            config.image.radius,
+            config.image.below_ground,
+            config.robot.min_return_range,
+            (3.0, 100, 0.5, 30),
+        )
+        clouds, robots = pole_frame_clouds(scan_points_world(task.path, pose, task.min_return_range), task)
+        assert [len(c) for c in clouds] == image_stats["points_used"].to_numpy()[rows[idx]].tolist()
+        for c, r, row in zip(clouds, robots, rows[idx]):
+            assert np.hypot(c[:, 0], c[:, 1]).max(initial=0) < config.image.radius
+            np.testing.assert_array_equal(store.get(np.array([row]))[0], fpfh.describe_cloud(c, r, 3.0, 100, 0.5, 30))
+    assert store.done.sum() == 60  # asked again: nothing recomputed
+    assert (np.abs(got).sum(axis=1) > 0).sum() == (image_stats["points_used"].to_numpy()[rows] > 0).sum()

@@ -86,7 +86,7 @@ def test_report_is_self_contained_and_has_both_tables(study):
     for stage in stages.STAGES:
         assert (index.parent / f"{stage.name}.html").exists()
     overall = pd.read_csv(cfg.run_dir / stages.EVALUATE.name / "recall_overall.csv")
-    assert set(overall["method"]) == {"sl", "cl", "raw", "random", "fourier", "ringkey"}
+    assert set(overall["method"]) == {"sl", "cl", "raw", "random", "fourier", "ringkey", "fpfh"}
     assert "Robustness breakdown" in page and 'alt="recall_grid.png"' in page
 
 

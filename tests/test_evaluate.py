@@ -142,6 +142,7 @@ def test_stage_writes_tables_for_every_method(tmp_path):
             "evaluate.bootstrap": 200,
             "evaluate.extra_database_sizes": [10],
             "train.methods": ["cl", "raw"],
+            "evaluate.baselines": ["fourier", "ringkey"],  # no scans here for fpfh (tested in test_baselines)
         },
     )
     run = Run.create(cfg)

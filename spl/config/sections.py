@@ -19,7 +19,7 @@ ENCODINGS = ("max_height", "iris", "count")
 THETA_REFS = ("world", "sensor")
 GROUND_MODES = ("track", "scan", "sensor")
 METHODS = ("sl", "cl", "supcon", "random", "raw")
-BASELINES = ("fourier", "ringkey")  # hand-made descriptors (spl/baselines/), scored beside METHODS
+BASELINES = ("fourier", "ringkey", "fpfh")  # hand-made descriptors (spl/baselines/), scored beside METHODS
 SL_HEADS = ("linear", "cosine", "learnable")
 QUERY_SETS = ("spl", "all", "bands")
 
@@ -318,8 +318,18 @@ class EvaluateConfig(Section):
     grid_range_edges: list[float] = field(default_factory=lambda: [5.0, 10.0, 15.0, 20.0, 25.0])  # its range bins
     ci: float = 0.95  # confidence level of the bootstrap intervals
     examples: int = 6  # queries shown with their top-5 retrievals
+    fpfh_radius: float = 0.0  # fpfh's feature neighbourhood at the pole centre (m); 0 = image.radius
+    fpfh_max_nn: int = 100  # at most this many neighbours in it (Open3D's tutorial value)
+    fpfh_normal_radius: float = 0.5  # normals from neighbours within this radius (m) ...
+    fpfh_normal_max_nn: int = 30  # ... at most this many
 
     def check(self) -> None:
+        if self.fpfh_radius < 0 or self.fpfh_normal_radius <= 0 or min(self.fpfh_max_nn, self.fpfh_normal_max_nn) < 1:
+            raise ConfigError(
+                "evaluate.fpfh_radius must be >= 0 (0 = image.radius), fpfh_normal_radius > 0 and "
+                f"fpfh_max_nn, fpfh_normal_max_nn >= 1; got {self.fpfh_radius}, {self.fpfh_normal_radius}, "
+                f"{self.fpfh_max_nn}, {self.fpfh_normal_max_nn}"
+            )
         if any(b not in BASELINES for b in self.baselines) or len(set(self.baselines)) != len(self.baselines):
             raise ConfigError(
                 f"evaluate.baselines must be distinct names from {', '.join(BASELINES)}, got {self.baselines}"

@@ -21,6 +21,7 @@ from spl.artifacts import write_csv, write_parquet
 from spl.config import Config
 from spl.evaluate import grid, protocol, summary
 from spl.evaluate.methods import available_methods, method_embeddings, method_similarity, training_seeds
+from spl.evaluate.points import PointDescriptors
 from spl.pipeline import StageContext, StageOutput
 
 RANK_COLUMNS = [
@@ -51,8 +52,9 @@ def compute(ctx: StageContext) -> StageOutput:
     masks = grid.query_set_masks(observations, config.track.spl_max_points, ev.point_edges)
     sets = {name: masks[name] for name in query_sets(config)}
     databases, queries, ranks = [], [], []
+    points = PointDescriptors(ctx.run, ctx.progress)  # fpfh reads scans, once per row used
     for size in [ev.database_size, *ev.extra_database_sizes]:
-        d, q, r = _rank_every_draw(ctx, observations, methods, size, groups, sets)
+        d, q, r = _rank_every_draw(ctx, observations, methods, size, groups, sets, points)
         databases += d
         queries += q
         ranks += r
@@ -80,6 +82,10 @@ def compute(ctx: StageContext) -> StageOutput:
         "query_sets": list(sets),
     }
     out.counts["landmarks_without_spl_query"] = n_landmarks - out.counts["queries_first_draw"]
+    if points.done.any():
+        out.counts["point_descriptors"] = int(points.done.sum())
+    if points.unreadable_scans:
+        out.skipped = {"counts": {"fpfh": {"unreadable scan (point descriptors left zero)": points.unreadable_scans}}}
     return out
 
 
@@ -142,6 +148,7 @@ def _rank_every_draw(
     size: int,
     groups: dict[int, str],
     sets: dict[str, np.ndarray],
+    points: PointDescriptors,
 ):
     """(databases, queries, ranks) of `evaluate.n_seeds` draws at one database size; every query set,
     method and training seed on the same database draws."""
@@ -159,9 +166,8 @@ def _rank_every_draw(
             )
             queries.append(query.assign(database=size, query_set=name))
             if not query.empty:
-                ranks += _rank(
-                    ctx, methods, database, query, _query_meta(query, name, size, len(database), seed, groups, ev)
-                )
+                meta = _query_meta(query, name, size, len(database), seed, groups, ev)
+                ranks += _rank(ctx, methods, database, query, meta, points)
     return databases, queries, ranks
 
 
@@ -184,14 +190,19 @@ def _query_meta(query: pd.DataFrame, name: str, size: int, entries: int, seed: i
 
 
 def _rank(
-    ctx: StageContext, methods: list[str], database: pd.DataFrame, query: pd.DataFrame, meta: pd.DataFrame
+    ctx: StageContext,
+    methods: list[str],
+    database: pd.DataFrame,
+    query: pd.DataFrame,
+    meta: pd.DataFrame,
+    points: PointDescriptors,
 ) -> list[pd.DataFrame]:
     """Every method's and training seed's ranks of one draw's queries."""
     out = []
     for method in methods:
         for train_seed, k_seed in training_seeds(ctx.config, method):
-            q = method_embeddings(ctx.run, method, query["row"].to_numpy(), k_seed)
-            d = method_embeddings(ctx.run, method, database["row"].to_numpy(), k_seed)
+            q = method_embeddings(ctx.run, method, query["row"].to_numpy(), k_seed, points)
+            d = method_embeddings(ctx.run, method, database["row"].to_numpy(), k_seed, points)
             r = protocol.correct_ranks(
                 q, d, query["landmark_id"].to_numpy(), database["landmark_id"].to_numpy(), method_similarity(method)
             )

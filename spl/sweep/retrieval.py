@@ -79,7 +79,7 @@ def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images: np
     groups = landmark_groups(catalog.landmarks(run), catalog.split(run))
     observations = observations.assign(landmarks=observations["landmark_id"].map(groups))
     out = []
-    for method in available_methods(config, run):
+    for method in available_methods(config, run, images_only=True):
         for train_seed, k in training_seeds(config, method):
             embed = query_embedder(run, config, method, k)
             dbs = [method_embeddings(run, method, entries["row"].to_numpy(), k) for _, entries in draws]

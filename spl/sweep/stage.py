@@ -34,6 +34,7 @@ import pandas as pd
 
 from spl import catalog
 from spl.artifacts import NpyRowWriter, atomic_path, write_csv, write_parquet
+from spl.baselines import POINT_BASED
 from spl.config import Config
 from spl.parallel import progress_enabled
 from spl.pipeline import StageContext, StageOutput
@@ -96,6 +97,8 @@ def compute(ctx: StageContext) -> StageOutput:
         "seconds_world_and_placement": round(t1 - t0, 1),
         "seconds_scans": round(t2 - t1, 1),
         "seconds_retrieval": round(time.perf_counter() - t2, 1),
+        # the sweep keeps each observation's image, not its points: no point-based baseline here
+        "baselines_not_swept": [b for b in config.evaluate.baselines if b in POINT_BASED],
     }
     if unplaced:
         out.skipped = {"counts": {"positions without free ground (fewer bearings at that distance)": int(unplaced)}}

@@ -1,0 +1,121 @@
+"""Descriptors made from an observation's points rather than its Pole-Image (`fpfh`).
+
+06_range_analysis asks for the descriptors of the observation rows its draws use; the first
+request for a row reads that row's scan (as 04_pole_image does: one pool task per scan, every
+observation of the scan at once), cuts the Pole-Image's neighbourhood about the pole centre at
+the ground level 04 used (`image_stats.parquet` ground_z), describes it, and keeps it for the
+rest of the stage. A scan that cannot be read leaves its observations' descriptors zero, like
+its empty images, and is counted (`unreadable_scans`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from spl import catalog, parallel
+from spl.artifacts import Run
+from spl.baselines import fpfh
+from spl.errors import ScanFormatError
+from spl.pole_image.imaging import neighbours
+from spl.pole_image.stage import scan_groups, scan_points_world
+from spl.stages import TRACK
+
+
+@dataclass
+class FpfhTask:
+    """One scan and the observations to describe from it (picklable: one pool task)."""
+
+    path: str
+    pose: np.ndarray  # (6,) the scan's pose in W (scans.parquet)
+    centres: np.ndarray  # (K, 2) pole centres in W
+    ground: np.ndarray  # (K,) ground levels in W (04's)
+    radius: float  # the Pole-Image's neighbourhood
+    below_ground: float
+    min_return_range: float
+    feature: tuple[float, int, float, int]  # fpfh radius, max_nn, normal radius, normal max_nn
+
+
+def pole_frame_clouds(points: np.ndarray, task: FpfhTask) -> tuple[list[np.ndarray], np.ndarray]:
+    """Each observation's cut of one scan's points (`scan_points_world`: W about the scan's
+    position) in its pole frame, and the robot's position in each frame ((K, 3))."""
+    origin = task.pose[:3]
+    centres = task.centres - origin[:2]
+    ground = task.ground - origin[2]
+    obs, idx = neighbours(points[:, :2], centres, task.radius)
+    local = points[idx].astype(np.float64) - np.column_stack([centres[obs], ground[obs]])
+    keep = local[:, 2] >= -task.below_ground
+    obs, local = obs[keep], local[keep]
+    bounds = np.searchsorted(obs, np.arange(len(centres) + 1))  # neighbours() groups by observation
+    clouds = [local[bounds[k] : bounds[k + 1]] for k in range(len(centres))]
+    return clouds, -np.column_stack([centres, ground])
+
+
+def describe_scan(task: FpfhTask) -> tuple[np.ndarray, int]:
+    """((K, 33) descriptors of one scan's observations, 1 if the scan is unreadable)."""
+    try:
+        points = scan_points_world(task.path, task.pose, task.min_return_range)
+    except (ScanFormatError, OSError):
+        return np.zeros((len(task.centres), fpfh.BINS), dtype=np.float32), 1
+    clouds, robots = pole_frame_clouds(points, task)
+    out = np.stack([fpfh.describe_cloud(c, r, *task.feature) for c, r in zip(clouds, robots)]) if clouds else None
+    return (out if out is not None else np.zeros((0, fpfh.BINS), np.float32)), 0
+
+
+class PointDescriptors:
+    """The `fpfh` descriptors of observation rows of one run, computed on first request."""
+
+    def __init__(self, run: Run, progress: bool | None = False):
+        self.run, self.progress = run, progress
+        self.observations = catalog.observations(run)
+        self.values = np.zeros((len(self.observations), fpfh.BINS), dtype=np.float32)
+        self.done = np.zeros(len(self.observations), dtype=bool)
+        self.unreadable_scans = 0
+        self._ground: np.ndarray | None = None
+
+    def get(self, rows: np.ndarray) -> np.ndarray:
+        rows = np.asarray(rows, dtype=np.int64)
+        missing = np.unique(rows[~self.done[rows]])
+        if len(missing):
+            self._compute(missing)
+        return self.values[rows]
+
+    def _compute(self, rows: np.ndarray) -> None:
+        config = self.run.config
+        if self._ground is None:
+            self._ground = catalog.image_stats(self.run)["ground_z"].to_numpy(np.float64)
+        obs = self.observations.iloc[rows]
+        scans, groups = scan_groups(obs, catalog.scans(self.run), Path(self.run.input(TRACK, "observations.parquet")))
+        ev, image = config.evaluate, config.image
+        feature = (ev.fpfh_radius or image.radius, ev.fpfh_max_nn, ev.fpfh_normal_radius, ev.fpfh_normal_max_nn)
+        centres = obs[["x", "y"]].to_numpy(np.float64)
+        poses = scans[["x", "y", "z", "roll", "pitch", "yaw"]].to_numpy(np.float64)
+        tasks = (
+            FpfhTask(
+                path,
+                pose,
+                centres[idx],
+                self._ground[rows[idx]],
+                image.radius,
+                image.below_ground,
+                config.robot.min_return_range,
+                feature,
+            )
+            for path, pose, idx in zip(scans["path"], poses, groups)
+        )
+        results = parallel.imap(
+            describe_scan,
+            tasks,
+            workers=config.workers,
+            backend=config.parallel,
+            total=len(groups),
+            desc="evaluate: fpfh",
+            chunksize=4,
+            progress=self.progress,
+        )
+        for idx, (values, bad) in zip(groups, results):
+            self.values[rows[idx]] = values
+            self.unreadable_scans += bad
+        self.done[rows] = True
