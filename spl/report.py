@@ -20,7 +20,7 @@ from spl import catalog, stages
 from spl.artifacts import Run, write_text
 from spl.errors import SplError
 from spl.evaluate import summary
-from spl.evaluate.tables import paired_style, paper_style, sets_style
+from spl.evaluate.tables import paired_style, paper_style, sets_style, versus_style
 
 
 class ReportError(SplError):
@@ -112,6 +112,14 @@ def _recall_sections(run: Run) -> list[str]:
     ):
         styled = paper_style(summary.headline(table, size), min_queries=few)
         parts.append(f"<h2>{title}</h2>" + _table(styled, styled["data"] != "ours"))
+    if "cl" in set(overall["method"]):
+        head_pairs = paired[(paired["database"] == size) & (paired["landmarks"] == "all")]
+        parts.append(
+            "<h2>Every method against CL</h2><p>SPL queries, headline database, all landmarks: Recall@K [95% "
+            "interval], Recall@1 in each range bin (queries per draw), and CL minus the method on hit@1 on the "
+            "same queries, paired [95% interval over training seeds, draws and queries].</p>"
+            + _table(versus_style(summary.headline(by_range, size), head_pairs, min_queries=few))
+        )
     cl_sl = paired[(paired["database"] == size) & (paired["method_a"] == "cl") & (paired["method_b"] == "sl")]
     if len(cl_sl):
         parts.append(

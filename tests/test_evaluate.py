@@ -203,3 +203,48 @@ def test_stage_writes_tables_for_every_method(tmp_path):
     assert sorted(queries["seed"].unique()) == [0, 1, 2] and sorted(queries["database"].unique()) == [0, 10]
     styled = paper_style(summary.headline(tables["recall_overall"], 0))
     assert {"ours", "paper (NCLT)"} <= set(styled["data"])
+
+
+def test_every_method_against_cl_reads_either_order_of_a_pair_and_says_too_few():
+    from spl.evaluate.tables import versus_style
+
+    def recall(method, bin_, n, r1):
+        row = {"method": method, "range_bin": bin_, "n_query": n}
+        for k in (1, 5, 10):
+            row.update({f"R@{k}": r1 * k, f"R@{k}_ci_low": r1 * k - 1, f"R@{k}_ci_high": r1 * k + 1})
+        return row
+
+    by_range = pd.DataFrame(
+        [
+            recall(m, b, n, r)
+            for m, r in (("cl", 3.0), ("sl", 2.0), ("fpfh", 1.0))
+            for b, n in (("all", 50), ("<= 5 m", 4), ("> 10 m", 46))
+        ]
+    )
+    paired = pd.DataFrame(
+        [
+            {
+                "method_a": "sl",
+                "method_b": "cl",
+                "range_bin": "all",
+                "diff_R@1": -1.0,
+                "diff_R@1_ci_low": -2.5,
+                "diff_R@1_ci_high": 0.5,
+            },
+            {
+                "method_a": "cl",
+                "method_b": "fpfh",
+                "range_bin": "all",
+                "diff_R@1": 2.0,
+                "diff_R@1_ci_low": 1.0,
+                "diff_R@1_ci_high": 3.0,
+            },
+        ]
+    )
+    table = versus_style(by_range, paired).set_index("method")
+    assert table.loc["SL", "CL - method, R@1"] == "+1.00 [-0.5, +2.5]"  # stored as SL - CL: sign and bounds flipped
+    assert table.loc["FPFH", "CL - method, R@1"] == "+2.00 [+1.0, +3.0]"
+    assert table.loc["CL", "CL - method, R@1"] == ""
+    assert table.loc["CL", "R@1 <= 5 m"] == "too few (4.0)"
+    assert table.loc["FPFH", "R@1 > 10 m"] == "1.00 [0.0, 2.0] (46.0)"
+    assert table.loc["SL", "R@5"] == "10.00 [9.0, 11.0]"

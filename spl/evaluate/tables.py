@@ -81,6 +81,45 @@ def paired_style(table: pd.DataFrame, ks=(1, 5, 10), min_queries: int = 20) -> p
     return pd.DataFrame(rows)
 
 
+def versus_style(
+    by_range: pd.DataFrame, paired: pd.DataFrame, reference: str = "cl", ks=(1, 5, 10), min_queries: int = 20
+) -> pd.DataFrame:
+    """One row per method (headline rows of recall_by_range and recall_paired): R@K overall, R@1 in
+    every range bin, and `reference` - method on the same queries (R@1, percentage points)."""
+    bins = [b for b in by_range["range_bin"].unique() if b != "all"]
+    rows = []
+    for method, g in by_range.groupby("method", sort=False):
+        cells = g.set_index("range_bin")
+        overall = cells.loc["all"]
+        row = {"method": method.upper(), "#query": f"{overall['n_query']:.1f}"}
+        for k in ks:
+            row[f"R@{k}"] = _cell(overall, k) if overall["n_query"] >= min_queries else "too few"
+        for b in bins:
+            r = cells.loc[b]
+            row[f"R@1 {b}"] = (
+                f"{_cell(r, 1)} ({r['n_query']:.1f})"
+                if r["n_query"] >= min_queries
+                else (f"too few ({r['n_query']:.1f})")
+            )
+        row[f"{reference.upper()} - method, R@1"] = _versus(paired, reference, method)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _versus(paired: pd.DataFrame, reference: str, method: str) -> str:
+    """reference - method on hit@1 over all queries, from whichever order recall_paired holds the pair in."""
+    if method == reference:
+        return ""
+    whole = paired[paired["range_bin"] == "all"]
+    for a, b, sign in ((reference, method, 1.0), (method, reference, -1.0)):
+        pair = whole[(whole["method_a"] == a) & (whole["method_b"] == b)]
+        if len(pair):
+            r = pair.iloc[0]
+            low, high = sorted((sign * r["diff_R@1_ci_low"], sign * r["diff_R@1_ci_high"]))
+            return f"{sign * r['diff_R@1']:+.2f} [{low:+.1f}, {high:+.1f}]"
+    return "not paired"
+
+
 def _cell(r: pd.Series, k: int) -> str:
     if pd.isna(r[f"R@{k}"]):
         return "no query"
