@@ -4,6 +4,8 @@ own call and the Pole-Image's cut; their wiring into 06."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -214,10 +216,18 @@ def test_fpfh_describes_the_pole_images_cut(small_twin, tmp_path):
             config.robot.min_return_range,
             (3.0, 100, 0.5, 30),
         )
-        clouds, robots = pole_frame_clouds(scan_points_world(task.path, pose, task.min_return_range), task)
+        points = scan_points_world(task.path, pose, task.min_return_range)
+        clouds, robots = pole_frame_clouds(points, task)
         assert [len(c) for c in clouds] == image_stats["points_used"].to_numpy()[rows[idx]].tolist()
+        for k in range(len(idx)):  # each cut alike, to the order of its points, whatever else the scan's task holds
+            alone = dataclasses.replace(task, centres=task.centres[k : k + 1], ground=task.ground[k : k + 1])
+            np.testing.assert_array_equal(pole_frame_clouds(points, alone)[0][0], clouds[k])
         for c, r, row in zip(clouds, robots, rows[idx]):
             assert np.hypot(c[:, 0], c[:, 1]).max(initial=0) < config.image.radius
             np.testing.assert_array_equal(store.get(np.array([row]))[0], fpfh.describe_cloud(c, r, 3.0, 100, 0.5, 30))
     assert store.done.sum() == 60  # asked again: nothing recomputed
+    # the same descriptors, to the bit, whichever rows a pass reads together
+    halves = PointDescriptors(run)
+    halves.get(rows[::2])
+    np.testing.assert_array_equal(halves.get(rows), got)
     assert (np.abs(got).sum(axis=1) > 0).sum() == (image_stats["points_used"].to_numpy()[rows] > 0).sum()

@@ -45,6 +45,10 @@ def pole_frame_clouds(points: np.ndarray, task: FpfhTask) -> tuple[list[np.ndarr
     centres = task.centres - origin[:2]
     ground = task.ground - origin[2]
     obs, idx = neighbours(points[:, :2], centres, task.radius)
+    # in scan order within each observation: the order neighbours() finds points in depends on the
+    # other centres of the task, and Open3D's sums (normals) depend on the order
+    order = np.lexsort((idx, obs))
+    obs, idx = obs[order], idx[order]
     local = points[idx].astype(np.float64) - np.column_stack([centres[obs], ground[obs]])
     keep = local[:, 2] >= -task.below_ground
     obs, local = obs[keep], local[keep]

@@ -18,6 +18,7 @@ import pandas as pd
 
 from spl import catalog
 from spl.artifacts import write_csv, write_parquet
+from spl.baselines import POINT_BASED
 from spl.config import Config
 from spl.evaluate import grid, protocol, summary
 from spl.evaluate.methods import available_methods, method_embeddings, method_similarity, training_seeds
@@ -51,13 +52,16 @@ def compute(ctx: StageContext) -> StageOutput:
     groups = landmark_groups(catalog.landmarks(ctx.run), catalog.split(ctx.run))
     masks = grid.query_set_masks(observations, config.track.spl_max_points, ev.point_edges)
     sets = {name: masks[name] for name in query_sets(config)}
-    databases, queries, ranks = [], [], []
-    points = PointDescriptors(ctx.run, ctx.progress)  # fpfh reads scans, once per row used
+    databases, queries, jobs = [], [], []
     for size in [ev.database_size, *ev.extra_database_sizes]:
-        d, q, r = _rank_every_draw(ctx, observations, methods, size, groups, sets, points)
+        d, q, j = _draw_every_seed(config, observations, size, groups, sets)
         databases += d
         queries += q
-        ranks += r
+        jobs += j
+    points = PointDescriptors(ctx.run, ctx.progress)
+    if any(m in POINT_BASED for m in methods):  # one pass over the scans for every row any draw uses
+        points.get(np.concatenate([np.concatenate([d["row"], q["row"]]) for d, q, _ in jobs]).astype(np.int64))
+    ranks = [r for database, query, meta in jobs for r in _rank(ctx, methods, database, query, meta, points)]
     ranks = pd.concat(ranks, ignore_index=True) if ranks else pd.DataFrame(columns=RANK_COLUMNS)
     write_parquet(ctx.output("database.parquet"), pd.concat(databases, ignore_index=True))
     write_parquet(ctx.output("queries.parquet"), pd.concat(queries, ignore_index=True))
@@ -141,19 +145,17 @@ def landmark_groups(landmarks: pd.DataFrame, split: pd.DataFrame) -> dict[int, s
     }
 
 
-def _rank_every_draw(
-    ctx: StageContext,
+def _draw_every_seed(
+    config: Config,
     observations: pd.DataFrame,
-    methods: list[str],
     size: int,
     groups: dict[int, str],
     sets: dict[str, np.ndarray],
-    points: PointDescriptors,
 ):
-    """(databases, queries, ranks) of `evaluate.n_seeds` draws at one database size; every query set,
-    method and training seed on the same database draws."""
-    config, ev = ctx.config, ctx.config.evaluate
-    databases, queries, ranks = [], [], []
+    """(databases, queries, [(database, query, meta) to rank]) of `evaluate.n_seeds` draws at one
+    database size; every query set, method and training seed is ranked on the same database draws."""
+    ev = config.evaluate
+    databases, queries, jobs = [], [], []
     for k in range(ev.n_seeds):
         seed = config.seed + k
         database, spl = protocol.draw(observations, config.train_session, config.test_session, seed, size)
@@ -166,9 +168,8 @@ def _rank_every_draw(
             )
             queries.append(query.assign(database=size, query_set=name))
             if not query.empty:
-                meta = _query_meta(query, name, size, len(database), seed, groups, ev)
-                ranks += _rank(ctx, methods, database, query, meta, points)
-    return databases, queries, ranks
+                jobs.append((database, query, _query_meta(query, name, size, len(database), seed, groups, ev)))
+    return databases, queries, jobs
 
 
 def _query_meta(query: pd.DataFrame, name: str, size: int, entries: int, seed: int, groups: dict[int, str], ev):
