@@ -18,11 +18,15 @@ variant's training is the cost of the ablation; the base's value is the base run
 stage linked. Every row of the table is then computed over the same training seeds 0..N-1, the
 base's included, so that the comparison is like for like (and says `train_seeds`).
 
+List values are written as YAML lists (`--vary 'train.methods=[sl,cl,random,raw],[supcon,raw]'`).
+
 The comparison, `reports/<run id>/ablation_<key>.csv`: for every value and method, the headline
 recall (SPL queries, the headline database, all landmarks: n_query, R@K with intervals over the
 training seeds used, draws and queries) and, where the variant's queries are the base's (they are
 drawn from 03's observations with the study seed, so any key after 03 keeps them), the paired
-difference of hit@K against the base value with its hierarchical bootstrap interval.
+difference of hit@K against the base value with its hierarchical bootstrap interval, and the base
+run's CL minus the row (`cl_minus_R@K`, paired the same way): how a variant, or a method only a
+variant trains, stands against the study's reference.
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ from spl.evaluate import grid, summary
 from spl.pipeline import cache_key, run_stage
 
 PAIR_KEYS = ["method", "query_set", "train_seed", "database", "seed", "obs_id"]
+REFERENCE = "cl"  # every row also says how the base's CL compares with it, on the same queries
 
 
 @dataclass
@@ -62,7 +67,7 @@ def parse_vary(text: str) -> tuple[str, list]:
         raise ConfigError(f"--vary expects KEY=V1,V2,... (or KEY1+KEY2=V1a+V1b,V2a+V2b), got '{text}'")
     keys = [k.strip() for k in key.split("+")]
     parsed = []
-    for value in values.split(","):
+    for value in _top_level(values):
         parts = value.split("+") if len(keys) > 1 else [value]
         if len(parts) != len(keys) or not all(k for k in keys):
             raise ConfigError(f"--vary {key}: value '{value}' must give {len(keys)} '+'-separated values, one per key")
@@ -71,6 +76,17 @@ def parse_vary(text: str) -> tuple[str, list]:
     if len(parsed) < 2 or len({repr(v) for v in parsed}) != len(parsed):
         raise ConfigError(f"--vary {key}: give at least two distinct values, got {values}")
     return key, parsed
+
+
+def _top_level(values: str) -> list[str]:
+    """Split on the commas outside brackets: "[a,b],[c]" -> ["[a,b]", "[c]"] (list values)."""
+    parts, depth, start = [], 0, 0
+    for i, char in enumerate(values):
+        depth += {"[": 1, "]": -1}.get(char, 0)
+        if char == "," and depth == 0:
+            parts.append(values[start:i])
+            start = i + 1
+    return parts + [values[start:]]
 
 
 def key_values(key: str, value) -> dict:
@@ -191,6 +207,8 @@ def comparison(base: Run, key: str, variants: list[Variant], seeds: int | None =
             out.update({c: v for c, v in recall.items() if c == "n_query" or c.startswith("R@")})
             out["train_seeds"] = int((train_seeds >= 0).sum()) or None  # None: no training randomness
             out.update(_paired(base_ranks, ranks, method, ks, same_queries, stats))
+            versus = _paired(ranks, base_ranks, REFERENCE, ks, same_queries, stats, base_method=method)
+            out.update({f"{REFERENCE}_minus_{c[5:]}": v for c, v in versus.items()})  # base CL - this row
             out["linked_stages"] = " ".join(variant.linked)
             rows.append(out)
     return pd.DataFrame(rows)
@@ -218,10 +236,18 @@ def _same_queries(a: pd.DataFrame, b: pd.DataFrame) -> bool:
     )
 
 
-def _paired(base: pd.DataFrame, variant: pd.DataFrame, method: str, ks: list[int], same: bool, stats: dict) -> dict:
-    """Variant - base of one method on the same queries (NaN where the queries differ or the
-    base has no such method)."""
-    a, b = variant[variant["method"] == method], base[base["method"] == method]
+def _paired(
+    base: pd.DataFrame,
+    variant: pd.DataFrame,
+    method: str,
+    ks: list[int],
+    same: bool,
+    stats: dict,
+    base_method: str | None = None,
+) -> dict:
+    """Variant's `method` - base's `base_method` (default the same method) on the same queries (NaN
+    where the queries differ or the base has no such method)."""
+    a, b = variant[variant["method"] == method], base[base["method"] == (base_method or method)]
     if not same or a.empty or b.empty:
         return {f"diff_R@{k}{s}": float("nan") for k in ks for s in ("", "_ci_low", "_ci_high")}
     seeds = (a["train_seed"].unique(), b["train_seed"].unique())

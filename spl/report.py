@@ -185,14 +185,14 @@ def _ablation_sections(out: Path) -> list[str]:
             continue
         key = str(table["key"].iloc[0])
         plain = ("value", "method", "n_query", "train_seeds")
-        shown = [c for c in table.columns if c in plain or c.startswith(("R@", "diff_R@"))]
+        shown = [c for c in table.columns if c in plain or c.startswith(("R@", "diff_R@", "cl_minus_R@1"))]
         shown = [c for c in shown if not c.endswith(("_seed_std", "_draw_std")) and not c.startswith("chance")]
         parts.append(
             f"<h2>Ablation: {html.escape(key)}</h2><p>One study variant per value (<code>spl ablate</code>), "
             "every unchanged stage reused from this run; SPL queries, headline database, all landmarks; "
             "diff: the variant minus this run's value on the same queries, with its 95% interval over "
-            f"training seeds, draws and landmarks. Table: <code>{html.escape(path.name)}</code>.</p>"
-            + _table(table[shown])
+            "training seeds, draws and landmarks; cl_minus: this run's CL minus the row, paired the same way. "
+            f"Table: <code>{html.escape(path.name)}</code>.</p>" + _table(table[shown])
         )
     return parts
 

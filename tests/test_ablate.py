@@ -100,6 +100,10 @@ def test_fewer_seeds_train_only_the_new_values_and_compare_the_same_seeds(small_
     seed0 = seed0[seed0["database"] == base.evaluate.database_size]
     assert cl.loc["0.1+3", "R@1"] == pytest.approx(100.0 * (seed0["rank"] < 1).mean())
     assert cl.loc["0.1+3", "diff_R@1"] == 0.0
+    assert cl.loc["0.1+3", "cl_minus_R@1"] == 0.0  # the base's CL against itself
+    raw = table[table["method"] == "raw"].set_index("value")
+    # the base's CL (seed 0) minus raw on the same queries: the two recalls' difference
+    assert raw.loc["0.0+0", "cl_minus_R@1"] == pytest.approx(cl.loc["0.1+3", "R@1"] - raw.loc["0.0+0", "R@1"])
     assert table[table["method"] == "raw"]["train_seeds"].isna().all()
 
 
@@ -115,6 +119,7 @@ def test_bad_vary_flags_say_what_was_expected():
         parse_vary("image.radius")
     with pytest.raises(ConfigError, match="at least two distinct values"):
         parse_vary("image.radius=3,3")
+    assert parse_vary("train.methods=[sl,cl],[supcon]") == ("train.methods", [["sl", "cl"], ["supcon"]])
     assert parse_vary("train.augment_dropout+train.augment_shift_deg=0.1+3,0+0") == (
         "train.augment_dropout+train.augment_shift_deg",
         [(0.1, 3), (0, 0)],
