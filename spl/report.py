@@ -185,7 +185,8 @@ def _ablation_sections(out: Path) -> list[str]:
             continue
         key = str(table["key"].iloc[0])
         plain = ("value", "method", "n_query", "train_seeds")
-        shown = [c for c in table.columns if c in plain or c.startswith(("R@", "diff_R@", "cl_minus_R@1"))]
+        versus = ("cl_minus_R@1", "cl_minus_R@1_ci_low", "cl_minus_R@1_ci_high")
+        shown = [c for c in table.columns if c in plain + versus or c.startswith(("R@", "diff_R@"))]
         shown = [c for c in shown if not c.endswith(("_seed_std", "_draw_std")) and not c.startswith("chance")]
         parts.append(
             f"<h2>Ablation: {html.escape(key)}</h2><p>One study variant per value (<code>spl ablate</code>), "
