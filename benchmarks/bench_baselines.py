@@ -1,6 +1,6 @@
 """Hand-made baselines: descriptors per second and queries matched per second, against `raw` in the same run.
 
-    python benchmarks/bench_baselines.py [--run runs/paper] [--images 20000] [--database 1116] [--points 3000]
+    python benchmarks/bench_baselines.py [--run runs/paper] [--images 20000] [--database 1116] [--points 10000]
 
 Reads the run's Pole-Images (04_pole_image/images.npy; the first `--images` of them), describes
 them with every baseline and with `raw` (flatten and normalise: the floor, measured here), then
@@ -49,7 +49,7 @@ def main() -> None:
     parser.add_argument("--images", type=int, default=20_000)
     parser.add_argument("--database", type=int, default=1116)
     parser.add_argument("--queries", type=int, default=711)
-    parser.add_argument("--points", type=int, default=3000, help="observation rows described by fpfh")
+    parser.add_argument("--points", type=int, default=10_000, help="observation rows described by fpfh (06 on the paper run: 26,825)")
     args = parser.parse_args()
     run = Path(args.run)
     images = np.load(run / "04_pole_image" / "images.npy", mmap_mode="r")
