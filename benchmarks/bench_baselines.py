@@ -49,7 +49,9 @@ def main() -> None:
     parser.add_argument("--images", type=int, default=20_000)
     parser.add_argument("--database", type=int, default=1116)
     parser.add_argument("--queries", type=int, default=711)
-    parser.add_argument("--points", type=int, default=10_000, help="observation rows described by fpfh (06 on the paper run: 26,825)")
+    parser.add_argument(
+        "--points", type=int, default=10_000, help="observation rows described by fpfh (06 on the paper run: 26,825)"
+    )
     args = parser.parse_args()
     run = Path(args.run)
     images = np.load(run / "04_pole_image" / "images.npy", mmap_mode="r")
