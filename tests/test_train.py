@@ -309,6 +309,7 @@ def test_two_training_seeds_give_different_encoders_and_both_are_evaluated(tmp_p
             "train.unseen_share": 0.0,
             "evaluate.n_seeds": 2,
             "evaluate.bootstrap": 50,
+            "evaluate.baselines": ["fourier", "ringkey"],  # no scans here for fpfh (tested in test_baselines)
         },
     )
     run = _run_with_inputs(cfg, both, np.concatenate([images, test_images]))
