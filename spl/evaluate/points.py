@@ -71,9 +71,9 @@ def describe_scan(task: FpfhTask) -> tuple[np.ndarray, int]:
 class PointDescriptors:
     """The `fpfh` descriptors of observation rows of one run, computed on first request."""
 
-    def __init__(self, run: Run, progress: bool | None = False):
+    def __init__(self, run: Run, progress: bool | None = False, observations=None):
         self.run, self.progress = run, progress
-        self.observations = catalog.observations(run)
+        self.observations = catalog.observations(run) if observations is None else observations
         self.values = np.zeros((len(self.observations), fpfh.BINS), dtype=np.float32)
         self.done = np.zeros(len(self.observations), dtype=bool)
         self.unreadable_scans = 0

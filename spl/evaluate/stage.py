@@ -58,7 +58,7 @@ def compute(ctx: StageContext) -> StageOutput:
         databases += d
         queries += q
         jobs += j
-    points = PointDescriptors(ctx.run, ctx.progress)
+    points = PointDescriptors(ctx.run, ctx.progress, observations)  # the table already read
     if any(m in POINT_BASED for m in methods):  # one pass over the scans for every row any draw uses
         points.get(np.concatenate([np.concatenate([d["row"], q["row"]]) for d, q, _ in jobs]).astype(np.int64))
     ranks = [r for database, query, meta in jobs for r in _rank(ctx, methods, database, query, meta, points)]
