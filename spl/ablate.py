@@ -224,6 +224,8 @@ def _headline_ranks(run: Run, seeds: int | None = None) -> pd.DataFrame:
     ranks = pd.read_parquet(run.dir / stages.EVALUATE.name / "ranks.parquet")
     size = run.config.evaluate.database_size
     keep = (ranks["query_set"] == grid.SPL) & (ranks["database"] == size)
+    if "session" in ranks.columns:  # the first test session: the one every single-session table shows
+        keep &= ranks["session"] == run.config.test_sessions[0]
     if seeds is not None:
         keep &= ranks["train_seed"] < seeds  # untrained methods have seed -1
     return ranks[keep]

@@ -44,6 +44,11 @@ def landmarks(run: Run) -> pd.DataFrame:
     return pd.read_parquet(run.input(TRACK, "landmarks.parquet"))
 
 
+def landmark_matches(run: Run) -> pd.DataFrame:
+    """03_track/landmark_matches.parquet: which track of which test session each landmark matched."""
+    return pd.read_parquet(run.input(TRACK, "landmark_matches.parquet"))
+
+
 def observations(run: Run) -> pd.DataFrame:
     """03_track/observations.parquet; row i is image i and embedding i of later stages."""
     return pd.read_parquet(run.input(TRACK, "observations.parquet"))
@@ -96,11 +101,26 @@ def raw_record(run: Run) -> dict:
     return json.loads(run.input(TRAIN, "raw/method.json").read_text())
 
 
-def recall_tables(run: Run) -> dict[str, pd.DataFrame]:
+def recall_tables(run: Run, session: str | None = None) -> dict[str, pd.DataFrame]:
     """06_range_analysis's recall tables by name (recall_overall, recall_by_range, recall_curve,
-    recall_paired)."""
+    recall_paired, recall_sets, recall_grid): the rows of one test session, None = the first
+    (`config.test_sessions[0]`, the one every single-session table and figure shows; the season
+    matrix, `session_matrix`, shows them all)."""
     names = ("recall_overall", "recall_by_range", "recall_curve", "recall_paired", "recall_sets", "recall_grid")
-    return {name: _read_table(run.input(EVALUATE, f"{name}.csv")) for name in names}
+    return {name: of_session(_read_table(run.input(EVALUATE, f"{name}.csv")), run, session) for name in names}
+
+
+def of_session(table: pd.DataFrame, run: Run, session: str | None = None) -> pd.DataFrame:
+    """The rows of one test session (None = the first) of a table with a `session` column."""
+    if table.empty or "session" not in table.columns:
+        return table
+    session = session or run.config.test_sessions[0]
+    return table[table["session"] == session].reset_index(drop=True)
+
+
+def session_matrix(run: Run) -> pd.DataFrame:
+    """06_range_analysis/recall_sessions.csv: Recall@K per (test session, method), CL - SL per session."""
+    return _read_table(run.input(EVALUATE, "recall_sessions.csv"))
 
 
 def _read_table(path) -> pd.DataFrame:
@@ -111,10 +131,11 @@ def _read_table(path) -> pd.DataFrame:
         return pd.DataFrame()
 
 
-def recall_grid_paired(run: Run) -> pd.DataFrame | None:
-    """06_range_analysis/recall_grid_paired.csv (CL - SL per grid cell), None without both methods."""
+def recall_grid_paired(run: Run, session: str | None = None) -> pd.DataFrame | None:
+    """06_range_analysis/recall_grid_paired.csv (CL - SL per grid cell) of one test session (None =
+    the first), None without both methods."""
     path = run.path(EVALUATE, "recall_grid_paired.csv")
-    return pd.read_csv(path) if path.exists() else None
+    return of_session(pd.read_csv(path), run, session) if path.exists() else None
 
 
 def draws(run: Run) -> tuple[pd.DataFrame, pd.DataFrame]:

@@ -89,10 +89,14 @@ def cache_key(stage: Stage, run: Run, module: Any) -> str:
         folder = run.dir / name
         upstream[name] = record["cache_key"] if record else (folder_fingerprint(folder) if folder.is_dir() else None)
     inputs = module.input_fingerprint(config) if hasattr(module, "input_fingerprint") else None
+    roles = {}
+    if config.train_session != config.data.sessions[0]:  # the default roles keep the keys runs already have
+        roles = {"train_session": config.train_session}
     return fingerprint(
         {
             "stage": stage.name,
             "sessions": config.data.sessions,
+            **roles,
             "sections": {name: config.section(name) for name in stage.sections},
             "seed": config.seed if stage.seeded else None,
             "upstream": upstream,

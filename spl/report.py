@@ -20,7 +20,7 @@ from spl import catalog, stages
 from spl.artifacts import Run, write_text
 from spl.errors import SplError
 from spl.evaluate import summary
-from spl.evaluate.tables import paired_style, paper_style, sets_style, versus_style
+from spl.evaluate.tables import matrix_style, paired_style, paper_style, sets_style, versus_style
 
 
 class ReportError(SplError):
@@ -106,6 +106,13 @@ def _recall_sections(run: Run) -> list[str]:
         "like-for-like comparison. Ours: mean over training seeds, draws and queries [95% hierarchical bootstrap "
         "interval over all three]; the spread of Recall@1 over training seeds and over draws; chance level.</p>"
     ]
+    tests = run.config.test_sessions
+    parts.append(
+        f"<h2>Test sessions</h2><p>The database is drawn from {run.config.train_session}; every test session has "
+        "its own SPL queries against the same database draws. Recall@K [95% interval over training seeds, draws "
+        "and queries] and CL − SL paired on each session's queries. The tables after this one show the first "
+        f"test session, {tests[0]}.</p>" + _table(matrix_style(catalog.session_matrix(run), min_queries=few))
+    )
     for table, title in (
         (overall, "Table I: Recall@K of SPL queries"),
         (by_range, "Table II: Recall@K by query range"),

@@ -71,6 +71,7 @@ DECODE = Stage(
         Figure("scan_birdseye.png", "One scan of the training session from above"),
         Figure("twin_map.png", "The NCLT twin: poles by type, buildings, trees and routes", requires="twin"),
         Figure("real_vs_twin.png", "The real NCLT scan beside a twin scan", requires="twin"),
+        Figure("real_vs_sessions.png", "Every twin session against the real NCLT scan", requires="twin"),
     ),
     code=("scans", "datasets", "frames.py", "sensor.py"),
 )
@@ -101,19 +102,25 @@ DETECT = Stage(
 TRACK = Stage(
     name="03_track",
     verb="track",
-    summary="range-gated tracks, landmarks common to both sessions, SPL observations",
+    summary="range-gated tracks, landmarks matched in the test sessions, SPL observations",
     module="spl.track.stage",
     figures_module="spl.track.figures",
     sections=("track", "detect", "robot"),
     reads=(DECODE.name, DETECT.name),
-    writes=("tracks.parquet", "landmarks.parquet", "observations.parquet", "track_detections.parquet"),
+    writes=(
+        "tracks.parquet",
+        "landmarks.parquet",
+        "landmark_matches.parquet",
+        "observations.parquet",
+        "track_detections.parquet",
+    ),
     extra={"scores.csv": "the sessions are the twin's (true poles known)"},
     figures=(
-        Figure("landmark_map.png", "Common landmarks", key=True),
+        Figure("landmark_map.png", "Landmarks and the tracks of every session", key=True),
         Figure("observations_per_landmark.png", "Observations per landmark"),
         Figure("points_against_range.png", "Points on the pole against range"),
         Figure("spl_by_range.png", "SPL observations by range bin"),
-        Figure("landmark_track.png", "One landmark's track in both sessions"),
+        Figure("landmark_track.png", "One landmark's track in every session"),
     ),
     code=("track",),
 )
@@ -177,6 +184,7 @@ EVALUATE = Stage(
         "recall_paired.csv",
         "recall_sets.csv",
         "recall_grid.csv",
+        "recall_sessions.csv",
     ),
     extra={"recall_grid_paired.csv": "both CL and SL were evaluated"},
     figures=(
@@ -190,6 +198,7 @@ EVALUATE = Stage(
         Figure("recall_grid.png", "Robustness breakdown: Recall@1 by range and point count (CL - SL paired)"),
         Figure("recall_breakdown_curves.png", "Recall@1 against range and against point count"),
         Figure("recall_curves.png", "Recall@K curves", key=True),
+        Figure("season_matrix.png", "Recall@1 per test session and method, and CL - SL per session", key=True),
         Figure("retrieval_examples_cl.png", "CL: queries and their top-5 retrievals", key=True, requires="method:cl"),
         Figure("retrieval_examples_sl.png", "SL: queries and their top-5 retrievals", requires="method:sl"),
     ),

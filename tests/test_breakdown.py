@@ -40,7 +40,7 @@ def test_range_bins_and_bands_put_every_observation_in_one_cell():
 def test_every_query_of_a_set_satisfies_its_filter():
     obs = observations(n_landmarks=30, per_track=10)
     masks = grid.query_set_masks(obs, 10, [10, 30, 100, 300])
-    database, spl = protocol.draw(obs, "2012-05-26", "2012-08-04", seed=2)
+    database, spl = _one_test(protocol.draw(obs, "2012-05-26", ["2012-08-04"], seed=2))
     for k, (name, mask) in enumerate(masks.items()):
         q = protocol.draw_queries(obs, "2012-08-04", database, mask, seed=2, stream=k)
         picked = obs.set_index("obs_id").loc[q["obs_id"]]
@@ -93,3 +93,9 @@ def test_paired_grid_of_a_method_against_itself_is_zero():
     table = grid.paired_grid(ranks, "cl", "copy", [1], bands, bins, 100, 0.95, seed=0, min_queries=1)
     filled = table[table["n_query"] > 0]
     assert len(filled) and (filled[["diff_R@1", "diff_R@1_ci_low", "diff_R@1_ci_high"]] == 0).all().all()
+
+
+def _one_test(drawn):
+    """(database, queries) of a draw with one test session (2012-08-04)."""
+    database, queries = drawn
+    return database, queries["2012-08-04"]

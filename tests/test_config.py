@@ -12,9 +12,9 @@ def test_profiles_resolve_and_derive_defaults():
     quick = load_config("quick")
     assert quick.profile == "quick" and quick.resolved_run_id == "quick"
     assert str(quick.data_root) == "data/twin/quick"
-    assert (quick.train_session, quick.test_session) == ("2012-05-26", "2012-08-04")
+    assert (quick.train_session, quick.test_sessions) == ("2012-05-26", ["2012-08-04"])
     assert load_config("paper").twin != quick.twin
-    assert set(PROFILES) == {"quick", "paper", "nclt"}
+    assert set(PROFILES) == {"quick", "paper", "seasons", "nclt"}
 
 
 def test_nclt_profile_needs_a_root():
@@ -52,7 +52,9 @@ def test_set_flags_parse_yaml_scalars():
         ({"decode.max_scans": "many"}, "decode.max_scans: expected int, got 'many'"),
         ({"seed": True}, "seed: expected int"),
         ({"data.sessions": "2012-05-26"}, "data.sessions: expected a list"),
-        ({"data.sessions": ["a"]}, "data.sessions must name two different sessions"),
+        ({"data.sessions": ["a"]}, "data.sessions must name at least two different sessions"),
+        ({"data.sessions": ["a", "b", "a"]}, "data.sessions must name at least two different sessions"),
+        ({"data.train_session": "2012-01-15"}, "data.train_session '2012-01-15' is not one of data.sessions"),
         ({"decode.scan_stride": 0}, "decode.scan_stride must be >= 1"),
         ({"decode.on_bad_scan": "ignore"}, "decode.on_bad_scan must be 'skip' or 'raise'"),
         ({"workers": 0}, "workers must be >= 1"),
@@ -62,6 +64,16 @@ def test_set_flags_parse_yaml_scalars():
 def test_bad_values_name_the_key(overrides, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("(", r"\(")):
         load_config("quick", overrides=overrides)
+
+
+def test_the_training_session_may_be_any_listed_session_and_the_others_are_tests_in_order():
+    cfg = load_config(
+        "quick",
+        overrides={"data.sessions": ["2012-01-15", "2012-05-26", "2012-08-04"], "data.train_session": "2012-05-26"},
+    )
+    assert cfg.train_session == "2012-05-26" and cfg.test_sessions == ["2012-01-15", "2012-08-04"]
+    first = load_config("quick", overrides={"data.sessions": ["2012-01-15", "2012-05-26", "2012-08-04"]})
+    assert first.train_session == "2012-01-15" and first.test_sessions == ["2012-05-26", "2012-08-04"]
 
 
 def test_unknown_profile_and_bad_file(tmp_path):

@@ -42,16 +42,16 @@ def observations(n_landmarks=30, per_track=6, seed=0):
 
 def test_draw_invariants_and_determinism():
     obs = observations()
-    db, q = protocol.draw(obs, "2012-05-26", "2012-08-04", seed=3)
+    db, q = _one_test(protocol.draw(obs, "2012-05-26", ["2012-08-04"], seed=3))
     assert db["landmark_id"].is_unique and sorted(db["landmark_id"]) == list(range(30))
     assert set(db["obs_id"]).isdisjoint(q["obs_id"])
     picked = obs.set_index("obs_id").loc[q["obs_id"]]
     assert (picked["session"] == "2012-08-04").all() and picked["is_spl"].all()
     no_spl = obs[(obs.session == "2012-08-04") & (obs.landmark_id >= 0)].groupby("landmark_id")["is_spl"].any()
     assert set(q["landmark_id"]) == set(no_spl.index[no_spl])  # a landmark without SPL has no query
-    db2, q2 = protocol.draw(obs, "2012-05-26", "2012-08-04", seed=3)
+    db2, q2 = _one_test(protocol.draw(obs, "2012-05-26", ["2012-08-04"], seed=3))
     pd.testing.assert_frame_equal(db, db2)
-    assert not protocol.draw(obs, "2012-05-26", "2012-08-04", seed=4)[0]["obs_id"].equals(db["obs_id"])
+    assert not _one_test(protocol.draw(obs, "2012-05-26", ["2012-08-04"], seed=4))[0]["obs_id"].equals(db["obs_id"])
 
 
 @settings(max_examples=30, deadline=None)
@@ -92,10 +92,10 @@ def test_interval_contains_the_estimate_and_narrows_with_more_queries():
 @given(st.integers(1, 40), st.integers(0, 2**16))
 def test_a_database_of_size_n_holds_n_landmarks_with_each_query_landmark_once(size, seed):
     obs = observations(n_landmarks=30)
-    db, q = protocol.draw(obs, "2012-05-26", "2012-08-04", seed=seed, database_size=size)
+    db, q = _one_test(protocol.draw(obs, "2012-05-26", ["2012-08-04"], seed=seed, database_size=size))
     assert len(db) == min(size, 30) and db["landmark_id"].is_unique
     assert set(q["landmark_id"]) <= set(db["landmark_id"]) and q["landmark_id"].is_unique
-    full_db, full_q = protocol.draw(obs, "2012-05-26", "2012-08-04", seed=seed)
+    full_db, full_q = _one_test(protocol.draw(obs, "2012-05-26", ["2012-08-04"], seed=seed))
     assert len(q) == min(size, len(full_q))  # queried landmarks come first
     kept = full_db[full_db["landmark_id"].isin(db["landmark_id"])].reset_index(drop=True)
     pd.testing.assert_frame_equal(db, kept)  # the same observations: only the landmark set shrinks
@@ -248,3 +248,107 @@ def test_every_method_against_cl_reads_either_order_of_a_pair_and_says_too_few()
     assert table.loc["CL", "R@1 <= 5 m"] == "too few (4.0)"
     assert table.loc["FPFH", "R@1 > 10 m"] == "1.00 [0.0, 2.0] (46.0)"
     assert table.loc["SL", "R@5"] == "10.00 [9.0, 11.0]"
+
+
+def _one_test(drawn):
+    """(database, queries) of a draw with one test session (2012-08-04)."""
+    database, queries = drawn
+    return database, queries["2012-08-04"]
+
+
+# --------------------------------------------------------------------------- more than one test session
+
+TRAIN, JANUARY, AUGUST = "2012-05-26", "2012-01-15", "2012-08-04"
+
+
+def three_sessions(seed=0, per_track=6):
+    """Training session: landmarks 0..29; January sees 0..19, August 10..29 (each its own tracks)."""
+    rng = np.random.default_rng(seed)
+    seen = {TRAIN: range(30), JANUARY: range(20), AUGUST: range(10, 30)}
+    rows = []
+    for offset, (session, landmarks) in zip((0, 1000, 2000), seen.items()):
+        for lm in landmarks:
+            for k in range(per_track):
+                n_points = int(rng.integers(1, 40))
+                rows.append(
+                    {
+                        "session": session,
+                        "utime": k,
+                        "track_id": offset + lm,
+                        "landmark_id": lm,
+                        "range": float(rng.uniform(2, 30)),
+                        "n_points": n_points,
+                        "is_spl": n_points < 10,
+                    }
+                )
+    obs = pd.DataFrame(rows)
+    obs.insert(0, "obs_id", np.arange(len(obs)))
+    return obs
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), size=st.sampled_from([0, 5, 25]))
+def test_each_test_session_draws_its_own_queries_and_adding_one_changes_no_other(seed, size):
+    obs = three_sessions(seed % 7)
+    database, queries = protocol.draw(obs, TRAIN, [JANUARY, AUGUST], seed, size)
+    by_obs = obs.set_index("obs_id")
+    for session, q in queries.items():
+        assert (by_obs.loc[q["obs_id"], "session"] == session).all()  # each query from its own session
+        assert by_obs.loc[q["obs_id"], "is_spl"].all()
+        assert set(q["landmark_id"]) <= set(database["landmark_id"])
+    # A landmark matched in January only has queries there only (and one matched in August only, there).
+    assert set(queries[JANUARY]["landmark_id"]) <= set(range(20))
+    assert set(queries[AUGUST]["landmark_id"]) <= set(range(10, 30))
+    # Without August, the database and January's queries are exactly the same draw.
+    alone_db, alone_q = protocol.draw(obs[obs["session"] != AUGUST], TRAIN, [JANUARY], seed, size)
+    if size == 0:
+        pd.testing.assert_frame_equal(alone_db.drop(columns="row"), database.drop(columns="row"))
+        pd.testing.assert_frame_equal(alone_q[JANUARY].drop(columns="row"), queries[JANUARY].drop(columns="row"))
+
+
+def test_the_stage_evaluates_every_test_session_on_the_same_database(tmp_path):
+    obs = three_sessions()
+    cfg = load_config(
+        "quick",
+        overrides={
+            "output_root": str(tmp_path),
+            "data.sessions": [JANUARY, TRAIN, AUGUST],
+            "data.train_session": TRAIN,
+            "evaluate.n_seeds": 2,
+            "evaluate.bootstrap": 100,
+            "train.methods": ["cl", "raw"],
+            "evaluate.baselines": ["fourier"],
+        },
+    )
+    run = Run.create(cfg)
+    run.stage_dir(stages.TRACK)
+    write_parquet(run.path(stages.TRACK, "observations.parquet"), obs)
+    landmarks = pd.DataFrame({"landmark_id": np.arange(30), "x": 0.0, "y": 0.0, "train_track_id": np.arange(30)})
+    write_parquet(run.path(stages.TRACK, "landmarks.parquet"), landmarks)
+    rng = np.random.default_rng(1)
+    patterns = rng.integers(0, 2, (30, 80, 360)).astype(np.uint8) * 200
+    run.stage_dir(stages.POLE_IMAGE)
+    np.save(run.path(stages.POLE_IMAGE, "images.npy"), patterns[obs["landmark_id"]])
+    # cl: right in January, wrong in August (each August observation embeds as another landmark).
+    label = np.where(obs["session"] == AUGUST, (obs["landmark_id"] + 1) % 30, obs["landmark_id"])
+    run.path(stages.TRAIN, "cl/seed0/embeddings.npy").parent.mkdir(parents=True)
+    np.save(run.path(stages.TRAIN, "cl/seed0/embeddings.npy"), np.eye(30, dtype=np.float32)[label])
+    write_parquet(run.path(stages.TRAIN, "split.parquet"), pd.DataFrame({"track_id": np.arange(30), "role": "train"}))
+    write_json(run.path(stages.TRAIN, "raw/method.json"), {"method": "raw"})
+    result = run_stage(stages.EVALUATE, run, progress=False)
+    assert set(result.counts["queries_first_draw_by_session"]) == {JANUARY, AUGUST}
+    ranks = catalog.ranks(run)
+    sessions = obs.set_index("obs_id").loc[ranks["obs_id"], "session"].to_numpy()
+    assert (sessions == ranks["session"].to_numpy()).all()  # every query's rank row names its own session
+    database, queries = catalog.draws(run)
+    assert "session" not in database.columns and set(queries["session"]) == {JANUARY, AUGUST}
+    matrix = catalog.session_matrix(run).set_index(["session", "method"])
+    assert matrix.loc[(JANUARY, "cl"), "R@1"] == 100.0 and matrix.loc[(AUGUST, "cl"), "R@1"] == 0.0
+    assert matrix.loc[(JANUARY, "raw"), "R@1"] == 100.0 and matrix.loc[(AUGUST, "raw"), "R@1"] == 100.0
+    assert (matrix["database_entries"] == 30).all()
+    # The single-session tables show the first test session (January, as listed), the others on request.
+    first = catalog.recall_tables(run)["recall_overall"]
+    assert set(first["session"]) == {JANUARY}
+    august = catalog.recall_tables(run, AUGUST)["recall_paired"]
+    cl_raw = august[(august["method_a"] == "cl") & (august["method_b"] == "raw") & (august["range_bin"] == "all")]
+    assert cl_raw["diff_R@1"].iloc[0] == -100.0

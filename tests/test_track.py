@@ -19,7 +19,7 @@ from spl.detect.stage import empty_detections
 from spl.errors import ConfigError, MissingInputError
 from spl.frames import FLIP_B_U
 from spl.pipeline import StageWarning, run_stage
-from spl.track.landmarks import match_landmarks, mutual_nearest
+from spl.track.landmarks import landmark_of_track, match_landmarks, mutual_nearest
 from spl.track.observations import OBS_COLUMNS, CutTask, cut_scan
 from spl.track.scoring import score_tracks, true_pole_of
 from spl.track.tracker import TRACK_COLUMNS, merge_fragments, summarise_tracks, track_detections
@@ -290,9 +290,42 @@ def test_landmarks_are_mutual_nearest_within_the_radius():
     assert list(zip(i.tolist(), j.tolist())) == [(0, 0)]  # b[1]'s nearest is a[0], but a[0]'s is b[0]
     train = pd.DataFrame({"track_id": [0, 1, 2], "x": a[:, 0], "y": a[:, 1], "gt_pole_id": [5, 6, 7]})
     test = pd.DataFrame({"track_id": [3, 4, 5], "x": b[:, 0], "y": b[:, 1], "gt_pole_id": [5, 8, 7]})
-    lm = match_landmarks(train, test, 2.0)
-    assert lm[["train_track_id", "test_track_id", "gt_pole_id"]].values.tolist() == [[0, 3, 5], [2, 5, 7]]
-    assert lm["x"].tolist() == pytest.approx([0.15, 20.75])
+    lm, matches = match_landmarks(train, {"2012-08-04": test}, 2.0)
+    assert lm[["train_track_id", "test_sessions", "gt_pole_id"]].values.tolist() == [[0, 1, 5], [2, 1, 7]]
+    assert matches[["landmark_id", "session", "test_track_id"]].values.tolist() == [
+        [0, "2012-08-04", 3],
+        [1, "2012-08-04", 5],
+    ]
+    assert matches["distance"].tolist() == pytest.approx([0.3, 1.5])
+    # One test session: the position is (train + test) / 2 to the last bit, as the two-session study had it.
+    assert lm["x"].tolist() == [(a[0, 0] + b[0, 0]) / 2, (a[2, 0] + b[2, 0]) / 2]
+
+
+def test_a_landmark_matched_in_one_test_session_only_has_a_match_there_only():
+    train = pd.DataFrame({"track_id": [0, 1, 2], "x": [0.0, 10.0, 20.0], "y": [0.0, 0.0, 0.0], "gt_pole_id": [5, 6, 7]})
+    january = pd.DataFrame({"track_id": [3, 4], "x": [0.2, 20.4], "y": [0.0, 0.0], "gt_pole_id": [5, 9]})
+    august = pd.DataFrame({"track_id": [5], "x": [10.6], "y": [0.0], "gt_pole_id": [6]})
+    lm, matches = match_landmarks(train, {"2012-01-15": january, "2012-08-04": august}, 1.0)
+    # Every training track is matched somewhere: three landmarks, numbered in training-track order.
+    assert lm["train_track_id"].tolist() == [0, 1, 2] and lm["test_sessions"].tolist() == [1, 1, 1]
+    assert matches[["landmark_id", "session", "test_track_id"]].values.tolist() == [
+        [0, "2012-01-15", 3],
+        [1, "2012-08-04", 5],
+        [2, "2012-01-15", 4],
+    ]
+    assert lm["x"].tolist() == pytest.approx([0.1, 10.3, 20.2])
+    # Landmark 2's January track is another true pole (9): not one pole, so -1.
+    assert lm["gt_pole_id"].tolist() == [5, 6, -1]
+    assert landmark_of_track(lm, matches) == {0: 0, 1: 1, 2: 2, 3: 0, 4: 2, 5: 1}
+
+
+def test_a_landmark_matched_in_every_test_session_is_at_the_mean_of_its_tracks():
+    train = pd.DataFrame({"track_id": [0], "x": [0.0], "y": [0.0]})
+    tests = {d: pd.DataFrame({"track_id": [k + 1], "x": [0.3 * (k + 1)], "y": [0.0]}) for k, d in enumerate("abc")}
+    lm, matches = match_landmarks(train, tests, 1.0)
+    assert lm["test_sessions"].tolist() == [3] and matches["session"].tolist() == ["a", "b", "c"]
+    assert lm["x"].tolist() == pytest.approx([(0.0 + 0.3 + 0.6 + 0.9) / 4])
+    assert "gt_pole_id" not in lm.columns
 
 
 @pytest.mark.parametrize(
@@ -327,7 +360,9 @@ def decoded(tmp_path, nclt_root):
 def _assert_schema(run: Run) -> None:
     tracks, landmarks, obs = catalog.tracks(run), catalog.landmarks(run), catalog.observations(run)
     assert list(tracks.columns)[: len(TRACK_COLUMNS)] == TRACK_COLUMNS
-    assert list(landmarks.columns)[:5] == ["landmark_id", "x", "y", "train_track_id", "test_track_id"]
+    assert list(landmarks.columns)[:5] == ["landmark_id", "x", "y", "train_track_id", "test_sessions"]
+    matches = catalog.landmark_matches(run)
+    assert list(matches.columns) == ["landmark_id", "session", "test_track_id", "distance"]
     assert list(obs.columns) == OBS_COLUMNS
     assert obs["utime"].dtype == np.int64 and obs["n_points"].dtype == np.int64 and obs["is_spl"].dtype == bool
     assert tracks["track_id"].dtype == np.int64 and landmarks["train_track_id"].dtype == np.int64

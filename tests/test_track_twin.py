@@ -74,7 +74,10 @@ def test_landmarks_are_the_poles_tracked_in_both_sessions(tiny_run):
     assert len(true) >= 0.9 * result.counts["landmarks_possible"]
     tracks = catalog.tracks(run).set_index("track_id")
     assert (tracks.loc[landmarks["train_track_id"], "session"] == cfg.train_session).all()
-    assert (tracks.loc[landmarks["test_track_id"], "session"] == cfg.test_session).all()
+    matches = catalog.landmark_matches(run)
+    assert len(matches) == len(landmarks) and (matches["landmark_id"] == landmarks["landmark_id"]).all()
+    assert (tracks.loc[matches["test_track_id"], "session"] == cfg.test_sessions[0]).all()
+    assert (matches["session"] == cfg.test_sessions[0]).all() and (landmarks["test_sessions"] == 1).all()
 
 
 def test_observations_cut_the_pole_from_every_scan(tiny_run):

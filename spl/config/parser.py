@@ -19,6 +19,7 @@ import yaml
 
 from spl.config.checks import coerce
 from spl.config.study import Config, profile_defaults
+from spl.config.twin import with_session_lists
 from spl.errors import ConfigError
 
 #: Keys that once existed and no longer do: what replaced them (their values are ignored).
@@ -34,6 +35,8 @@ def _build(cls: type, values: dict[str, Any], prefix: str = "", base: Any = None
             f"configuration key '{prefix}{name}' is retired and ignored: {RETIRED[prefix + name]}", stacklevel=2
         )
         values = {k: v for k, v in values.items() if k != name}
+    if prefix == "twin.":  # an older run's single-value twin fields, as today's per-session lists
+        values = with_session_lists(values)
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(values) - names)

@@ -32,7 +32,10 @@ class DataConfig(Section):
 
     source: str = "twin"  # "twin": sessions written by `spl synth`; "nclt": NCLT download
     root: str = ""  # folder holding <date>/velodyne_sync; "" = data/twin/<profile> for the twin
-    sessions: list[str] = field(default_factory=lambda: list(DEFAULT_SESSIONS))  # train, test
+    #: the training (database) session and one or more test (query) sessions, in the order
+    #: every table lists them
+    sessions: list[str] = field(default_factory=lambda: list(DEFAULT_SESSIONS))
+    train_session: str = ""  # which of `sessions` trains and builds the database; "" = the first
 
 
 @dataclass

@@ -1,7 +1,8 @@
 """The configuration of one run: every section, the run's identity and the named profiles.
 
 `quick` (CI and smoke runs: a short stretch of the twin), `paper` (the whole study on the
-twin) and `nclt` (real NCLT sessions; needs `data.root`).
+twin), `seasons` (the paper's study on four twin sessions, trained on 2012-05-26 and queried
+from 2012-01-15, 2012-08-04 and 2012-11-16) and `nclt` (real NCLT sessions; needs `data.root`).
 """
 
 from __future__ import annotations
@@ -23,10 +24,10 @@ from spl.config.sections import (
     TrackConfig,
     TrainConfig,
 )
-from spl.config.twin import TwinConfig, twin_profile
+from spl.config.twin import SEASON_DATES, TwinConfig, twin_profile
 from spl.errors import ConfigError
 
-PROFILES = ("quick", "paper", "nclt")
+PROFILES = ("quick", "paper", "seasons", "nclt")
 PAPER_DATABASE_SIZE = 359  # landmarks common to NCLT 2012-05-26 and 2012-08-04 in the source paper
 
 
@@ -77,19 +78,27 @@ class Config:
 
     @property
     def train_session(self) -> str:
-        return self.data.sessions[0]
+        """The session the encoders train on and the database is drawn from."""
+        return self.data.train_session or self.data.sessions[0]
 
     @property
-    def test_session(self) -> str:
-        return self.data.sessions[1]
+    def test_sessions(self) -> list[str]:
+        """The sessions queries come from, in `data.sessions` order; each is evaluated on its own."""
+        return [date for date in self.data.sessions if date != self.train_session]
 
     def validate(self) -> None:
         if self.profile not in PROFILES:
             raise ConfigError(f"profile: unknown profile '{self.profile}' (known: {', '.join(PROFILES)})")
         if self.data.source not in ("twin", "nclt"):
             raise ConfigError(f"data.source must be 'twin' or 'nclt', got '{self.data.source}'")
-        if len(self.data.sessions) != 2 or len(set(self.data.sessions)) != 2:
-            raise ConfigError(f"data.sessions must name two different sessions (train, test), got {self.data.sessions}")
+        sessions = self.data.sessions
+        if len(sessions) < 2 or len(set(sessions)) != len(sessions):
+            raise ConfigError(
+                f"data.sessions must name at least two different sessions (a training session and "
+                f"one or more test sessions), got {sessions}"
+            )
+        if self.data.train_session and self.data.train_session not in sessions:
+            raise ConfigError(f"data.train_session '{self.data.train_session}' is not one of data.sessions {sessions}")
         if self.workers < 1:
             raise ConfigError(f"workers must be >= 1, got {self.workers}")
         for name in SECTION_NAMES:
@@ -135,4 +144,7 @@ def profile_defaults(name: str) -> Config:
     study = dict(train=TrainConfig(seeds=3), evaluate=EvaluateConfig(extra_database_sizes=[PAPER_DATABASE_SIZE]))
     if name == "nclt":  # real data: every scan, no twin; data.root must be given
         return Config(profile=name, data=DataConfig(source="nclt"), twin=twin_profile("paper"), **study)
+    if name == "seasons":  # the database in May, queries from winter, summer and late autumn
+        data = DataConfig(sessions=list(SEASON_DATES), train_session="2012-05-26")
+        return Config(profile=name, data=data, twin=twin_profile(name), **study)
     return Config(profile=name, twin=twin_profile(name), **study)

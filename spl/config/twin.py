@@ -57,17 +57,25 @@ class TwinConfig(Section):
     #: sigma of the ground-truth yaw error (deg)
     gt_noise_yaw_deg: float = 0.1
 
-    # --- sessions: how the second (test) session differs -----------------------------
-    #: share of the test route driven in reverse direction (a contiguous part)
-    test_reverse_fraction: float = 0.4
-    #: lateral offset of the test route from the train route (m, to the left)
-    test_lateral_offset_m: float = 0.6
-    #: share of poles present in one session only (half removed, half added in the test one)
-    pole_change_fraction: float = 0.04
-    #: foliage scale (crown size factor) per session index (train, test, ...)
+    # --- sessions: how the days differ ----------------------------------------------------
+    # Every field here is a list with one entry per session, in the order the sessions are
+    # written (`data.sessions`); a session past a list's end takes its last entry. Nothing
+    # else in the twin depends on which session or date it is.
+    #: share of each session's route driven in reverse direction (a contiguous last part)
+    reverse_fraction: list[float] = field(default_factory=lambda: [0.0, 0.4])
+    #: lateral offset of each session's route from the real path (m, to the left)
+    lateral_offset_m: list[float] = field(default_factory=lambda: [0.0, 0.6])
+    #: share of the poles that change at each session (entry 0 unused): half of them are removed
+    #: from that session on, half are added (absent in the sessions before it)
+    pole_change_fraction: list[float] = field(default_factory=lambda: [0.0, 0.04])
+    #: foliage scale (crown and bush size factor) per session
     foliage_scale: list[float] = field(default_factory=lambda: [0.9, 1.1])
-    #: foliage density (share of crown clumps present) per session index
+    #: foliage density (share of crown clumps present) per session; 0 = bare trees (no crowns)
     foliage_density: list[float] = field(default_factory=lambda: [0.75, 1.0])
+    #: parked cars per 100 m of path, per session (drawn anew each session)
+    car_density: list[float] = field(default_factory=lambda: [4.0])
+    #: pedestrians per 100 m of path, per session (drawn anew each session)
+    pedestrian_density: list[float] = field(default_factory=lambda: [3.0])
 
     #: probability that a beam goes through one crown clump (leaf gaps); a crown has up to 10
     #: overlapping clumps; real leafy crowns let a good part of the beams through
@@ -92,10 +100,6 @@ class TwinConfig(Section):
     bench_density: float = 1.5
     #: bike racks per 100 m of path
     bike_rack_density: float = 0.6
-    #: parked cars per 100 m of path (re-drawn per session)
-    car_density: float = 4.0
-    #: pedestrians per 100 m of path (re-drawn per session)
-    pedestrian_density: float = 3.0
     #: minimum clearance of any object from the path centre line (m)
     path_clearance_m: float = 1.8
     #: minimum clearance of any object from a pole (m)
@@ -169,7 +173,6 @@ class TwinConfig(Section):
             "roll_osc_deg",
             "gt_noise_m",
             "gt_noise_yaw_deg",
-            "test_lateral_offset_m",
             "building_density",
             "building_setback_m",
             "tree_density",
@@ -178,8 +181,6 @@ class TwinConfig(Section):
             "fence_density",
             "bench_density",
             "bike_rack_density",
-            "car_density",
-            "pedestrian_density",
             "path_clearance_m",
             "pole_clearance_m",
             "terrain_roughness_m",
@@ -194,8 +195,6 @@ class TwinConfig(Section):
             if getattr(self, name) < 0:
                 bad(name, ">= 0")
         unit = [
-            "test_reverse_fraction",
-            "pole_change_fraction",
             "dropout_prob",
             "pole_attachment_prob",
             "intensity_incidence_weight",
@@ -220,18 +219,52 @@ class TwinConfig(Section):
             bad("rear_blind_width_deg", "< 360")
         if len(self.pole_type_shares) != 4 or min(self.pole_type_shares) < 0 or sum(self.pole_type_shares) <= 0:
             bad("pole_type_shares", "4 non-negative shares (utility, lamp, sign, column) with a positive sum")
-        for name in ("foliage_scale", "foliage_density"):
+        per_session = {
+            "foliage_scale": (lambda v: v > 0, "> 0"),
+            "foliage_density": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+            "reverse_fraction": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+            "lateral_offset_m": (lambda v: abs(v) <= 5, "within +-5 m"),
+            "pole_change_fraction": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+            "car_density": (lambda v: v >= 0, ">= 0"),
+            "pedestrian_density": (lambda v: v >= 0, ">= 0"),
+        }
+        for name, (test, rule) in per_session.items():
             values = getattr(self, name)
-            if not values or min(values) <= 0:
-                bad(name, "a non-empty list of values > 0")
-        if max(self.foliage_density) > 1:
-            bad("foliage_density", "values in (0, 1]")
+            if not values or not all(test(v) for v in values):
+                bad(name, f"a non-empty list (one entry per session) of values {rule}")
         if not 0 <= self.start_hour_utc <= 23:
             bad("start_hour_utc", "in 0..23")
+
+    def session_value(self, name: str, k: int) -> float:
+        """Session k's entry of the per-session list `name`; sessions past its end take the last."""
+        values = getattr(self, name)
+        return values[min(k, len(values) - 1)]
 
     def to_dict(self) -> dict:
         """Plain-JSON dict of every field (what twin.json records)."""
         return dataclasses.asdict(self)
+
+
+#: Per-session fields that were single values when the twin had one test session: the old
+#: name, today's name and the list the old value means. An older run's config.yaml and an older
+#: twin's twin.json are read through `with_session_lists`, so both still load and compare equal
+#: (a twin written then is byte for byte what today's code writes for the converted values).
+ONE_TEST_SESSION_FIELDS = {
+    "test_reverse_fraction": ("reverse_fraction", lambda v: [0.0, v]),
+    "test_lateral_offset_m": ("lateral_offset_m", lambda v: [0.0, v]),
+    "pole_change_fraction": ("pole_change_fraction", lambda v: [0.0, v]),
+    "car_density": ("car_density", lambda v: [v]),
+    "pedestrian_density": ("pedestrian_density", lambda v: [v]),
+}
+
+
+def with_session_lists(values: dict) -> dict:
+    """`values` (twin field -> value) with every old single-value field as today's list."""
+    values = dict(values)
+    for old, (new, as_list) in ONE_TEST_SESSION_FIELDS.items():
+        if old in values and not isinstance(values[old], list):
+            values[new] = as_list(values.pop(old))
+    return values
 
 
 #: quick: a 130 m stretch of the path (67 poles within 30 m of the route), ~235 scans per session.
@@ -240,10 +273,25 @@ _PROFILES = {
     # paper: the whole 6.47 km path; every 20th scan (2 s, ~2.4 m apart) keeps a session < 2 GB.
     "paper": dict(path_start=0, path_length=0, scan_stride=20, max_scans=0),
 }
+#: seasons: the paper's extent on four real NCLT dates, 2012-01-15, 2012-05-26, 2012-08-04 and
+#: 2012-11-16, in that order. Winter has bare trees (no crown clumps) and dormant, smaller
+#: bushes; May and August are the paper profile's two days; November keeps a third of the
+#: crowns. Each day drives its own offset and reversed part, and poles change between days.
+SEASON_DATES = ["2012-01-15", "2012-05-26", "2012-08-04", "2012-11-16"]
+_PROFILES["seasons"] = dict(
+    _PROFILES["paper"],
+    foliage_scale=[0.6, 0.9, 1.1, 0.9],
+    foliage_density=[0.0, 0.75, 1.0, 0.35],
+    reverse_fraction=[0.25, 0.0, 0.4, 0.6],
+    lateral_offset_m=[0.3, 0.0, 0.6, -0.4],
+    pole_change_fraction=[0.0, 0.02, 0.04, 0.02],
+    car_density=[4.0],
+    pedestrian_density=[1.5, 3.0, 3.0, 2.0],
+)
 
 
 def twin_profile(name: str) -> TwinConfig:
-    """The named profile ("quick" or "paper") as a validated TwinConfig."""
+    """The named profile ("quick", "paper" or "seasons") as a validated TwinConfig."""
     if name not in _PROFILES:
         raise ConfigError(f"unknown twin profile {name!r}; known profiles: {', '.join(sorted(_PROFILES))}")
     cfg = TwinConfig(**_PROFILES[name])

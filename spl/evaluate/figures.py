@@ -59,6 +59,7 @@ def write(ctx: StageContext) -> None:
             grid_heatmaps(tables["recall_grid"], catalog.recall_grid_paired(run)), ctx.figure("recall_grid.png")
         )
         save_figure(breakdown_curves(tables["recall_grid"]), ctx.figure("recall_breakdown_curves.png"))
+    save_figure(season_matrix(catalog.session_matrix(run)), ctx.figure("season_matrix.png"))
     for method in ("cl", "sl"):
         if method in methods:
             fig = retrieval_examples(
@@ -93,6 +94,54 @@ def paired_difference(pair: pd.DataFrame, k: int = 1, min_queries: int = 20) -> 
     )
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8)
+    return fig
+
+
+def season_matrix(matrix: pd.DataFrame, k: int = 1) -> plt.Figure:
+    """Left: Recall@K per test session (rows) and method (columns), each cell its value and interval;
+    right: CL - SL per test session with its paired interval."""
+    if matrix.empty:
+        return placeholder("no queries in any test session: no season matrix")
+    sessions = list(dict.fromkeys(matrix["session"]))
+    methods = list(dict.fromkeys(matrix["method"]))
+    value = matrix.pivot(index="session", columns="method", values=f"R@{k}").reindex(index=sessions, columns=methods)
+    low = matrix.pivot(index="session", columns="method", values=f"R@{k}_ci_low").reindex(sessions)[methods]
+    high = matrix.pivot(index="session", columns="method", values=f"R@{k}_ci_high").reindex(sessions)[methods]
+    n_query = matrix.groupby("session", sort=False)["n_query"].max().reindex(sessions)
+    diff = f"cl_minus_sl_R@{k}"
+    paired = diff in matrix.columns and matrix[diff].notna().any()
+    fig, axes = plt.subplots(
+        1,
+        2 if paired else 1,
+        figsize=(1.25 * len(methods) + (4.5 if paired else 1.5), 1.0 * len(sessions) + 2.0),
+        gridspec_kw={"width_ratios": [len(methods), 2.5]} if paired else None,
+        squeeze=False,
+    )
+    ax = axes[0, 0]
+    image = ax.imshow(value.to_numpy(float), cmap="viridis", vmin=0, aspect="auto")
+    for (i, j), v in np.ndenumerate(value.to_numpy(float)):
+        text = "–" if not np.isfinite(v) else f"{v:.1f}\n[{low.iat[i, j]:.1f}, {high.iat[i, j]:.1f}]"
+        colour = "white" if np.isfinite(v) and v < 0.6 * np.nanmax(value.to_numpy(float)) else "black"
+        ax.text(j, i, text, ha="center", va="center", fontsize=7, color=colour)
+    ax.set_xticks(range(len(methods)), methods)
+    ax.set_yticks(range(len(sessions)), [f"{s}\n({n_query[s]:.0f} queries)" for s in sessions], fontsize=8)
+    ax.set_title(f"Recall@{k} (%) per test session, database from the training session")
+    fig.colorbar(image, ax=ax, shrink=0.8, label=f"Recall@{k} (%)")
+    if paired:
+        rows = matrix.drop_duplicates("session").set_index("session").reindex(sessions)
+        ax2, y = axes[0, 1], np.arange(len(sessions))
+        d, lo, hi = (
+            rows[diff].to_numpy(float),
+            rows[diff + "_ci_low"].to_numpy(float),
+            rows[diff + "_ci_high"].to_numpy(float),
+        )
+        ax2.errorbar(d, y, xerr=[d - lo, hi - d], fmt="o", color="k", capsize=4)
+        ax2.axvline(0, color="0.5", lw=1)
+        ax2.set_yticks(y, sessions, fontsize=8)
+        ax2.set_ylim(len(sessions) - 0.5, -0.5)
+        ax2.set(xlabel=f"CL - SL, Recall@{k} (points, paired)", title="CL - SL per test session")
+        ax2.grid(alpha=0.3, axis="x")
+    fig.tight_layout()
     return fig
 
 
@@ -154,6 +203,7 @@ def retrieval_examples(
     """
     database, queries = catalog.draws(run)
     database = database[database["database"] == database_size]
+    queries = catalog.of_session(queries, run)  # the first test session's queries
     queries = queries[(queries["database"] == database_size) & (queries["query_set"] == grid.SPL)]
     seed = int(queries["seed"].min()) if seed is None else seed
     q, d = (

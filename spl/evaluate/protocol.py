@@ -1,8 +1,10 @@
 """The retrieval protocol of the paper, and its statistics.
 
-Database: for each landmark common to both sessions, one observation of its training-session
-track, drawn at random. Queries: for each common landmark, one SPL observation (is_spl) of
-its test-session track, drawn at random; a landmark without one has no query. Retrieval by
+Database: for each landmark (a training-session track matched in at least one test session),
+one observation of its training-session track, drawn at random. Queries, for each test session
+on its own: for each landmark matched there, one SPL observation (is_spl) of its track in that
+session, drawn at random; a landmark without one has no query there. Every test session is
+ranked against the same database draw, so sessions differ by their queries alone. Retrieval by
 cosine similarity; Recall@K is the share of queries whose landmark is among the K most
 similar database entries. Ties are broken against the query (an entry scoring the same as
 the correct one ranks before it), so an empty image, equally similar to everything, counts
@@ -18,37 +20,47 @@ DRAW_COLUMNS = ["obs_id", "row", "landmark_id", "range", "n_points", "seed"]
 
 
 def draw(
-    observations: pd.DataFrame, train_session: str, test_session: str, seed: int, database_size: int = 0
-) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(database, queries) for one seed; `row` is the observation's row (= its image/embedding).
+    observations: pd.DataFrame, train_session: str, test_sessions: list[str], seed: int, database_size: int = 0
+) -> tuple[pd.DataFrame, dict[str, pd.DataFrame]]:
+    """(database, {test session: its SPL queries}) for one seed; `row` is the observation's row
+    (= its image/embedding).
+
+    The database and the first test session's queries come from `default_rng(seed)`, test
+    session k > 0 from a stream of its own, so adding a session never changes another's draw
+    (and one test session is drawn exactly as the two-session study drew it).
 
     `database_size` N > 0 keeps N landmarks (all there are, if fewer), redrawn per draw from
-    a stream of its own: the landmarks that have a query first (N of them at random if there
-    are more), then others at random as distractors; the queries are those of the kept
-    landmarks. Every query's landmark is thus in the database exactly once and chance Recall@1
-    is 1/N, as in the paper's protocol (its 359 landmarks all had a query).
+    a stream of its own: the landmarks that have a query in some test session first (N of them
+    at random if there are more), then others at random as distractors; every session's
+    queries are those of the kept landmarks. Every query's landmark is thus in the database
+    exactly once and chance Recall@1 is 1/N, as in the paper's protocol (its 359 landmarks all
+    had a query).
     """
     obs = observations.reset_index(drop=True).assign(row=lambda f: np.arange(len(f)))
     common = obs[obs["landmark_id"] >= 0]
     rng = np.random.default_rng(seed)
     database = one_per_landmark(common[common["session"] == train_session], rng, seed)
-    queries = one_per_landmark(common[(common["session"] == test_session) & common["is_spl"].astype(bool)], rng, seed)
-    queries = queries[queries["landmark_id"].isin(database["landmark_id"])].reset_index(drop=True)
+    spl = common[common["is_spl"].astype(bool)]
+    queries = {}
+    for k, session in enumerate(test_sessions):
+        stream = rng if k == 0 else np.random.default_rng([seed, SESSION_STREAM, k])
+        drawn = one_per_landmark(spl[spl["session"] == session], stream, seed)
+        queries[session] = drawn[drawn["landmark_id"].isin(database["landmark_id"])].reset_index(drop=True)
     if database_size:
+        queried = np.unique(np.concatenate([q["landmark_id"].to_numpy(np.int64) for q in queries.values()]))
         keep = subsample_landmarks(
-            queries["landmark_id"].to_numpy(),
-            database["landmark_id"].to_numpy(),
-            database_size,
-            np.random.default_rng([seed, DATABASE_STREAM]),
+            queried, database["landmark_id"].to_numpy(), database_size, np.random.default_rng([seed, DATABASE_STREAM])
         )
         database = database[database["landmark_id"].isin(keep)].reset_index(drop=True)
-        queries = queries[queries["landmark_id"].isin(keep)].reset_index(drop=True)
-    check_draw(database, queries)
+        queries = {s: q[q["landmark_id"].isin(keep)].reset_index(drop=True) for s, q in queries.items()}
+    for q in queries.values():
+        check_draw(database, q)
     return database, queries
 
 
 DATABASE_STREAM = 7  # the database subsample's random stream: default_rng([seed, DATABASE_STREAM])
-QUERY_STREAM = 8  # query set k's random stream: default_rng([seed, QUERY_STREAM, k])
+QUERY_STREAM = 8  # query set j's random stream: default_rng([seed, QUERY_STREAM, j]) (+ [k], session k > 0)
+SESSION_STREAM = 9  # test session k > 0's SPL queries: default_rng([seed, SESSION_STREAM, k])
 
 
 def one_per_landmark(frame: pd.DataFrame, rng: np.random.Generator, seed: int) -> pd.DataFrame:
@@ -62,14 +74,22 @@ def one_per_landmark(frame: pd.DataFrame, rng: np.random.Generator, seed: int) -
 
 
 def draw_queries(
-    observations: pd.DataFrame, test_session: str, database: pd.DataFrame, allowed: np.ndarray, seed: int, stream: int
+    observations: pd.DataFrame,
+    test_session: str,
+    database: pd.DataFrame,
+    allowed: np.ndarray,
+    seed: int,
+    stream: int,
+    session_index: int = 0,
 ) -> pd.DataFrame:
-    """Queries of one query set against a drawn database: one random test-session observation of
-    each database landmark among the `allowed` ones (a mask over observations' rows)."""
+    """Queries of one query set against a drawn database: one random observation of `test_session`
+    (the `session_index`-th test session) of each database landmark among the `allowed` ones (a
+    mask over observations' rows)."""
     obs = observations.reset_index(drop=True).assign(row=lambda f: np.arange(len(f)))
     pool = obs[allowed & (obs["landmark_id"] >= 0).to_numpy() & (obs["session"] == test_session).to_numpy()]
     pool = pool[pool["landmark_id"].isin(database["landmark_id"])]
-    queries = one_per_landmark(pool, np.random.default_rng([seed, QUERY_STREAM, stream]), seed)
+    key = [seed, QUERY_STREAM, stream] + ([session_index] if session_index else [])  # session 0: as before
+    queries = one_per_landmark(pool, np.random.default_rng(key), seed)
     check_draw(database, queries)
     return queries
 

@@ -3,7 +3,9 @@
 Reads `03_track/observations.parquet` and `landmarks.parquet`, `04_pole_image/images.npy`
 (for `raw`), `05_train/split.parquet` and every method's embeddings of every training seed.
 For each database size (`evaluate.database_size`, then `extra_database_sizes`) and each of
-`evaluate.n_seeds` draws, every method and training seed ranks the same queries. Writes
+`evaluate.n_seeds` draws, every method and training seed ranks the same queries; every test
+session (`config.test_sessions`) has its own queries against the same database draw, and every
+table has one block of rows per test session (column `session`, first). Writes
 `database.parquet` and `queries.parquet` (every draw), `ranks.parquet` (each query's rank per
 method, training seed, database size and draw: recompute any number from it),
 `recall_overall.csv`, `recall_by_range.csv`, `recall_paired.csv` (spl/evaluate/summary.py)
@@ -27,6 +29,7 @@ from spl.pipeline import StageContext, StageOutput
 
 RANK_COLUMNS = [
     "method",
+    "session",
     "query_set",
     "train_seed",
     "database",
@@ -66,31 +69,77 @@ def compute(ctx: StageContext) -> StageOutput:
     write_parquet(ctx.output("database.parquet"), pd.concat(databases, ignore_index=True))
     write_parquet(ctx.output("queries.parquet"), pd.concat(queries, ignore_index=True))
     write_parquet(ctx.output("ranks.parquet"), ranks)
-    stats = _stats(config)
+    stats, tests = _stats(config), config.test_sessions
     spl = ranks[ranks["query_set"] == grid.SPL]  # the paper's queries: Tables I and II, the paired table
-    write_csv(ctx.output("recall_overall.csv"), summary.recall_table(spl, methods, by_range=False, **stats))
-    write_csv(ctx.output("recall_by_range.csv"), summary.recall_table(spl, methods, by_range=True, **stats))
-    write_csv(ctx.output("recall_paired.csv"), summary.paired_table(spl, methods, **stats))
-    write_csv(ctx.output("recall_curve.csv"), _curve(spl, ev.database_size, ev.curve_k))
+    overall = per_session(spl, tests, lambda r: summary.recall_table(r, methods, by_range=False, **stats))
+    write_csv(ctx.output("recall_overall.csv"), overall)
+    by_range = per_session(spl, tests, lambda r: summary.recall_table(r, methods, by_range=True, **stats))
+    write_csv(ctx.output("recall_by_range.csv"), by_range)
+    paired_rows = per_session(spl, tests, lambda r: summary.paired_table(r, methods, **stats))
+    write_csv(ctx.output("recall_paired.csv"), paired_rows)
+    curve = per_session(spl, tests, lambda r: _curve(r, ev.database_size, ev.curve_k))
+    write_csv(ctx.output("recall_curve.csv"), curve)
+    write_csv(ctx.output("recall_sessions.csv"), session_matrix(overall, paired_rows, ev.database_size))
     out = StageOutput(outputs=_breakdown(ctx, ranks, methods, list(sets)))
     n_landmarks = int(observations.loc[observations["landmark_id"] >= 0, "landmark_id"].nunique())
-    first = queries[0] if queries else pd.DataFrame()
+    first = pd.concat([q for q in queries if q["seed"].eq(config.seed).all()]) if queries else pd.DataFrame()
+    first = first[first["database"] == ev.database_size] if len(first) else first
+    spl_first = first[first["query_set"] == grid.SPL] if len(first) else first
     out.counts = {
         "methods": methods,
         "training_seeds": config.train.seeds,
         "landmarks": n_landmarks,
         "landmarks_by_group": pd.Series(groups).value_counts().to_dict(),
-        "queries_first_draw": int((first["query_set"] == grid.SPL).sum()) if len(first) else 0,
+        "queries_first_draw": int(len(spl_first)),
+        "queries_first_draw_by_session": spl_first["session"].value_counts().reindex(tests, fill_value=0).to_dict()
+        if len(spl_first)
+        else {},
         "draws": ev.n_seeds,
         "database_sizes": [ev.database_size, *ev.extra_database_sizes],
         "query_sets": list(sets),
     }
-    out.counts["landmarks_without_spl_query"] = n_landmarks - out.counts["queries_first_draw"]
+    queried = spl_first["landmark_id"].nunique() if len(spl_first) else 0
+    out.counts["landmarks_without_spl_query"] = n_landmarks - int(queried)  # in any test session
     if points.done.any():
         out.counts["point_descriptors"] = int(points.done.sum())
     if points.unreadable_scans:
         out.skipped = {"counts": {"fpfh": {"unreadable scan (point descriptors left zero)": points.unreadable_scans}}}
     return out
+
+
+def per_session(ranks: pd.DataFrame, sessions: list[str], table) -> pd.DataFrame:
+    """`table(rows)` of each test session's rank rows, stacked, with `session` as first column."""
+    blocks = []
+    for session in sessions:
+        block = table(ranks[ranks["session"] == session])
+        if len(block):
+            blocks.append(block.assign(session=session)[["session", *block.columns]])
+    return pd.concat(blocks, ignore_index=True) if blocks else pd.DataFrame(columns=["session"])
+
+
+def session_matrix(overall: pd.DataFrame, paired_rows: pd.DataFrame, database_size: int) -> pd.DataFrame:
+    """The season matrix: per (test session, method) the headline Recall@K with its interval and,
+    with CL and SL, CL - SL paired on the session's queries (headline database, all landmarks)."""
+    if overall.empty:
+        return overall
+    rows = overall[(overall["database"] == database_size) & (overall["landmarks"] == summary.ALL)]
+    rows = rows[rows["range_bin"] == summary.ALL]
+    keep = ["session", "method", "database_entries", "n_query"] + [
+        c for c in rows.columns if c.startswith("R@") and (c[2:].isdigit() or c.endswith(("_ci_low", "_ci_high")))
+    ]
+    matrix = rows[keep].reset_index(drop=True)
+    if paired_rows.empty:
+        return matrix
+    cl_sl = paired_rows[
+        (paired_rows["method_a"] == "cl")
+        & (paired_rows["method_b"] == "sl")
+        & (paired_rows["database"] == database_size)
+        & (paired_rows["landmarks"] == summary.ALL)
+        & (paired_rows["range_bin"] == summary.ALL)
+    ]
+    diff = [c for c in cl_sl.columns if c.startswith("diff_R@")]
+    renamed = cl_sl[["session", *diff]].rename(columns={c: "cl_minus_sl_" + c[len("diff_") :] for c in diff})
+    return matrix.merge(renamed, on="session", how="left")
 
 
 def query_sets(config: Config) -> list[str]:
@@ -112,14 +161,21 @@ def _breakdown(ctx: StageContext, ranks: pd.DataFrame, methods: list[str], sets:
     point band) and, with CL and SL, recall_grid_paired.csv."""
     config, ev = ctx.config, ctx.config.evaluate
     main = ranks[ranks["database"] == ev.database_size]
-    stats = _stats(config)
-    per_set = [
-        summary.headline(
-            summary.recall_table(main[main["query_set"] == name], methods, by_range=False, **stats), ev.database_size
-        ).assign(query_set=name)
-        for name in sets
-    ]
-    write_csv(ctx.output("recall_sets.csv"), pd.concat(per_set, ignore_index=True))
+    stats, tests = _stats(config), config.test_sessions
+
+    def every_set(rows: pd.DataFrame) -> pd.DataFrame:
+        return pd.concat(
+            [
+                summary.headline(
+                    summary.recall_table(rows[rows["query_set"] == name], methods, by_range=False, **stats),
+                    ev.database_size,
+                ).assign(query_set=name)
+                for name in sets
+            ],
+            ignore_index=True,
+        )
+
+    write_csv(ctx.output("recall_sets.csv"), per_session(main, tests, every_set))
     bands = [b for b in grid.band_labels(ev.point_edges) if b in sets]
     cells = dict(
         bands=bands,
@@ -129,9 +185,11 @@ def _breakdown(ctx: StageContext, ranks: pd.DataFrame, methods: list[str], sets:
         seed=config.seed,
         min_queries=ev.min_queries,
     )
-    write_csv(ctx.output("recall_grid.csv"), grid.grid_table(main, methods, [1, 5], **cells))
+    grid_rows = per_session(main, tests, lambda r: grid.grid_table(r, methods, [1, 5], **cells))
+    write_csv(ctx.output("recall_grid.csv"), grid_rows)
     if {"cl", "sl"} <= set(methods):
-        write_csv(ctx.output("recall_grid_paired.csv"), grid.paired_grid(main, "cl", "sl", [1, 5], **cells))
+        paired_grid = per_session(main, tests, lambda r: grid.paired_grid(r, "cl", "sl", [1, 5], **cells))
+        write_csv(ctx.output("recall_grid_paired.csv"), paired_grid)
         return ["recall_grid_paired.csv"]
     return []
 
@@ -153,28 +211,34 @@ def _draw_every_seed(
     sets: dict[str, np.ndarray],
 ):
     """(databases, queries, [(database, query, meta) to rank]) of `evaluate.n_seeds` draws at one
-    database size; every query set, method and training seed is ranked on the same database draws."""
+    database size; every test session, query set, method and training seed is ranked on the same
+    database draws."""
     ev = config.evaluate
     databases, queries, jobs = [], [], []
     for k in range(ev.n_seeds):
         seed = config.seed + k
-        database, spl = protocol.draw(observations, config.train_session, config.test_session, seed, size)
+        database, spl = protocol.draw(observations, config.train_session, config.test_sessions, seed, size)
         databases.append(database.assign(database=size))
-        for stream, (name, allowed) in enumerate(sets.items()):
-            query = (
-                spl
-                if name == grid.SPL
-                else protocol.draw_queries(observations, config.test_session, database, allowed, seed, stream)
-            )
-            queries.append(query.assign(database=size, query_set=name))
-            if not query.empty:
-                jobs.append((database, query, _query_meta(query, name, size, len(database), seed, groups, ev)))
+        for index, session in enumerate(config.test_sessions):
+            for stream, (name, allowed) in enumerate(sets.items()):
+                query = (
+                    spl[session]
+                    if name == grid.SPL
+                    else protocol.draw_queries(observations, session, database, allowed, seed, stream, index)
+                )
+                queries.append(query.assign(database=size, query_set=name, session=session))
+                if not query.empty:
+                    meta = _query_meta(query, session, name, size, len(database), seed, groups, ev)
+                    jobs.append((database, query, meta))
     return databases, queries, jobs
 
 
-def _query_meta(query: pd.DataFrame, name: str, size: int, entries: int, seed: int, groups: dict[int, str], ev):
+def _query_meta(
+    query: pd.DataFrame, session: str, name: str, size: int, entries: int, seed: int, groups: dict[int, str], ev
+):
     return pd.DataFrame(
         {
+            "session": session,
             "query_set": name,
             "database": size,
             "database_entries": entries,
@@ -212,7 +276,8 @@ def _rank(
 
 
 def _curve(ranks: pd.DataFrame, database: int, curve_k: int) -> pd.DataFrame:
-    """Recall@K for K = 1..curve_k per method (every seed's and draw's queries pooled) at the headline size."""
+    """Recall@K for K = 1..curve_k per method (every seed's and draw's queries pooled) at the headline
+    size, of one test session's ranks."""
     main = ranks[ranks["database"] == database]
     return pd.DataFrame(
         [

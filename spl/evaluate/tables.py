@@ -142,3 +142,26 @@ def sets_style(table: pd.DataFrame, min_queries: int = 20) -> pd.DataFrame:
                 )
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def matrix_style(matrix: pd.DataFrame, ks=(1, 5), min_queries: int = 20) -> pd.DataFrame:
+    """The season matrix (recall_sessions.csv): one row per test session, 'mean [95% CI]' per
+    method and K, and CL - SL paired on that session's queries."""
+    rows = []
+    for session, g in matrix.groupby("session", sort=False):
+        n_query = float(g["n_query"].max())
+        row = {"test session": session, "#query": f"{n_query:.1f}", "database": f"{int(g['database_entries'].iloc[0])}"}
+        for _, r in g.iterrows():
+            for k in ks:
+                row[f"{r['method'].upper()} R@{k}"] = _cell(r, k) if r["n_query"] >= min_queries else "too few"
+        first = g.iloc[0]
+        for k in ks:
+            column = f"cl_minus_sl_R@{k}"
+            if column in g.columns and pd.notna(first.get(column)):
+                row[f"CL - SL R@{k}"] = (
+                    "too few"
+                    if n_query < min_queries
+                    else f"{first[column]:+.2f} [{first[column + '_ci_low']:+.1f}, {first[column + '_ci_high']:+.1f}]"
+                )
+        rows.append(row)
+    return pd.DataFrame(rows)

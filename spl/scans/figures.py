@@ -20,12 +20,19 @@ def write(ctx: StageContext) -> None:
     train = scans[scans.session == config.train_session]
     save_figure(scan_birdseye(train.iloc[len(train) // 2]), ctx.figure("scan_birdseye.png"))
     if config.data.source == "twin":
-        from spl.twin.plots import compare_with_real, plot_twin_map
+        from spl.twin.calibration import REAL_DATE
+        from spl.twin.plots import compare_with_real, plot_twin_map, sessions_against_real
 
         fig, ax = plt.subplots(figsize=(9, 8))
         plot_twin_map(ax, config.data_root)
         save_figure(fig, ctx.figure("twin_map.png"))
-        save_figure(compare_with_real(config.data_root), ctx.figure("real_vs_twin.png"))
+        # The twin session on the real scan's date (winter, in the seasons profile) is the like-for-like
+        # comparison; without one, the training session.
+        session = REAL_DATE if REAL_DATE in config.data.sessions else config.train_session
+        save_figure(compare_with_real(config.data_root, session), ctx.figure("real_vs_twin.png"))
+        save_figure(
+            sessions_against_real(config.data_root, config.data.sessions)[0], ctx.figure("real_vs_sessions.png")
+        )
 
 
 def trajectories(scans: pd.DataFrame, ax: plt.Axes | None = None) -> plt.Figure:

@@ -3,8 +3,9 @@
 Real sessions observe each landmark from whatever distances the route passed at, mixed with
 occlusion, season and pose error. The twin can hold all of that fixed: this stage rebuilds the
 world the twin on disk was cast from (`spl.twin.writer.world_and_routes`, checked against its
-`twin.json`), takes every landmark common to both sessions whose track is a true pole standing
-in the test session (`sweep.max_landmarks` > 0: a seeded subset), places virtual sensors on
+`twin.json`), takes every landmark matched in the first test session
+(`config.test_sessions[0]`, "the test session" below) whose track there is a true pole
+standing in it (`sweep.max_landmarks` > 0: a seeded subset), places virtual sensors on
 free ground of the test-session world at each of `sweep.distances_m` and `sweep.bearings`
 bearings (spl/sweep/positions.py), casts one scan per position with the sessions' sensor model
 and observes the pole exactly as 03_track and 04_pole_image do, with the true and with the
@@ -42,6 +43,7 @@ from spl.sweep import summary
 from spl.sweep.positions import SWEEP_STREAM, Probe, Surroundings, place_sensors
 from spl.sweep.render import VARIANTS, SweepTarget, cast, observe
 from spl.sweep.retrieval import RANK_COLUMNS, sweep_ranks
+from spl.track.landmarks import track_in_session
 
 OBS_COLUMNS = [
     "obs_id",
@@ -78,7 +80,7 @@ def compute(ctx: StageContext) -> StageOutput:
     t0 = time.perf_counter()
     world, routes, caster = _test_world(config)
     targets, eligible = sweep_targets(ctx, world.poles)
-    env = _surroundings(config, world, routes[1], caster)
+    env = _surroundings(config, world, routes[_session_index(config)], caster)
     positions, unplaced = place_sensors(env, targets, config.sweep, config.seed)
     t1 = time.perf_counter()
     observations = _observe_all(ctx, caster, positions, targets)
@@ -122,7 +124,16 @@ def _test_world(config: Config):
 
     check_written_by(config.data_root, config.twin, config.data.sessions, config.seed)
     world, routes = world_and_routes(config.twin, config.data.sessions, config.seed)
-    return world, routes, Caster(world.scene(1), config.twin)
+    return world, routes, Caster(world.scene(_session_index(config)), config.twin)
+
+
+def sweep_session(config: Config) -> str:
+    """The session whose world the sweep re-observes: the first test session."""
+    return config.test_sessions[0]
+
+
+def _session_index(config: Config) -> int:
+    return config.data.sessions.index(sweep_session(config))
 
 
 def _surroundings(config: Config, world, route, caster) -> Surroundings:
@@ -130,7 +141,7 @@ def _surroundings(config: Config, world, route, caster) -> Surroundings:
 
     from spl.twin.meshes import CLASS_ID
 
-    poles = world.poles[world.poles[f"in_{config.test_session}"].astype(bool)]
+    poles = world.poles[world.poles[f"in_{sweep_session(config)}"].astype(bool)]
     trees = world.objects[world.objects["class"] == "tree"]
     uprights = np.vstack([poles[["x", "y"]].to_numpy(), trees[["x", "y"]].to_numpy()])
     return Surroundings(
@@ -150,7 +161,10 @@ def sweep_targets(ctx: StageContext, poles: pd.DataFrame) -> tuple[pd.DataFrame,
     landmarks = catalog.landmarks(ctx.run)
     if "gt_pole_id" not in landmarks.columns or landmarks.empty:
         return pd.DataFrame(columns=["landmark_id", "pole_id"]), 0
-    standing = poles[poles[f"in_{config.test_session}"].astype(bool)]
+    standing = poles[poles[f"in_{sweep_session(config)}"].astype(bool)]
+    test_track = track_in_session(catalog.landmark_matches(ctx.run), sweep_session(config))
+    landmarks = landmarks[landmarks["landmark_id"].isin(test_track.index)]
+    landmarks = landmarks.assign(test_track_id=test_track.reindex(landmarks["landmark_id"]).to_numpy(np.int64))
     frame = landmarks[landmarks["gt_pole_id"] >= 0].merge(
         standing[["pole_id", "x", "y", "z_base", "height"]].rename(columns={"x": "pole_x", "y": "pole_y"}),
         left_on="gt_pole_id",
@@ -176,7 +190,7 @@ def _track_ground(ctx: StageContext, track_ids: np.ndarray) -> np.ndarray:
     """Each test track's ground level as 04_pole_image used it (the median over its images)."""
     obs = catalog.observations(ctx.run)
     stats = catalog.image_stats(ctx.run)
-    mine = (obs["session"] == ctx.config.test_session).to_numpy()
+    mine = (obs["session"] == sweep_session(ctx.config)).to_numpy()
     level = pd.Series(stats["ground_z"].to_numpy()[mine]).groupby(obs["track_id"].to_numpy()[mine]).median()
     return level.reindex(track_ids).to_numpy(np.float64)
 

@@ -20,17 +20,25 @@ def write(ctx: StageContext) -> None:
     config, run = ctx.config, ctx.run
     sessions, spl_max = config.data.sessions, config.track.spl_max_points
     obs, tracks, landmarks = catalog.observations(run), catalog.tracks(run), catalog.landmarks(run)
-    scans = catalog.scans(run)
+    matches, scans = catalog.landmark_matches(run), catalog.scans(run)
     save_figure(observations_per_landmark(obs, sessions), ctx.figure("observations_per_landmark.png"))
     save_figure(points_against_range(obs, spl_max, sessions), ctx.figure("points_against_range.png"))
     save_figure(spl_by_range(spl_counts_by_range(obs, sessions), sessions), ctx.figure("spl_by_range.png"))
-    save_figure(landmark_map(landmarks, tracks, scans, sessions), ctx.figure("landmark_map.png"))
+    save_figure(landmark_map(landmarks, matches, tracks, scans, sessions), ctx.figure("landmark_map.png"))
     if len(landmarks):
         landmark = most_sparsely_seen(obs, landmarks, config.train_session)
-        fig = landmark_track(landmark, tracks, obs, scans, catalog.track_detections(run), sessions, spl_max)
+        track_of = _tracks_of_landmark(landmark, matches, config.train_session)
+        fig = landmark_track(landmark, track_of, tracks, obs, scans, catalog.track_detections(run), spl_max)
     else:
-        fig = placeholder("no landmark common to both sessions")
+        fig = placeholder("no landmark: no training track matched in a test session")
     save_figure(fig, ctx.figure("landmark_track.png"))
+
+
+def _tracks_of_landmark(landmark: pd.Series, matches: pd.DataFrame, train_session: str) -> dict[str, int]:
+    """session -> the landmark's track there: the training session first, then each test session
+    that matched it."""
+    mine = matches[matches["landmark_id"] == int(landmark["landmark_id"])]
+    return {train_session: int(landmark["train_track_id"]), **dict(zip(mine["session"], mine["test_track_id"]))}
 
 
 def most_sparsely_seen(obs: pd.DataFrame, landmarks: pd.DataFrame, session: str) -> pd.Series:
@@ -122,21 +130,24 @@ def spl_by_range(table: pd.DataFrame, sessions: list[str]) -> plt.Figure:
     return fig
 
 
-def landmark_map(landmarks: pd.DataFrame, tracks: pd.DataFrame, scans: pd.DataFrame, sessions: list[str]) -> plt.Figure:
-    """Routes, every session's tracks and the landmarks common to both sessions, in W."""
+def landmark_map(
+    landmarks: pd.DataFrame, matches: pd.DataFrame, tracks: pd.DataFrame, scans: pd.DataFrame, sessions: list[str]
+) -> plt.Figure:
+    """Routes, every session's tracks and the landmarks (training tracks matched in a test session), in W."""
     fig, ax = plt.subplots(figsize=(8, 7))
     for colour, date in zip(SESSION_COLOURS, sessions):
         route = scans[scans["session"] == date]
         ax.plot(route["x"], route["y"], "-", lw=0.6, color=colour, alpha=0.6, label=f"{date} route")
-    common = set(landmarks["train_track_id"]) | set(landmarks["test_track_id"])
+    common = set(landmarks["train_track_id"]) | set(matches["test_track_id"])
     only = tracks[~tracks["track_id"].isin(common)]
-    for marker, colour, date in zip(("^", "v"), SESSION_COLOURS, sessions):
+    for marker, colour, date in zip(("^", "v", "<", ">"), SESSION_COLOURS, sessions):
         part = only[only["session"] == date]
         ax.plot(
             part["x"], part["y"], marker, ms=4, mfc="none", color=colour, label=f"track of {date} only ({len(part)})"
         )
-    ax.plot(landmarks["x"], landmarks["y"], "o", ms=3.5, color="k", label=f"common landmark ({len(landmarks)})")
-    ax.set(xlabel="x in W (m)", ylabel="y in W (m)", title="Landmarks common to both sessions")
+    ax.plot(landmarks["x"], landmarks["y"], "o", ms=3.5, color="k", label=f"landmark ({len(landmarks)})")
+    title = "Landmarks common to both sessions" if len(sessions) == 2 else "Landmarks (matched in a test session)"
+    ax.set(xlabel="x in W (m)", ylabel="y in W (m)", title=title)
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
@@ -145,20 +156,22 @@ def landmark_map(landmarks: pd.DataFrame, tracks: pd.DataFrame, scans: pd.DataFr
 
 def landmark_track(
     landmark: pd.Series,
+    track_of: dict[str, int],
     tracks: pd.DataFrame,
     obs: pd.DataFrame,
     scans: pd.DataFrame,
     assigned: pd.DataFrame,
-    sessions: list[str],
     spl_max_points: int,
 ) -> plt.Figure:
-    """One landmark in both sessions: where each observation was made from (coloured by n_points,
-    triangles: SPL) and the scans whose local map detected it."""
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5.5), sharex=True, sharey=True)
+    """One landmark in every session with a track of it (`track_of`: session -> track): where each
+    observation was made from (coloured by n_points, triangles: SPL) and the scans whose local map
+    detected it."""
+    n = len(track_of)
+    fig, axes = plt.subplots(1, n, figsize=(6 * n, 5.5), sharex=True, sharey=True, squeeze=False)
+    axes = axes[0]
     norm = LogNorm(1, max(int(obs.loc[obs["landmark_id"] == landmark["landmark_id"], "n_points"].max()), 10))
     tracks = tracks.set_index("track_id")
-    for ax, date, column in zip(axes, sessions, ("train_track_id", "test_track_id")):
-        tid = int(landmark[column])
+    for ax, (date, tid) in zip(axes, track_of.items()):
         pole = tracks.loc[tid]
         route = scans[scans["session"] == date].reset_index(drop=True)
         seen = obs[obs["track_id"] == tid]

@@ -1,10 +1,13 @@
-"""Stage 03_track: tracks of each session's poles -> common landmarks -> per-scan observations.
+"""Stage 03_track: tracks of each session's poles -> landmarks -> per-scan observations.
 
 Reads `01_decode/scans.parquet` and `02_detect/detections.parquet`; writes to `03_track/`:
 
 - `tracks.parquet`: track_id, session, x, y, radius, z_min, z_max, n_detections, first_utime,
-  last_utime (+ gt_pole_id, purity on the twin); track ids are unique over both sessions.
-- `landmarks.parquet`: landmark_id, x, y, train_track_id, test_track_id (+ gt_pole_id on the twin).
+  last_utime (+ gt_pole_id, purity on the twin); track ids are unique over the sessions.
+- `landmarks.parquet`: landmark_id, x, y, train_track_id, test_sessions (how many test sessions
+  matched it) (+ gt_pole_id on the twin): the training-session tracks matched in any test session.
+- `landmark_matches.parquet`: landmark_id, session, test_track_id, distance: one row per
+  (landmark, test session that matched it).
 - `observations.parquet`: obs_id, session, utime, track_id, landmark_id (-1: not common), x, y,
   range, bearing, n_points, is_spl; sorted by (session in config order, utime, track_id).
 - `track_detections.parquet`: session, det_id, utime, track_id (-1: in no track) (+ gt_pole_id).
@@ -95,13 +98,16 @@ def compute(ctx: StageContext) -> StageOutput:
         next_id += len(per_session[-1]["tracks"])
     filled = [s["tracks"] for s in per_session if len(s["tracks"])]
     tracks = pd.concat(filled, ignore_index=True) if filled else per_session[0]["tracks"]
-    landmarks = _landmarks(ctx, out, tracks)
+    landmarks, matches = _landmarks(ctx, out, tracks)
     counts = {date: s["counts"] for date, s in zip(config.data.sessions, per_session)}
-    observations, skipped = _observations(ctx, tracks, landmarks, per_session, counts)
+    observations, skipped = _observations(ctx, tracks, landmark_of_track(landmarks, matches), per_session, counts)
     counts["landmarks"] = len(landmarks)
+    for date in config.test_sessions:
+        counts[date]["landmarks_matched"] = int((matches["session"] == date).sum())
     counts["observations_of_landmarks"] = int((observations["landmark_id"] >= 0).sum())
     write_parquet(ctx.output("tracks.parquet"), tracks)
     write_parquet(ctx.output("landmarks.parquet"), landmarks)
+    write_parquet(ctx.output("landmark_matches.parquet"), matches)
     write_parquet(ctx.output("observations.parquet"), observations)
     assigned = pd.concat([s["assigned"] for s in per_session], ignore_index=True)
     write_parquet(ctx.output("track_detections.parquet"), assigned)
@@ -160,23 +166,24 @@ def _track_session(
     return session
 
 
-def _landmarks(ctx: StageContext, out: StageOutput, tracks: pd.DataFrame) -> pd.DataFrame:
+def _landmarks(ctx: StageContext, out: StageOutput, tracks: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     config, params = ctx.config, ctx.config.track
     train = tracks[tracks["session"] == config.train_session]
-    test = tracks[tracks["session"] == config.test_session]
-    landmarks = match_landmarks(train, test, params.match_radius)
+    tests = {date: tracks[tracks["session"] == date] for date in config.test_sessions}
+    landmarks, matches = match_landmarks(train, tests, params.match_radius)
     if len(landmarks) == 0:
+        sizes = ", ".join(f"{date} ({len(t)} tracks)" for date, t in tests.items())
         ctx.warn(
             out,
             f"no common landmark: no track of {config.train_session} ({len(train)} tracks) has a "
-            f"mutual nearest track of {config.test_session} ({len(test)} tracks) within "
+            f"mutual nearest track of a test session ({sizes}) within "
             f"track.match_radius = {params.match_radius} m; every observation gets landmark_id -1",
         )
-    return landmarks
+    return landmarks, matches
 
 
 def _observations(
-    ctx: StageContext, tracks: pd.DataFrame, landmarks: pd.DataFrame, per_session: list[dict], counts: dict
+    ctx: StageContext, tracks: pd.DataFrame, landmark: dict[int, int], per_session: list[dict], counts: dict
 ) -> tuple[pd.DataFrame, dict]:
     """Every session's observations (streamed over its scans), numbered; and unreadable scans."""
     config, params = ctx.config, ctx.config.track
@@ -198,9 +205,7 @@ def _observations(
         counts[date].update(
             observations=len(obs), spl_observations=int((obs["n_points"] < params.spl_max_points).sum())
         )
-    observations = _finish_observations(
-        frames, landmark_of_track(landmarks), config.data.sessions, params.spl_max_points
-    )
+    observations = _finish_observations(frames, landmark, config.data.sessions, params.spl_max_points)
     return observations, skipped
 
 
@@ -221,12 +226,13 @@ def _label_tracks(tracks: pd.DataFrame, labels: np.ndarray, track_id: np.ndarray
 
 
 def _landmark_scores(landmarks: pd.DataFrame, tracks: pd.DataFrame, config: Config) -> dict:
-    """Twin: landmarks whose two tracks are one true pole, against the true poles tracked in both sessions."""
+    """Twin: landmarks whose tracks are all one true pole, against the true poles tracked in the
+    training session and in at least one test session."""
     tracked = {
         date: set(tracks.loc[(tracks["session"] == date) & (tracks["gt_pole_id"] >= 0), "gt_pole_id"])
         for date in config.data.sessions
     }
-    possible = len(tracked[config.train_session] & tracked[config.test_session])
+    possible = len(tracked[config.train_session] & set().union(*(tracked[d] for d in config.test_sessions)))
     correct = int((landmarks["gt_pole_id"] >= 0).sum()) if "gt_pole_id" in landmarks else 0
     return {"landmarks_correct": correct, "landmarks_possible": possible}
 

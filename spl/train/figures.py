@@ -23,9 +23,8 @@ def write(ctx: StageContext) -> None:
     save_figure(learning_curves(histories, baselines), ctx.figure("learning_curves.png"))
     save_figure(training_curves(histories), ctx.figure("training_curves.png"))
     with_embeddings = [m for m in (*trained, "random") if catalog.has_embeddings(run, m)]
-    save_figure(
-        tsne(catalog.observations(run), run, with_embeddings, config.test_session, config.seed), ctx.figure("tsne.png")
-    )
+    obs, session = catalog.observations(run), config.test_sessions[0]
+    save_figure(tsne(obs, run, with_embeddings, session, config.seed), ctx.figure("tsne.png"))
 
 
 def _baselines(ctx: StageContext) -> dict[str, float]:

@@ -51,3 +51,26 @@ def comparable_scan(out: str | Path, date: str, n_candidates: int = 40) -> tuple
         if cost < best_cost:
             best, best_cost = (scan, stats), cost
     return best
+
+
+REAL_DATE = "2012-01-15"  # the session of the shipped real scan (its folder name)
+SESSION_STATS = ("n_points", "upward_share", "range_p5", "range_p50", "range_p95")
+
+
+def session_stats(out: str | Path, date: str, n_scans: int = 40) -> dict:
+    """One twin session's scans against the real scan: the quartiles over `n_scans` evenly spaced
+    scans of points per scan, upward-laser share and range percentiles."""
+    session = NCLTSession(out, date)
+    picks = np.unique(np.linspace(0, len(session) - 1, min(n_scans, len(session))).astype(int))
+    rows = [scan_stats(session[int(i)].read()) for i in picks]
+    stats = {"session": date, "scans": len(rows)}
+    for name in SESSION_STATS:
+        values = np.array([r[name] for r in rows], float)
+        stats.update(
+            {
+                f"{name}_q25": np.percentile(values, 25),
+                name: np.median(values),
+                f"{name}_q75": np.percentile(values, 75),
+            }
+        )
+    return stats

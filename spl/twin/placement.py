@@ -131,12 +131,22 @@ class Placement:
         return self.terrain.height(xy)
 
 
-def _session_value(values: list[float], k: int) -> float:
-    """Session k's entry of a per-session list; sessions past its end repeat the last."""
-    return values[min(k, len(values) - 1)]
-
-
 # --------------------------------------------------------------------------- poles
+
+
+def _pole_presence(cfg: TwinConfig, rng: np.random.Generator, n_poles: int, n_sessions: int) -> np.ndarray:
+    """(poles, sessions) presence: at each session k > 0 a share of the poles not changed before
+    changes, half removed from k on, half added at k (absent before)."""
+    presence = np.ones((n_poles, n_sessions), bool)
+    unchanged = np.arange(n_poles)
+    for k in range(1, n_sessions):
+        n_change = min(int(round(cfg.session_value("pole_change_fraction", k) * n_poles)), len(unchanged))
+        changed = rng.choice(unchanged, n_change, replace=False)
+        half = n_change // 2
+        presence[changed[:half], k:] = False  # removed from session k on
+        presence[changed[half:], :k] = False  # added at session k
+        unchanged = np.setdiff1d(unchanged, changed)
+    return presence
 
 
 def place_poles(p: Placement, poles_raw: np.ndarray) -> pd.DataFrame:
@@ -153,14 +163,7 @@ def place_poles(p: Placement, poles_raw: np.ndarray) -> pd.DataFrame:
         radius[m] = rng.uniform(r0, r1, m.sum())
         height[m] = rng.uniform(h0, h1, m.sum())
     z_base = p.terrain.height(poles_raw[:, :2])
-    # Session presence: a few poles exist in one session only (removed / added).
-    presence = np.ones((n_poles, len(p.sessions)), bool)
-    if len(p.sessions) > 1:
-        n_change = int(round(cfg.pole_change_fraction * n_poles))
-        changed = rng.choice(n_poles, n_change, replace=False)
-        half = n_change // 2
-        presence[changed[:half], 1:] = False  # removed after the first session
-        presence[changed[half:], 0] = False  # added after the first session
+    presence = _pole_presence(cfg, rng, n_poles, len(p.sessions))
     poles = pd.DataFrame(
         {
             "pole_id": np.arange(1, n_poles + 1),
@@ -517,11 +520,12 @@ def _tree_crowns(p: Placement, ids: np.ndarray, centre: np.ndarray, crown_r: np.
     clump_size = p.rng.uniform(*layout.CLUMP_SIZE, (n, layout.CROWN_CLUMPS))
     clump_u = p.rng.random((n, layout.CROWN_CLUMPS))  # presence threshold: sessions with density > u keep it
     for k, s in enumerate(p.sessions):
-        r = crown_r * _session_value(p.cfg.foliage_scale, k)
+        r = crown_r * p.cfg.session_value("foliage_scale", k)
         c = centre[:, None, :] + clump_dir * (clump_dist * r[:, None])[..., None] * np.array(layout.CLUMP_OFFSET_SQUASH)
         radii = (clump_size * r[:, None])[..., None] * np.array(layout.CLUMP_RADII_SQUASH)
-        keep = clump_u < _session_value(p.cfg.foliage_density, k)
-        keep[:, 0] = True  # every tree keeps a core clump
+        density = p.cfg.session_value("foliage_density", k)
+        keep = clump_u < density
+        keep[:, 0] = density > 0  # a tree in leaf keeps its core clump; a bare one has no crown
         p.parts[s].append(
             dict(
                 kind="ellipsoids",
@@ -553,7 +557,7 @@ def place_bushes(p: Placement) -> None:
     )  # x, y, z radii
     zg = p.ground(xy)
     for k, s in enumerate(p.sessions):
-        scale = _session_value(cfg.foliage_scale, k)
+        scale = cfg.session_value("foliage_scale", k)
         center = np.column_stack([xy, zg + br[:, 2] * scale * layout.BUSH_CENTRE_RISE])
         p.parts[s].append(
             dict(
@@ -796,18 +800,15 @@ def place_session_cars_and_pedestrians(p: Placement, seed: int) -> None:
     """Parked cars and pedestrians, drawn anew each day from that session's own stream."""
     for k, s in enumerate(p.sessions):
         srng = np.random.default_rng([seed, layout.RNG_STREAM_SESSION, k])
-        _place_cars(p, s, srng)
-        _place_pedestrians(p, s, srng)
+        _place_cars(p, s, srng, p.cfg.session_value("car_density", k))
+        _place_pedestrians(p, s, srng, p.cfg.session_value("pedestrian_density", k))
 
 
-def _car_slots(p: Placement, srng: np.random.Generator) -> tuple[list, list]:
+def _car_slots(p: Placement, srng: np.random.Generator, density: float) -> tuple[list, list]:
     """Centres and yaws of parked cars in rows along the path, before the clearance tests."""
-    cfg = p.cfg
     n_rows = 0
-    if cfg.car_density > 0:
-        n_rows = int(
-            srng.poisson(cfg.car_density * p.route_length / layout.DENSITY_LENGTH_M / layout.CAR_ROW_MEAN_CARS)
-        )
+    if density > 0:
+        n_rows = int(srng.poisson(density * p.route_length / layout.DENSITY_LENGTH_M / layout.CAR_ROW_MEAN_CARS))
     centers, yaws = [], []
     for _ in range(n_rows):
         i0 = int(srng.integers(0, len(p.corridor)))
@@ -822,9 +823,9 @@ def _car_slots(p: Placement, srng: np.random.Generator) -> tuple[list, list]:
     return centers, yaws
 
 
-def _place_cars(p: Placement, s: str, srng: np.random.Generator) -> None:
+def _place_cars(p: Placement, s: str, srng: np.random.Generator, density: float) -> None:
     """Session `s`'s parked cars: a body box and a glass cabin box each."""
-    centers, yaws = _car_slots(p, srng)
+    centers, yaws = _car_slots(p, srng, density)
     if not centers:
         return
     xy, yaw = np.array(centers), np.array(yaws)
@@ -878,9 +879,9 @@ def _place_cars(p: Placement, s: str, srng: np.random.Generator) -> None:
         )
 
 
-def _place_pedestrians(p: Placement, s: str, srng: np.random.Generator) -> None:
+def _place_pedestrians(p: Placement, s: str, srng: np.random.Generator, density: float) -> None:
     """Session `s`'s pedestrians: legs, torso and head, all scaled by one body size."""
-    n = int(srng.poisson(p.cfg.pedestrian_density * p.route_length / layout.DENSITY_LENGTH_M))
+    n = int(srng.poisson(density * p.route_length / layout.DENSITY_LENGTH_M))
     k = srng.integers(0, len(p.corridor), n)
     off = srng.choice([-1.0, 1.0], n) * srng.uniform(p.clear, layout.PEDESTRIAN_MAX_OFFSET_M, n)
     xy = p.corridor[k] + off[:, None] * p.normal[k]

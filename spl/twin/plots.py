@@ -144,3 +144,42 @@ def compare_with_real(
     axes[1, 1].legend()
     axes[1, 1].set_title("returns per laser")
     return fig
+
+
+def sessions_against_real(out, sessions: list[str] | None = None, n_scans: int = 40):
+    """Figure: each twin session's points per scan, upward-laser share and range percentiles
+    (median and quartiles over evenly spaced scans) against the real NCLT scan (dashed line)."""
+    import matplotlib.pyplot as plt
+
+    from spl.twin.calibration import REAL_DATE, session_stats
+
+    out = Path(out)
+    sessions = sessions or json.loads((out / "twin.json").read_text())["sessions"]
+    table = pd.DataFrame([session_stats(out, d, n_scans) for d in sessions])
+    real = scan_stats(read_scan(REAL_SCAN))
+    panels = (
+        ("n_points", "points per scan"),
+        ("upward_share", "share of returns from upward lasers"),
+        ("range_p5", "range p5 (m)"),
+        ("range_p50", "range p50 (m)"),
+        ("range_p95", "range p95 (m)"),
+    )
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3.8))
+    x = np.arange(len(sessions))
+    for ax, (name, label) in zip(axes, panels):
+        mid = table[name].to_numpy(float)
+        err = [mid - table[f"{name}_q25"].to_numpy(float), table[f"{name}_q75"].to_numpy(float) - mid]
+        colours = ["tab:blue" if d == REAL_DATE else "0.55" for d in sessions]
+        ax.bar(x, mid, yerr=err, color=colours, capsize=3)
+        value = f"{real[name]:,.0f}" if name == "n_points" else f"{real[name]:.3g}"
+        ax.axhline(real[name], color="k", ls="--", lw=1.2, label=f"real {REAL_DATE}: {value}")
+        ax.set_xticks(x, sessions, rotation=35, ha="right", fontsize=8)
+        ax.set_title(label, fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
+    fig.suptitle(
+        f"Twin sessions against the real NCLT scan of {REAL_DATE} (median and quartiles over {n_scans} scans each; "
+        "the twin session on the real scan's date in blue)",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    return fig, table

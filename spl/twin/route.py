@@ -65,12 +65,15 @@ def _offset(poly: np.ndarray, left_m: float) -> np.ndarray:
 
 
 def session_pieces(path: np.ndarray, cfg: TwinConfig, session_index: int) -> list[np.ndarray]:
-    """The driven polylines of one session, in driving order."""
+    """The driven polylines of one session, in driving order: the path offset to the left by the
+    session's `lateral_offset_m`, its last `reverse_fraction` driven backwards."""
     base = _resample(path, cfg.heading_smoothing_m)
-    if session_index == 0:
+    offset = cfg.session_value("lateral_offset_m", session_index)
+    reverse = cfg.session_value("reverse_fraction", session_index)
+    if offset == 0 and reverse == 0:
         return [base]
-    base = _offset(base, cfg.test_lateral_offset_m)
-    split = int(round(len(base) * (1 - cfg.test_reverse_fraction)))
+    base = _offset(base, offset)
+    split = int(round(len(base) * (1 - reverse)))
     pieces = [base[: split + 1], base[split:][::-1]]
     return [p for p in pieces if len(p) >= 2]
 

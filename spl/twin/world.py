@@ -210,7 +210,7 @@ def build_world(
         normal=normal,
         path_tree=cKDTree(corridor),
         route_length=frames_along(routes_xy[0])[0][-1],
-        clear=cfg.path_clearance_m + cfg.test_lateral_offset_m,
+        clear=cfg.path_clearance_m + max(abs(v) for v in cfg.lateral_offset_m),
         parts={"static": [], **{s: [] for s in sessions}},
     )
     # The order is part of the world: each step draws from `rng` after the one before.

@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 
 from spl import frames
 from spl.config import ParallelConfig
-from spl.config.twin import TwinConfig
+from spl.config.twin import TwinConfig, with_session_lists
 from spl.datasets.nclt import encode_scan, write_groundtruth
 from spl.errors import ConfigError, SplError
 from spl.twin.meshes import CLASSES
@@ -95,12 +95,14 @@ def _write_csv(path: Path, frame: pd.DataFrame) -> None:
 
 
 def _same(manifest: dict, identity: dict) -> bool:
+    manifest = {**manifest, "twin": with_session_lists(manifest.get("twin", {}))}
     return {k: manifest.get(k) for k in identity} == identity
 
 
 def _differences(manifest: dict, identity: dict) -> str:
     """What differs between a manifest and an identity, as text ("twin.seed, sessions")."""
-    diff = sorted(k for k in identity["twin"] if manifest.get("twin", {}).get(k) != identity["twin"][k])
+    written = with_session_lists(manifest.get("twin", {}))
+    diff = sorted(k for k in identity["twin"] if written.get(k) != identity["twin"][k])
     what = ["twin." + k for k in diff] + [k for k in ("seed", "sessions", "version") if manifest.get(k) != identity[k]]
     return ", ".join(what[:8]) or "format"
 
