@@ -352,3 +352,29 @@ def test_the_stage_evaluates_every_test_session_on_the_same_database(tmp_path):
     august = catalog.recall_tables(run, AUGUST)["recall_paired"]
     cl_raw = august[(august["method_a"] == "cl") & (august["method_b"] == "raw") & (august["range_bin"] == "all")]
     assert cl_raw["diff_R@1"].iloc[0] == -100.0
+
+
+def test_the_season_matrix_table_has_a_column_per_session_and_k_and_a_paired_row():
+    from spl.evaluate.tables import matrix_style
+
+    def row(session, method, n, r1):
+        cells = {"session": session, "method": method, "database_entries": 30, "n_query": n}
+        for k in (1, 5):
+            cells.update({f"R@{k}": r1 * k, f"R@{k}_ci_low": r1 * k - 1, f"R@{k}_ci_high": r1 * k + 1})
+        for k in (1, 5):
+            cells.update(
+                {f"cl_minus_sl_R@{k}": -k, f"cl_minus_sl_R@{k}_ci_low": -k - 1, f"cl_minus_sl_R@{k}_ci_high": 0.5}
+            )
+        return cells
+
+    matrix = pd.DataFrame(
+        [row(JANUARY, "sl", 40, 8.0), row(JANUARY, "cl", 40, 6.0), row(AUGUST, "sl", 5, 9.0), row(AUGUST, "cl", 5, 7.0)]
+    )
+    table = matrix_style(matrix).set_index("method")
+    assert list(table.columns) == [f"{s} R@{k}" for s in (JANUARY, AUGUST) for k in (1, 5)]
+    assert table.loc["#query (per draw)", f"{JANUARY} R@1"] == "40.0"
+    assert table.loc["SL", f"{JANUARY} R@5"] == "40.00 [39.0, 41.0]"
+    assert table.loc["CL", f"{JANUARY} R@1"] == "6.00 [5.0, 7.0]"
+    assert table.loc["CL", f"{AUGUST} R@1"] == "too few"  # 5 queries per draw < evaluate.min_queries (20)
+    assert table.loc["CL - SL, paired", f"{JANUARY} R@5"] == "-5.00 [-6.0, +0.5]"
+    assert table.loc["CL - SL, paired", f"{AUGUST} R@1"] == "too few"

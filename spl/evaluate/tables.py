@@ -145,23 +145,27 @@ def sets_style(table: pd.DataFrame, min_queries: int = 20) -> pd.DataFrame:
 
 
 def matrix_style(matrix: pd.DataFrame, ks=(1, 5), min_queries: int = 20) -> pd.DataFrame:
-    """The season matrix (recall_sessions.csv): one row per test session, 'mean [95% CI]' per
-    method and K, and CL - SL paired on that session's queries."""
-    rows = []
-    for session, g in matrix.groupby("session", sort=False):
-        n_query = float(g["n_query"].max())
-        row = {"test session": session, "#query": f"{n_query:.1f}", "database": f"{int(g['database_entries'].iloc[0])}"}
-        for _, r in g.iterrows():
+    """The season matrix (recall_sessions.csv) as one row per method and, per test session, one
+    column per K ('mean [95% CI]'); a last row holds CL - SL paired on each session's queries,
+    and a first one the queries per draw."""
+    sessions = list(dict.fromkeys(matrix["session"]))
+    by = matrix.set_index(["session", "method"])
+    n_query = matrix.groupby("session", sort=False)["n_query"].max()
+    rows = [{"method": "#query (per draw)", **{f"{s} R@{k}": f"{n_query[s]:.1f}" for s in sessions for k in ks}}]
+    for method in dict.fromkeys(matrix["method"]):
+        row = {"method": method.upper()}
+        for s in sessions:
+            r = by.loc[(s, method)] if (s, method) in by.index else None
             for k in ks:
-                row[f"{r['method'].upper()} R@{k}"] = _cell(r, k) if r["n_query"] >= min_queries else "too few"
-        first = g.iloc[0]
-        for k in ks:
-            column = f"cl_minus_sl_R@{k}"
-            if column in g.columns and pd.notna(first.get(column)):
-                row[f"CL - SL R@{k}"] = (
-                    "too few"
-                    if n_query < min_queries
-                    else f"{first[column]:+.2f} [{first[column + '_ci_low']:+.1f}, {first[column + '_ci_high']:+.1f}]"
-                )
+                few = r is None or r["n_query"] < min_queries
+                row[f"{s} R@{k}"] = "too few" if few else _cell(r, k)
+        rows.append(row)
+    if "cl_minus_sl_R@1" in matrix.columns and matrix["cl_minus_sl_R@1"].notna().any():
+        first = matrix.drop_duplicates("session").set_index("session")
+        row = {"method": "CL - SL, paired"}
+        for s in sessions:
+            for k in ks:
+                d, low, high = (first.at[s, f"cl_minus_sl_R@{k}{end}"] for end in ("", "_ci_low", "_ci_high"))
+                row[f"{s} R@{k}"] = "too few" if n_query[s] < min_queries else f"{d:+.2f} [{low:+.1f}, {high:+.1f}]"
         rows.append(row)
     return pd.DataFrame(rows)

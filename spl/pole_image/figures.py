@@ -132,7 +132,7 @@ def gallery(
 def sessions_side_by_side(
     images: np.ndarray, obs: pd.DataFrame, landmark_id: int, sessions: list[str], ranges=(4.0, 10.0, 20.0)
 ) -> plt.Figure:
-    """The same landmark in both sessions: for each target range, each session's nearest observation."""
+    """The same landmark in every session: for each target range, each session's nearest observation."""
     fig, axes = plt.subplots(
         len(ranges), len(sessions), figsize=(4.2 * len(sessions), 2.3 * len(ranges)), squeeze=False
     )
@@ -145,7 +145,7 @@ def sessions_side_by_side(
                 continue
             i = (mine["range"] - target).abs().idxmin()
             _show(ax, images[i], f"{session}: range {obs.at[i, 'range']:.1f} m, n_points {obs.at[i, 'n_points']}")
-    fig.suptitle(f"Landmark {landmark_id} in both sessions (theta from +x of W: columns aligned)", fontsize=10)
+    fig.suptitle(f"Landmark {landmark_id} in every session (theta from +x of W: columns aligned)", fontsize=10)
     fig.tight_layout()
     return fig
 
