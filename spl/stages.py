@@ -136,7 +136,7 @@ POLE_IMAGE = Stage(
     writes=("images.npy", "image_stats.parquet"),
     figures=(
         Figure("gallery.png", "Pole-Images of one landmark, close to far", key=True),
-        Figure("landmark_two_sessions.png", "The same landmark in both sessions"),
+        Figure("landmark_two_sessions.png", "The same landmark in every session"),
         Figure("mean_image_by_range.png", "Mean Pole-Image per range bin"),
         Figure("empty_rate_by_range.png", "Empty images and occupied cells by range"),
     ),

@@ -151,7 +151,7 @@ class DetectConfig(Section):
 
 @dataclass
 class TrackConfig(Section):
-    """Tracking, SPL observations and landmarks common to both sessions."""
+    """Tracking, SPL observations and landmarks (training tracks matched in a test session)."""
 
     NAME: ClassVar[str] = "track"
 

@@ -25,7 +25,7 @@ def write(ctx: StageContext) -> None:
         save_figure(fig, ctx.figure("landmark_two_sessions.png"))
     else:
         for name in ("gallery.png", "landmark_two_sessions.png"):
-            save_figure(placeholder("no landmark common to both sessions"), ctx.figure(name))
+            save_figure(placeholder("no landmark: no training track matched in a test session"), ctx.figure(name))
     if len(obs) == 0:
         for name in ("mean_image_by_range.png", "empty_rate_by_range.png"):
             save_figure(placeholder("no observations: no Pole-Images"), ctx.figure(name))
@@ -44,7 +44,7 @@ def pick_landmark(obs: pd.DataFrame, sessions: list[str]) -> int:
     """The landmark seen most often in its less-seen session (ties: the wider range span)."""
     common = obs[obs["landmark_id"] >= 0]
     if common.empty:
-        raise ValueError("no landmark common to both sessions in the observations table")
+        raise ValueError("no landmark (landmark_id >= 0) in the observations table")
     per = (
         common.groupby(["landmark_id", "session"]).size().unstack(fill_value=0).reindex(columns=sessions, fill_value=0)
     )
