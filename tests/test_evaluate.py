@@ -18,18 +18,25 @@ from spl.pipeline import run_stage
 
 def observations(n_landmarks=30, per_track=6, seed=0):
     """Both sessions' observations of n common landmarks plus one track seen only in training."""
+    ids = [*range(n_landmarks), -1]  # the last track is no landmark
+    return _sessions({"2012-05-26": ids, "2012-08-04": ids}, per_track, seed)
+
+
+def _sessions(landmarks_of: dict[str, list[int]], per_track: int, seed: int) -> pd.DataFrame:
+    """`per_track` random observations of one track per (session, listed landmark id; -1: not a
+    landmark, its track the list position), track ids offset by 1000 per session."""
     rng = np.random.default_rng(seed)
     rows = []
-    for session, offset in (("2012-05-26", 0), ("2012-08-04", 1000)):
-        for lm in range(n_landmarks + 1):
+    for offset, (session, ids) in zip(range(0, 1000 * len(landmarks_of), 1000), landmarks_of.items()):
+        for position, lm in enumerate(ids):
             for k in range(per_track):
                 n_points = int(rng.integers(1, 40))
                 rows.append(
                     {
                         "session": session,
                         "utime": k,
-                        "track_id": offset + lm,
-                        "landmark_id": lm if lm < n_landmarks else -1,
+                        "track_id": offset + (lm if lm >= 0 else position),
+                        "landmark_id": lm,
                         "range": float(rng.uniform(2, 30)),
                         "n_points": n_points,
                         "is_spl": n_points < 10,
@@ -263,27 +270,7 @@ TRAIN, JANUARY, AUGUST = "2012-05-26", "2012-01-15", "2012-08-04"
 
 def three_sessions(seed=0, per_track=6):
     """Training session: landmarks 0..29; January sees 0..19, August 10..29 (each its own tracks)."""
-    rng = np.random.default_rng(seed)
-    seen = {TRAIN: range(30), JANUARY: range(20), AUGUST: range(10, 30)}
-    rows = []
-    for offset, (session, landmarks) in zip((0, 1000, 2000), seen.items()):
-        for lm in landmarks:
-            for k in range(per_track):
-                n_points = int(rng.integers(1, 40))
-                rows.append(
-                    {
-                        "session": session,
-                        "utime": k,
-                        "track_id": offset + lm,
-                        "landmark_id": lm,
-                        "range": float(rng.uniform(2, 30)),
-                        "n_points": n_points,
-                        "is_spl": n_points < 10,
-                    }
-                )
-    obs = pd.DataFrame(rows)
-    obs.insert(0, "obs_id", np.arange(len(obs)))
-    return obs
+    return _sessions({TRAIN: list(range(30)), JANUARY: list(range(20)), AUGUST: list(range(10, 30))}, per_track, seed)
 
 
 @settings(max_examples=25, deadline=None)
