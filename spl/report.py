@@ -107,12 +107,13 @@ def _recall_sections(run: Run) -> list[str]:
         "interval over all three]; the spread of Recall@1 over training seeds and over draws; chance level.</p>"
     ]
     tests = run.config.test_sessions
-    parts.append(
-        f"<h2>Test sessions</h2><p>The database is drawn from {run.config.train_session}; every test session has "
-        "its own SPL queries against the same database draws. Recall@K [95% interval over training seeds, draws "
-        "and queries] and CL − SL paired on each session's queries. The tables after this one show the first "
-        f"test session, {tests[0]}.</p>" + _table(matrix_style(catalog.session_matrix(run), min_queries=few))
-    )
+    if run.path(stages.EVALUATE, "recall_sessions.csv").exists():  # runs made before N sessions have none
+        parts.append(
+            f"<h2>Test sessions</h2><p>The database is drawn from {run.config.train_session}; every test session has "
+            "its own SPL queries against the same database draws. Recall@K [95% interval over training seeds, draws "
+            "and queries] and CL − SL paired on each session's queries. The tables after this one show the first "
+            f"test session, {tests[0]}.</p>" + _table(matrix_style(catalog.session_matrix(run), min_queries=few))
+        )
     for table, title in (
         (overall, "Table I: Recall@K of SPL queries"),
         (by_range, "Table II: Recall@K by query range"),
