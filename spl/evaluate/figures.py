@@ -104,9 +104,10 @@ def season_matrix(matrix: pd.DataFrame, k: int = 1) -> plt.Figure:
         return placeholder("no queries in any test session: no season matrix")
     sessions = list(dict.fromkeys(matrix["session"]))
     methods = list(dict.fromkeys(matrix["method"]))
-    value = matrix.pivot(index="session", columns="method", values=f"R@{k}").reindex(index=sessions, columns=methods)
-    low = matrix.pivot(index="session", columns="method", values=f"R@{k}_ci_low").reindex(sessions)[methods]
-    high = matrix.pivot(index="session", columns="method", values=f"R@{k}_ci_high").reindex(sessions)[methods]
+    value, low, high = (
+        matrix.pivot(index="session", columns="method", values=f"R@{k}{end}").reindex(index=sessions, columns=methods)
+        for end in ("", "_ci_low", "_ci_high")
+    )
     n_query = matrix.groupby("session", sort=False)["n_query"].max().reindex(sessions)
     diff = f"cl_minus_sl_R@{k}"
     paired = diff in matrix.columns and matrix[diff].notna().any()

@@ -13,7 +13,6 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-LANDMARK_COLUMNS = ["landmark_id", "x", "y", "train_track_id", "test_sessions"]
 MATCH_COLUMNS = ["landmark_id", "session", "test_track_id", "distance"]
 
 

@@ -10,8 +10,9 @@ import numpy as np
 from spl import sensor
 from spl.datasets.nclt import NCLTSession, Scan, ScanPoints, read_scan
 
+REAL_DATE = "2012-01-15"  # the session of the shipped real scan (its folder name)
 REAL_SCAN = Path(
-    str(resources.files("spl") / "data" / "nclt_sample" / "2012-01-15" / "velodyne_sync" / "1326652795280148.bin")
+    str(resources.files("spl") / "data" / "nclt_sample" / REAL_DATE / "velodyne_sync" / "1326652795280148.bin")
 )
 PERCENTILES = (5, 25, 50, 75, 95)
 
@@ -53,7 +54,6 @@ def comparable_scan(out: str | Path, date: str, n_candidates: int = 40) -> tuple
     return best
 
 
-REAL_DATE = "2012-01-15"  # the session of the shipped real scan (its folder name)
 SESSION_STATS = ("n_points", "upward_share", "range_p5", "range_p50", "range_p95")
 
 
