@@ -4,5 +4,9 @@ __version__ = "0.1.0"
 
 from pathlib import Path as _Path
 
+from spl import machine as _machine
+
+_machine.apply_portable()  # SPL_PORTABLE=1: before NumPy loads (spl/machine.py)
+
 #: The public data files shipped with the package (see spl/data/README.md).
 DATA_DIR = _Path(__file__).resolve().parent / "data"

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 import spl
+from spl import machine
 from spl.config import Config, dump_config, read_config
 from spl.errors import MissingInputError
 from spl.stages import Stage
@@ -228,6 +229,7 @@ class StageResult:
     figures: list[str] = field(default_factory=list)  # paths relative to the stage folder
     figure_seconds: float = 0.0
     peak_rss_bytes: int = 0  # peak resident memory of the process tree while computing (spl/memory.py)
+    platform_key: str = ""  # the numerical platform that computed it (spl/machine.py)
 
 
 class Run:
@@ -256,6 +258,7 @@ class Run:
             updated=datetime.now(UTC).isoformat(timespec="seconds"),
             git=git_commit(),
             versions=package_versions(),
+            platform=machine.fingerprint(),
             command=" ".join(sys.argv),
         )
         manifest.setdefault("stages", {})
@@ -341,6 +344,7 @@ class Run:
             figures=record.get("figures", []),
             figure_seconds=record.get("figure_seconds", 0.0),
             peak_rss_bytes=record.get("peak_rss_bytes", 0),
+            platform_key=record.get("platform_key", ""),
         )
 
     def record(self, stage: Stage, result: StageResult) -> None:
@@ -355,6 +359,7 @@ class Run:
             "figure_seconds": round(result.figure_seconds, 3),
             "peak_rss_bytes": int(result.peak_rss_bytes),
             "finished": datetime.now(UTC).isoformat(timespec="seconds"),
+            "platform_key": result.platform_key,
         }
         if not result.reused:
             write_json(self.dir / stage.name / STAGE_RECORD, entry)

@@ -77,6 +77,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return reproduce.reproduce(_resolve(args), force=args.force)
 
 
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from spl import doctor
+
+    return doctor.run(args)
+
+
 def cmd_ablate(args: argparse.Namespace) -> int:
     from spl.ablate import ablate, parse_vary
 
@@ -150,6 +156,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", help="a run folder, e.g. runs/quick or runs/latest")
     p.add_argument("--out", default="reports", help="folder of reports (default: reports)")
     p.set_defaults(fn=cmd_report)
+
+    p = sub.add_parser("doctor", help="this machine's numerical platform and digests to compare with another's")
+    p.add_argument("--stages", action="store_true", help="also compute the quick study (about 2 min on 2 cores)")
+    p.add_argument("--profile", default="quick", choices=PROFILES, help="profile of --stages (default: quick)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE", help="override for --stages")
+    p.add_argument("--keep", default=None, help="compute --stages in this folder and keep it (default: temporary)")
+    p.add_argument("--json", default=None, help="write the fingerprint and every digest to this file")
+    p.add_argument("--compare", default=None, help="a file another `spl doctor --json` wrote: list what differs")
+    p.set_defaults(fn=cmd_doctor)
 
     p = sub.add_parser("reproduce", help="the whole study: twin, notebooks (papermill), report")
     _config_args(p)

@@ -60,10 +60,28 @@ def body_to_world_matrix(xyz_w: np.ndarray, rpy_w: np.ndarray) -> np.ndarray:
     return m
 
 
+def transform(points: np.ndarray, rotation: np.ndarray, translation: np.ndarray | None = None) -> np.ndarray:
+    """(N, K) `points @ rotation.T + translation` of (N, 3) points and a (K, 3) matrix, in the points'
+    dtype, summed in a fixed order from elementwise products, which IEEE arithmetic rounds the same
+    on every CPU.
+
+    Not a BLAS product: OpenBLAS rounds a product by its kernel (Haswell, SkylakeX, ...) and its
+    thread count, and a last-bit difference in a point moves it across a voxel or a pixel edge
+    now and then (`spl doctor`: OpenBLAS's Sandybridge kernels changed 02_detect's detections)."""
+    points = np.asarray(points)
+    r = np.asarray(rotation, dtype=points.dtype)
+    out = points[:, 0, None] * r[:, 0]
+    out += points[:, 1, None] * r[:, 1]
+    out += points[:, 2, None] * r[:, 2]
+    if translation is not None:
+        out += np.asarray(translation, dtype=points.dtype)
+    return out
+
+
 def body_to_world(points_body: np.ndarray, xyz_w: np.ndarray, rpy_w: np.ndarray) -> np.ndarray:
     """(N, 3) body-frame points -> (N, 3) float64 points in W for one study pose."""
     m = body_to_world_matrix(xyz_w, rpy_w)
-    return np.asarray(points_body, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]
+    return transform(np.asarray(points_body, dtype=np.float64), m[:3, :3], m[:3, 3])
 
 
 # --------------------------------------------------------------------------- the sensor on the robot

@@ -18,6 +18,7 @@ its workers (`distributed.nanny.pre-spawn-environ`).
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -42,11 +43,33 @@ def progress_enabled(progress: bool | None = None) -> bool:
 def one_thread_per_worker() -> None:
     """Pool initializer: this process's BLAS and OpenMP thread pools limited to one thread.
 
-    Only thread counts change, not results: a BLAS call splits its output rows among threads,
-    so each element is computed by the same kernel either way (the pinned digests hold)."""
+    One BLAS thread is also what a stage's own process computes with (`fixed_threads`): OpenBLAS
+    sums a product in an order that depends on its thread count (`spl doctor`: dgemm, sgemm and
+    zgemm give other bytes at 1, 2, 3 and 4 threads), so an item gives the same bytes in a worker,
+    in the stage's process and on a machine with more cores."""
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)
+
+
+@contextlib.contextmanager
+def fixed_threads(torch_threads: int) -> Iterator[None]:
+    """While a stage computes: BLAS at one thread and torch at `torch_threads`, whatever the
+    machine's core count or the caller's settings; both restored after.
+
+    Results depend on both counts (see `one_thread_per_worker`; torch's convolution backward sums
+    its weight gradient over per-thread partials), so fixing them makes a stage's bytes independent
+    of where and beside what it runs."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    before = torch.get_num_threads()
+    try:
+        with threadpool_limits(1, user_api="blas"):
+            torch.set_num_threads(torch_threads or os.cpu_count() or 1)
+            yield
+    finally:  # after the BLAS limit's own restore, which resets torch's count too
+        torch.set_num_threads(before)
 
 
 def imap(

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from spl import stages
+from spl import machine, stages
 from spl.artifacts import Run, StageResult, code_fingerprint, fingerprint, folder_fingerprint, timed, write_json
 from spl.config import Config
 from spl.errors import SplError
@@ -106,6 +106,16 @@ def cache_key(stage: Stage, run: Run, module: Any) -> str:
     )
 
 
+def compute(ctx: StageContext, module=None) -> StageOutput:
+    """The stage's `compute(ctx)` at fixed thread counts (`parallel.fixed_threads`): its outputs
+    do not depend on the machine's cores, the caller's thread settings or `workers`."""
+    from spl.parallel import fixed_threads
+
+    module = module or importlib.import_module(ctx.stage.module)
+    with fixed_threads(ctx.config.train.threads):
+        return module.compute(ctx)
+
+
 def run_stage(stage: Stage | str, run: Run, force: bool = False, progress: bool | None = None) -> StageResult:
     """Compute `stage` in `run` (or reuse it), record it, write its figures."""
     stage = stages.get(stage)
@@ -118,9 +128,10 @@ def run_stage(stage: Stage | str, run: Run, force: bool = False, progress: bool 
             warnings.warn(text, StageWarning, stacklevel=2)
     else:
         with timed() as clock, PeakMemory() as peak:
-            output = module.compute(ctx)
+            output = compute(ctx, module)
         result = _result(stage, run, output, key, clock["seconds"])
         result.peak_rss_bytes = peak.bytes
+        result.platform_key = machine.current_key()
     run.record(stage, result)
     _write_figures(ctx, result)
     run.record(stage, result)

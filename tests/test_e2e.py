@@ -18,9 +18,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spl import reproduce, stages
+from spl import machine, reproduce, stages
 from spl.cli import main
 from spl.config import load_config
+from spl.digests import twin_digests
+from tests.cross_platform import REFERENCE, check, load_reference, summary
 from tests.output_digests import PINNED, run_digests
 
 pytestmark = pytest.mark.e2e
@@ -64,16 +66,51 @@ def test_run_folder_holds_config_manifest_and_artifacts(study):
     assert (Path(cfg.output_root) / "latest").resolve() == cfg.run_dir.resolve()
 
 
-def test_key_outputs_match_the_pinned_digests(study):
-    """A refactor changes no result. A change meant to alter results updates tests/quick_digests.json
-    (SPL_UPDATE_DIGESTS=1, see tests/output_digests.py) and says why in its commit message."""
+def _platform_of(run_dir: Path) -> str:
+    """The one platform key every stage of the run was computed on."""
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    keys = {entry.get("platform_key") for entry in manifest["stages"].values()}
+    assert len(keys) == 1 and None not in keys, keys
+    return keys.pop()
+
+
+def test_key_outputs_match_this_platforms_pinned_digests(study):
+    """A refactor changes no result: on a platform with a pin, every key output byte for byte.
+    A change meant to alter results re-pins (SPL_UPDATE_DIGESTS=1, see tests/output_digests.py)
+    and says why in its commit message; SPL_UPDATE_DIGESTS=add pins another platform."""
     cfg, _ = study
-    digests = run_digests(cfg.run_dir)
-    if os.environ.get("SPL_UPDATE_DIGESTS") == "1":
-        PINNED.write_text(json.dumps(digests, indent=1) + "\n")
-    pinned = json.loads(PINNED.read_text())
-    changed = sorted(k for k in pinned if digests.get(k) != pinned[k])
-    assert not changed, f"outputs changed: {changed}"
+    digests = {**twin_digests(cfg.data_root, cfg.data.sessions), **run_digests(cfg.run_dir)}
+    key = _platform_of(cfg.run_dir)
+    update = os.environ.get("SPL_UPDATE_DIGESTS")
+    pins = json.loads(PINNED.read_text())
+    if update in ("1", "add"):
+        entry = {"platform": machine.summary(machine.fingerprint()), "digests": digests}
+        pins = {"reference": key, "platforms": {key: entry}} if update == "1" else pins
+        pins["platforms"][key] = entry
+        PINNED.write_text(json.dumps(pins, indent=1) + "\n")
+        if update == "1":
+            REFERENCE.write_text(json.dumps(summary(cfg.run_dir)) + "\n")
+    pinned = pins["platforms"].get(key)
+    if pinned is None:
+        reference = pins["platforms"][pins["reference"]]["digests"]
+        drifted = [k for k in reference if digests.get(k) != reference[k]]
+        pytest.skip(
+            f"no pinned digests for platform {key} ({machine.summary(machine.fingerprint())}); "
+            f"against the reference platform {pins['reference']} the first output that differs is "
+            f"{drifted[0] if drifted else 'none'} ({len(drifted)} of {len(reference)}); "
+            "test_the_run_agrees_with_the_reference_platform checks this one with tolerances"
+        )
+    changed = sorted(k for k in pinned["digests"] if digests.get(k) != pinned["digests"][k])
+    assert not changed, f"outputs changed on platform {key}: {changed}"
+
+
+def test_the_run_agrees_with_the_reference_platform(study):
+    """What must hold on every platform (tests/cross_platform.py): the same detections within 1 cm,
+    the same landmarks, observation counts within 1 %, every recall within the reference's interval."""
+    cfg, _ = study
+    failures = check(summary(cfg.run_dir), load_reference())
+    reference = json.loads(PINNED.read_text())["reference"]
+    assert not failures, f"against the reference platform {reference}: " + "; ".join(failures[:20])
 
 
 def test_report_is_self_contained_and_has_both_tables(study):
@@ -172,18 +209,34 @@ def test_a_cli_only_run_reports_every_key_figure(study, capsys):
 
 
 def test_the_range_sweep_is_reproducible_byte_for_byte(study, tmp_path):
-    """The sweep computed again (same run, same seed) into another folder writes the same bytes."""
+    """The sweep computed again (same run, same seed) into another folder writes the same bytes,
+    though this time in-process (workers=1, the run used 2) and with BLAS and torch at other thread
+    counts than the notebook's kernel had: results depend on neither (`pipeline.compute` fixes
+    them; ringkey's near-ties once flipped with them)."""
+    import dataclasses
+
+    import torch
+    from threadpoolctl import threadpool_limits
+
     from spl.artifacts import Run
-    from spl.pipeline import StageContext
-    from spl.sweep import stage as sweep_stage
+    from spl.pipeline import StageContext, compute
 
     cfg, _ = study
+    assert cfg.workers == 2
 
     class Elsewhere(StageContext):
         def output(self, name: str) -> Path:
             return tmp_path / name
 
-    out = sweep_stage.compute(Elsewhere(stages.RANGE_SWEEP, Run.open(cfg.run_dir), progress=False))
+    run = Run.open(cfg.run_dir)
+    run = Run(dataclasses.replace(run.config, workers=1), run.dir)
+    torch_threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with threadpool_limits(1, user_api="blas"):  # the kernel had one per core
+            out = compute(Elsewhere(stages.RANGE_SWEEP, run, progress=False))
+    finally:
+        torch.set_num_threads(torch_threads)
     assert out.counts["positions"] > 0 and out.counts["landmarks"] == cfg.sweep.max_landmarks
     first = cfg.run_dir / stages.RANGE_SWEEP.name
     for name in [*stages.RANGE_SWEEP.writes, *out.outputs]:

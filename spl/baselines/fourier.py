@@ -35,5 +35,5 @@ def describe(images: np.ndarray) -> np.ndarray:
 
 
 def similarity(query: np.ndarray, database: np.ndarray) -> np.ndarray:
-    """(Q, D) cosine similarity of unit descriptors."""
-    return query @ database.T
+    """(Q, D) cosine similarity of unit descriptors, in float64 (see `protocol.SIMILARITY_DECIMALS`)."""
+    return np.asarray(query, dtype=np.float64) @ np.asarray(database, dtype=np.float64).T

@@ -39,7 +39,7 @@ def load_local_map(rows: pd.DataFrame, min_return_range: float) -> tuple[np.ndar
         xyz, rpy = np.array([row.x, row.y, row.z]), np.array([row.roll, row.pitch, row.yaw])
         m = frames.body_to_world_matrix(xyz, rpy)
         body = scan.xyz.astype(np.float64)
-        world = body[~frames.robot_returns(body, min_return_range)] @ m[:3, :3].T + m[:3, 3]
+        world = frames.transform(body[~frames.robot_returns(body, min_return_range)], m[:3, :3], m[:3, 3])
         origin = frames.sensor_positions(xyz, rpy)[0]
         points.append(world)
         sensors.append(np.broadcast_to(origin[:2], (len(world), 2)))

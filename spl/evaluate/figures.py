@@ -8,7 +8,7 @@ import pandas as pd
 
 from spl import catalog
 from spl.artifacts import Run
-from spl.evaluate import grid, summary
+from spl.evaluate import grid, protocol, summary
 from spl.evaluate.methods import method_embeddings, method_similarity
 from spl.figures import placeholder, save_figure
 from spl.pipeline import StageContext
@@ -213,8 +213,7 @@ def retrieval_examples(
     )
     images = catalog.images(run)
     qe, de = method_embeddings(run, method, q["row"].to_numpy()), method_embeddings(run, method, d["row"].to_numpy())
-    similarity = method_similarity(method)
-    top = np.argsort(-(qe @ de.T if similarity is None else similarity(qe, de)), axis=1, kind="stable")[:, :5]
+    top = np.argsort(-protocol.similarities(qe, de, method_similarity(method)), axis=1, kind="stable")[:, :5]
     hit = (d["landmark_id"].to_numpy()[top] == q["landmark_id"].to_numpy()[:, None]).any(axis=1)
     rng = np.random.default_rng(0)
     good, bad = np.flatnonzero(hit), np.flatnonzero(~hit)

@@ -8,7 +8,9 @@ ranked against the same database draw, so sessions differ by their queries alone
 cosine similarity; Recall@K is the share of queries whose landmark is among the K most
 similar database entries. Ties are broken against the query (an entry scoring the same as
 the correct one ranks before it), so an empty image, equally similar to everything, counts
-as a miss rather than a lucky hit.
+as a miss rather than a lucky hit. Similarities are computed in float64 and compared at
+`SIMILARITY_DECIMALS`: entries equal in exact arithmetic (identical images, identical columns,
+empty bins) then tie on every machine, whatever order BLAS summed them in.
 """
 
 from __future__ import annotations
@@ -17,6 +19,11 @@ import numpy as np
 import pandas as pd
 
 DRAW_COLUMNS = ["obs_id", "row", "landmark_id", "range", "n_points", "seed"]
+
+#: Similarities are rounded to this many decimals before ranking. Summation order moves a float64
+#: similarity by at most ~2e-14 (`spl doctor`: ringkey's complex product at 1 to 8 BLAS threads),
+#: five orders below 1e-9; no two entries that differ by a meaningful amount are within it.
+SIMILARITY_DECIMALS = 9
 
 
 def draw(
@@ -116,6 +123,18 @@ def check_draw(database: pd.DataFrame, queries: pd.DataFrame) -> None:
         raise AssertionError("a query's landmark is not in the database")
 
 
+def similarities(query_emb: np.ndarray, db_emb: np.ndarray, similarity=None) -> np.ndarray:
+    """(Q, D) float64 similarities rounded to `SIMILARITY_DECIMALS`, what every ranking compares.
+
+    `similarity(query, database)` compares descriptors; None: the cosine of unit vectors, in float64
+    (a float32 product's rounding, ~1e-7, blurs ties and differs between BLAS kernels)."""
+    if similarity is None:
+        sim = np.asarray(query_emb, dtype=np.float64) @ np.asarray(db_emb, dtype=np.float64).T
+    else:
+        sim = np.asarray(similarity(query_emb, db_emb), dtype=np.float64)
+    return np.round(sim, SIMILARITY_DECIMALS)
+
+
 def correct_ranks(
     query_emb: np.ndarray,
     db_emb: np.ndarray,
@@ -126,7 +145,7 @@ def correct_ranks(
     """0-based rank of each query's own landmark among the database entries (ties pessimistic).
 
     `similarity(query, database) -> (Q, D)` compares descriptors; None: the cosine of unit vectors."""
-    sim = query_emb @ db_emb.T if similarity is None else similarity(query_emb, db_emb)
+    sim = similarities(query_emb, db_emb, similarity)
     column = {lm: j for j, lm in enumerate(db_landmark)}
     correct = np.array([column[lm] for lm in query_landmark], dtype=np.int64)
     correct_sim = sim[np.arange(len(sim)), correct]

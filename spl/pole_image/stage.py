@@ -69,7 +69,7 @@ def world_points(body: np.ndarray, pose: np.ndarray, min_return_range: float) ->
     # float32 about the scan's own position: +-100 m at 10 um, 500x finer than the data's 5 mm
     # grid, and 6x faster than transforming the strided float32 view in float64.
     rot = frames.body_to_world_matrix(pose[:3], pose[3:])[:3, :3].astype(np.float32)
-    return body[keep] @ rot.T
+    return frames.transform(body[keep], rot)
 
 
 def image_scan(task: ImageTask) -> tuple[PoleImageBatch | None, np.ndarray | None, int]:

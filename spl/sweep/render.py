@@ -85,7 +85,7 @@ def cast(caster, pose: np.ndarray, pole_xy: np.ndarray, neighbourhood: float, rn
     """(float32 body-frame points on NCLT's grid, rays cast, the caster's raw result) of one position."""
     rotation = frames.body_to_world_matrix(pose[:3], pose[3:])[:3, :3]
     apex = rotation @ sensor.SENSOR_ORIGIN_BODY + pose[:3]
-    towards = rotation.T @ np.array([pole_xy[0] - apex[0], pole_xy[1] - apex[1], 0.0])
+    towards = frames.transform(np.array([[pole_xy[0] - apex[0], pole_xy[1] - apex[1], 0.0]]), rotation.T)[0]
     distance = float(np.hypot(*(pole_xy - apex[:2])))
     pattern = caster.pattern  # its azimuths and column step are computed once per caster
     rays = sector_rays(
@@ -102,7 +102,7 @@ def detect_centre(body: np.ndarray, pose: np.ndarray, target: SweepTarget, confi
     """The detection nearest the pole within the tracker's gate (not canopied), or None."""
     rotation = frames.body_to_world_matrix(pose[:3], pose[3:])[:3, :3]
     kept = body[~frames.robot_returns(body, config.robot.min_return_range)].astype(np.float64)
-    world = kept @ rotation.T + pose[:3]
+    world = frames.transform(kept, rotation, pose[:3])
     apex = frames.sensor_positions(pose[:3], pose[3:])[0, :2]
     found = extract_poles(world, np.broadcast_to(apex, (len(world), 2)), apex, config.detect)
     if not len(found["x"]):

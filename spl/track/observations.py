@@ -73,17 +73,17 @@ def cut_points(xyz_body: np.ndarray, task: CutTask) -> tuple[np.ndarray, np.ndar
     cyl = task.cylinders
     centre, reach = cyl[:, :2] - task.origin[:2], cyl[:, 2]
     owner, low, cell = _cell_owners(centre, reach)
-    # Grid coordinates of every return straight from its body-frame position (one float32
-    # matmul: relative to the body origin float32 keeps sub-mm precision at 100 m).
+    # Grid coordinates of every return straight from its body-frame position (float32: relative
+    # to the body origin it keeps sub-mm precision at 100 m).
     to_grid = (task.rotation[:2] / cell).astype(np.float32)
-    uv = (to_grid @ xyz_body.T - (low / cell).astype(np.float32)[:, None]).astype(np.int32)
+    uv = (frames.transform(xyz_body, to_grid) - (low / cell).astype(np.float32)).T.astype(np.int32)
     # A return off the grid (or truncated towards zero into it) may alias onto some cell; the
     # exact test below then rejects it. A return inside a cylinder always finds its own cell.
     lab = np.take(owner.ravel(), uv[0] * owner.shape[1] + uv[1], mode="clip")
     cand = np.flatnonzero(lab != -1)
     lab = lab[cand].astype(np.int64)
     body = xyz_body[cand].astype(np.float64)
-    world = body @ task.rotation.T + task.origin
+    world = frames.transform(body, task.rotation, task.origin)
     robot = frames.robot_returns(body, task.min_return_range)
     track = np.full(len(cand), -1, dtype=np.int64)
     single = np.flatnonzero((lab >= 0) & ~robot)

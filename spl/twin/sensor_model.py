@@ -177,7 +177,7 @@ class Caster:
         ray_index = np.arange(len(pat.laser)) if rays is None else np.asarray(rays)
         m = frames.body_to_world_matrix(xyz_w, rpy_w)
         origin = m[:3, :3] @ sensor.SENSOR_ORIGIN_BODY + m[:3, 3]
-        dirs_w = pat.dirs_body @ m[:3, :3].T
+        dirs_w = frames.transform(pat.dirs_body, m[:3, :3])
         rays = np.empty((len(dirs_w), 6), dtype=np.float32)
         rays[:, :3] = origin
         rays[:, 3:] = dirs_w

@@ -137,8 +137,13 @@ class Terrain:
     def height(self, xy: np.ndarray) -> np.ndarray:
         """Ground z at (N, 2) points."""
         xy = np.atleast_2d(xy)
-        waves = np.sin(xy @ self.rough_k.T + self.rough_phase) @ self.rough_amp
-        return self.relief(xy) + waves
+        # sums in a fixed order, not BLAS products, whose rounding depends on the CPU's kernel
+        phase = xy[:, 0, None] * self.rough_k[:, 0] + xy[:, 1, None] * self.rough_k[:, 1] + self.rough_phase
+        waves = np.sin(phase)
+        total = waves[:, 0] * self.rough_amp[0]
+        for j in range(1, len(self.rough_amp)):
+            total += waves[:, j] * self.rough_amp[j]
+        return self.relief(xy) + total
 
 
 # --------------------------------------------------------------------------- world
