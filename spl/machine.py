@@ -148,6 +148,7 @@ def fingerprint(with_torch: bool = True) -> dict[str, Any]:
     """Everything recorded about the numerical platform (JSON-ready); `key` = `platform_key`."""
     import open3d
     import scipy
+    import scipy.linalg  # noqa: F401  loads SciPy's own OpenBLAS: the BLAS list must not depend on what ran before
 
     record: dict[str, Any] = {
         "cpu": cpu(),
@@ -159,7 +160,7 @@ def fingerprint(with_torch: bool = True) -> dict[str, Any]:
     }
     if with_torch:
         record["torch"] = torch_dispatch()
-    record["blas"] = blas()  # after torch: its OpenMP runtime is then loaded too
+    record["blas"] = blas()  # after torch and SciPy: every BLAS and OpenMP runtime is then loaded
     record["environment"] = {v: os.environ[v] for v in NUMERICAL_VARIABLES if v in os.environ}
     record["key"] = platform_key(record)
     return record

@@ -60,6 +60,7 @@ def fixed_threads(torch_threads: int) -> Iterator[None]:
     Results depend on both counts (see `one_thread_per_worker`; torch's convolution backward sums
     its weight gradient over per-thread partials), so fixing them makes a stage's bytes independent
     of where and beside what it runs."""
+    import scipy.linalg  # noqa: F401  SciPy's own OpenBLAS, loaded now so that the limit covers it too
     import torch
     from threadpoolctl import threadpool_limits
 
