@@ -9,22 +9,13 @@ float32 as 04 does). Also checks how far apart the two results are.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
+from bench_track import best_of
 from threadpoolctl import threadpool_limits
 
 from spl import DATA_DIR, frames
 from spl.datasets.nclt import read_scan
-
-
-def best_of(fn, repeats: int) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return best
 
 
 def main() -> None:

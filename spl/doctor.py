@@ -179,7 +179,8 @@ def primitives(with_torch: bool = True) -> dict[str, str]:
 
 def stage_digests(folder: Path, profile: str = "quick", overrides: dict[str, Any] | None = None) -> dict[str, str]:
     """The twin and every stage of `profile`, computed CLI-only under `folder`: twin session
-    digests and every key output's digest (spl/digests.py), `twin/...` and `stage/file` keys."""
+    digests and every key output's digest (spl/digests.py), `twin/...` and `stage/file` keys, as
+    tests/quick_digests.json pins them."""
     from spl import stages
     from spl.artifacts import Run
     from spl.config import load_config
@@ -197,7 +198,7 @@ def stage_digests(folder: Path, profile: str = "quick", overrides: dict[str, Any
         run_stage(stage, run, progress=False)
         for name, file in KEY_OUTPUTS:
             if name == stage.name and (run.dir / name / file).exists():
-                out[f"{name}/{file}"] = digest(run.dir / name / file)[:16]
+                out[f"{name}/{file}"] = digest(run.dir / name / file)
     return out
 
 

@@ -173,3 +173,20 @@ def test_the_manifest_records_the_platform(tmp_path):
     manifest = json.loads(Path(run.dir / "manifest.json").read_text())
     assert manifest["platform"]["key"] == machine.current_key()
     assert manifest["platform"]["numpy"]["enabled"] == machine.numpy_dispatch()["enabled"]
+
+
+def test_doctor_stages_digest_the_twin_and_every_key_output(tmp_path, capsys):
+    """`spl doctor --stages` on a small stretch: the twin's sessions and every key output, as pinned."""
+    from spl.digests import KEY_OUTPUTS
+
+    small = ["twin.max_scans=60", "train.epochs=1", "sweep.max_landmarks=2", "sweep.bearings=1"]
+    flags = [f for s in small for f in ("--set", s)]
+    out = tmp_path / "doctor.json"
+    assert main(["doctor", "--stages", "--keep", str(tmp_path / "study"), "--json", str(out), *flags]) == 0
+    stages = json.loads(out.read_text())["stages"]
+    pinned = json.loads(Path(__file__).with_name("quick_digests.json").read_text())
+    reference = pinned["platforms"][pinned["reference"]]["digests"]
+    assert set(stages) == set(reference)  # the same names the pins use
+    assert {f"{stage}/{name}" for stage, name in KEY_OUTPUTS} <= set(stages)
+    assert all(len(v) == 64 for v in stages.values())
+    assert "stages (quick profile" in capsys.readouterr().out

@@ -266,7 +266,8 @@ def grid_heatmaps(grid_rows: pd.DataFrame, paired_rows: pd.DataFrame | None, k: 
         diff = column.startswith("diff")
         shown = np.where(few, np.nan, values)
         cmap = plt.get_cmap("RdBu" if diff else "viridis").with_extremes(bad="#eeeeee")
-        span = np.nanmax(np.abs(shown)) if diff and np.isfinite(shown).any() else None
+        # every cell too few: any symmetric range will do (there is nothing to colour)
+        span = np.nanmax(np.abs(shown)) if diff and np.isfinite(shown).any() else 1.0
         image = ax.imshow(shown, cmap=cmap, aspect="auto", vmin=-span if diff else 0, vmax=span if diff else 100)
         for i, b in enumerate(bands):
             for j, r in enumerate(bins):
