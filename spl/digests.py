@@ -16,25 +16,27 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from spl import stages
+
 #: (stage folder, file) of a quick run's key outputs; embeddings of the trained methods and the baseline.
 KEY_OUTPUTS = (
-    ("02_detect", "detections.parquet"),
-    ("03_track", "tracks.parquet"),
-    ("03_track", "landmarks.parquet"),
-    ("03_track", "observations.parquet"),
-    ("04_pole_image", "images.npy"),
-    ("04_pole_image", "image_stats.parquet"),
-    ("05_train", "sl/seed0/embeddings.npy"),
-    ("05_train", "cl/seed0/embeddings.npy"),
-    ("05_train", "random/seed0/embeddings.npy"),
-    ("06_range_analysis", "ranks.parquet"),
-    ("06_range_analysis", "recall_overall.csv"),
-    ("06_range_analysis", "recall_by_range.csv"),
-    ("06_range_analysis", "recall_paired.csv"),
-    ("07_range_sweep", "observations.parquet"),
-    ("07_range_sweep", "images.npy"),
-    ("07_range_sweep", "ranks.parquet"),
-    ("07_range_sweep", "recall_by_distance.csv"),
+    (stages.DETECT.name, "detections.parquet"),
+    (stages.TRACK.name, "tracks.parquet"),
+    (stages.TRACK.name, "landmarks.parquet"),
+    (stages.TRACK.name, "observations.parquet"),
+    (stages.POLE_IMAGE.name, "images.npy"),
+    (stages.POLE_IMAGE.name, "image_stats.parquet"),
+    (stages.TRAIN.name, "sl/seed0/embeddings.npy"),
+    (stages.TRAIN.name, "cl/seed0/embeddings.npy"),
+    (stages.TRAIN.name, "random/seed0/embeddings.npy"),
+    (stages.EVALUATE.name, "ranks.parquet"),
+    (stages.EVALUATE.name, "recall_overall.csv"),
+    (stages.EVALUATE.name, "recall_by_range.csv"),
+    (stages.EVALUATE.name, "recall_paired.csv"),
+    (stages.RANGE_SWEEP.name, "observations.parquet"),
+    (stages.RANGE_SWEEP.name, "images.npy"),
+    (stages.RANGE_SWEEP.name, "ranks.parquet"),
+    (stages.RANGE_SWEEP.name, "recall_by_distance.csv"),
 )
 
 

@@ -29,6 +29,8 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
+from spl import stages
+
 REFERENCE = Path(__file__).with_name("quick_reference.json")
 
 DETECTION_M = 0.01  # a detection or landmark may move this far between platforms
@@ -43,12 +45,12 @@ RECALL_TABLES = {  # the tables compared and the columns that name a row
 def summary(run_dir: str | Path) -> dict[str, Any]:
     """What `check` compares, read from a quick run folder (JSON-ready)."""
     run_dir = Path(run_dir)
-    det = pd.read_parquet(run_dir / "02_detect" / "detections.parquet")
-    landmarks = pd.read_parquet(run_dir / "03_track" / "landmarks.parquet")
-    obs = pd.read_parquet(run_dir / "03_track" / "observations.parquet")
-    overall = pd.read_csv(run_dir / "06_range_analysis" / "recall_overall.csv")
+    det = pd.read_parquet(run_dir / stages.DETECT.name / "detections.parquet")
+    landmarks = pd.read_parquet(run_dir / stages.TRACK.name / "landmarks.parquet")
+    obs = pd.read_parquet(run_dir / stages.TRACK.name / "observations.parquet")
+    overall = pd.read_csv(run_dir / stages.EVALUATE.name / "recall_overall.csv")
     overall = overall[(overall["database"] == 0) & (overall["range_bin"] == "all")]
-    sweep = pd.read_csv(run_dir / "07_range_sweep" / "recall_by_distance.csv")
+    sweep = pd.read_csv(run_dir / stages.RANGE_SWEEP.name / "recall_by_distance.csv")
 
     def recall_rows(frame: pd.DataFrame, keys: list[str]) -> list[dict[str, Any]]:
         columns = ["n_query"] + [f"{k}{s}" for k in RECALL_KEYS for s in ("", "_ci_low", "_ci_high")]
