@@ -15,7 +15,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 import torch
 from threadpoolctl import threadpool_info, threadpool_limits
 
@@ -62,14 +61,16 @@ def test_the_platform_key_follows_kernels_not_names_or_threads():
         assert machine.platform_key(other) != key
 
 
-def test_blas_and_torch_results_depend_on_their_thread_count():
-    """Why the counts are fixed: the probes differ between one thread and two (not a test of
-    spl's code but of the premise; on a one-core machine there is nothing to compare)."""
-    if (os.cpu_count() or 1) < 2:
-        pytest.skip("one core: BLAS runs one thread whatever it is told")
+def test_the_thread_probes_say_whether_threads_changed_the_bytes():
+    """`1 thread | all` probes print both digests and flag a difference. Whether there is one depends
+    on the machine's kernel (Haswell's dgemm differs at 1 and 2 threads, Sandybridge's did not), so
+    the flag, not the premise, is what is tested."""
     probes = doctor.primitives()
-    assert "threads change it" in probes["blas.dgemm 1 thread | all"]
-    assert "threads change it" in probes["torch.conv2d forward/backward 1 thread | all"]
+    paired = {name: value for name, value in probes.items() if "1 thread | all" in name}
+    assert {"blas.dgemm 1 thread | all", "torch.conv2d forward/backward 1 thread | all"} <= set(paired)
+    for name, value in paired.items():
+        one, every = value.split(" (")[0].split(" | ")
+        assert (one != every) == value.endswith("(threads change it)"), name
 
 
 def test_fixed_threads_pins_blas_and_torch_whatever_the_caller_set():
