@@ -258,7 +258,6 @@ class Run:
             updated=datetime.now(UTC).isoformat(timespec="seconds"),
             git=git_commit(),
             versions=package_versions(),
-            platform=machine.fingerprint(),
             command=" ".join(sys.argv),
         )
         manifest.setdefault("stages", {})
@@ -365,6 +364,8 @@ class Run:
             write_json(self.dir / stage.name / STAGE_RECORD, entry)
         manifest = self.manifest()
         manifest.setdefault("stages", {})[stage.name] = {**entry, "reused": result.reused}
+        if not result.reused:  # taken after a stage computed: loading torch and Open3D before would weigh on its pool
+            manifest["platform"] = machine.current()
         write_json(self.dir / MANIFEST, manifest)
 
     def invalidate(self, stage: Stage) -> None:

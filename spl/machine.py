@@ -167,9 +167,13 @@ def fingerprint(with_torch: bool = True) -> dict[str, Any]:
 
 
 @functools.cache
+def current() -> dict[str, Any]:
+    """This process's fingerprint, taken once (its code paths are fixed once its libraries load)."""
+    return fingerprint()
+
+
 def current_key() -> str:
-    """This process's `platform_key` (its code paths are fixed once its libraries are loaded)."""
-    return fingerprint()["key"]
+    return current()["key"]
 
 
 def platform_key(record: dict[str, Any]) -> str:

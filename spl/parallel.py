@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import TYPE_CHECKING, TypeVar
 
@@ -54,23 +55,27 @@ def one_thread_per_worker() -> None:
 
 @contextlib.contextmanager
 def fixed_threads(torch_threads: int) -> Iterator[None]:
-    """While a stage computes: BLAS at one thread and torch at `torch_threads`, whatever the
-    machine's core count or the caller's settings; both restored after.
+    """While a stage computes: BLAS at one thread and torch (where loaded) at `torch_threads`,
+    whatever the machine's core count or the caller's settings; both restored after.
 
     Results depend on both counts (see `one_thread_per_worker`; torch's convolution backward sums
     its weight gradient over per-thread partials), so fixing them makes a stage's bytes independent
     of where and beside what it runs."""
     import scipy.linalg  # noqa: F401  SciPy's own OpenBLAS, loaded now so that the limit covers it too
-    import torch
     from threadpoolctl import threadpool_limits
 
-    before = torch.get_num_threads()
+    # torch only where the stage's modules loaded it (05 and 07 do at import): importing it into
+    # every stage would add ~200 MB to each process of the pool
+    torch = sys.modules.get("torch")
+    before = torch.get_num_threads() if torch else None
     try:
         with threadpool_limits(1, user_api="blas"):
-            torch.set_num_threads(torch_threads or os.cpu_count() or 1)
+            if torch:
+                torch.set_num_threads(torch_threads or os.cpu_count() or 1)
             yield
     finally:  # after the BLAS limit's own restore, which resets torch's count too
-        torch.set_num_threads(before)
+        if torch:
+            torch.set_num_threads(before)
 
 
 def imap(

@@ -167,13 +167,22 @@ def test_spl_portable_after_numpy_is_a_clear_error():
 
 
 def test_the_manifest_records_the_platform(tmp_path):
-    from spl.artifacts import Run
+    from spl import stages
+    from spl.artifacts import Run, StageResult
     from spl.config import load_config
 
     run = Run.create(load_config("quick", overrides={"output_root": str(tmp_path)}))
+    run.record(stages.DECODE, StageResult(outputs=[], platform_key=machine.current_key()))
     manifest = json.loads(Path(run.dir / "manifest.json").read_text())
     assert manifest["platform"]["key"] == machine.current_key()
     assert manifest["platform"]["numpy"]["enabled"] == machine.numpy_dispatch()["enabled"]
+    assert manifest["stages"][stages.DECODE.name]["platform_key"] == machine.current_key()
+
+
+def test_the_stages_that_run_torch_load_it_at_import():
+    """`fixed_threads` pins torch's threads only where a stage's modules loaded it (05 and 07)."""
+    done = _python("import sys, spl.train.stage, spl.sweep.stage; print('torch' in sys.modules)")
+    assert done.returncode == 0 and done.stdout.strip() == "True", done.stderr
 
 
 def test_doctor_stages_digest_the_twin_and_every_key_output(tmp_path, capsys):
