@@ -94,3 +94,15 @@ def test_ints_widen_to_float_and_dump_round_trips():
     assert isinstance(cfg.twin.speed_mps, float)
     again = config_from_dict(yaml.safe_load(dump_config(cfg)))
     assert again == cfg
+
+
+def test_session_dates_in_set_flags_and_yaml_stay_strings(tmp_path):
+    """The README's real-data command: YAML 1.1 would read 2012-01-15 as a datetime.date."""
+    flags = ["data.sessions=[2012-01-15,2012-05-26,2012-08-04,2012-11-16]", "data.train_session=2012-05-26"]
+    cfg = load_config("nclt", overrides={**parse_set_flags(flags), "data.root": str(tmp_path)})
+    assert cfg.data.sessions == ["2012-01-15", "2012-05-26", "2012-08-04", "2012-11-16"]
+    assert cfg.train_session == "2012-05-26"
+    file = tmp_path / "sessions.yaml"
+    file.write_text("data:\n  sessions: [2012-01-15, 2012-08-04]\n  train_session: 2012-08-04\n")
+    cfg = load_config("quick", config_file=file)
+    assert (cfg.data.sessions, cfg.train_session) == (["2012-01-15", "2012-08-04"], "2012-08-04")

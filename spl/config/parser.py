@@ -22,6 +22,22 @@ from spl.config.study import Config, profile_defaults
 from spl.config.twin import with_session_lists
 from spl.errors import ConfigError
 
+
+class _Loader(yaml.SafeLoader):
+    """YAML without timestamps: no configuration value is a date, and a session name such as
+    2012-01-15 must stay the string it is (YAML 1.1 would read it as a datetime.date)."""
+
+
+_Loader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag != "tag:yaml.org,2002:timestamp"]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+
+
+def _yaml(text: str) -> Any:
+    return yaml.load(text, Loader=_Loader)  # noqa: S506  a SafeLoader
+
+
 #: Keys that once existed and no longer do: what replaced them (their values are ignored).
 RETIRED = {
     "image.chunk_size": "the Pole-Image stage writes images.npy through the file (spl.artifacts.NpyRowWriter)",
@@ -81,7 +97,7 @@ def parse_set_flags(flags: list[str]) -> dict[str, Any]:
         if not sep or not key.strip():
             raise ConfigError(f"--set expects key=value, got '{flag}'")
         try:
-            out[key.strip()] = yaml.safe_load(raw) if raw.strip() else ""
+            out[key.strip()] = _yaml(raw) if raw.strip() else ""
         except yaml.YAMLError as exc:
             raise ConfigError(f"--set {key}: cannot parse value '{raw}' ({exc})") from exc
     return out
@@ -89,7 +105,7 @@ def parse_set_flags(flags: list[str]) -> dict[str, Any]:
 
 def _read_file(path: Path) -> dict[str, Any]:
     try:
-        values = yaml.safe_load(path.read_text()) or {}
+        values = _yaml(path.read_text()) or {}
     except FileNotFoundError:
         raise ConfigError(f"configuration file {path} does not exist") from None
     except yaml.YAMLError as exc:
