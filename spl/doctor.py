@@ -160,12 +160,10 @@ def _open3d_probes() -> dict[str, Callable[[], Any]]:
     return {"open3d.cast_rays (raw | 5 mm)": cast}
 
 
-def primitives(with_torch: bool = True) -> dict[str, str]:
+def primitives() -> dict[str, str]:
     """`name` -> digest of one fixed computation (for `1 thread | all` probes: both digests and
     whether they agree), computed here and now."""
-    probes = {**_numpy_probes(), **_blas_probes(), **_open3d_probes()}
-    if with_torch:
-        probes.update(_torch_probes())
+    probes = {**_numpy_probes(), **_blas_probes(), **_open3d_probes(), **_torch_probes()}
     out = {}
     for name, fn in probes.items():
         result = fn()

@@ -144,7 +144,7 @@ def torch_dispatch() -> dict[str, Any]:
     }
 
 
-def fingerprint(with_torch: bool = True) -> dict[str, Any]:
+def fingerprint() -> dict[str, Any]:
     """Everything recorded about the numerical platform (JSON-ready); `key` = `platform_key`."""
     import open3d
     import scipy
@@ -158,8 +158,7 @@ def fingerprint(with_torch: bool = True) -> dict[str, Any]:
         "scipy": scipy.__version__,
         "open3d": open3d.__version__,
     }
-    if with_torch:
-        record["torch"] = torch_dispatch()
+    record["torch"] = torch_dispatch()
     record["blas"] = blas()  # after torch and SciPy: every BLAS and OpenMP runtime is then loaded
     record["environment"] = {v: os.environ[v] for v in NUMERICAL_VARIABLES if v in os.environ}
     record["key"] = platform_key(record)

@@ -18,8 +18,4 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from spl.digests import KEY_OUTPUTS, array_digest, digest, run_digests, table_digest
-
 PINNED = Path(__file__).with_name("quick_digests.json")
-
-__all__ = ["KEY_OUTPUTS", "PINNED", "array_digest", "digest", "run_digests", "table_digest"]

@@ -16,8 +16,8 @@ import pytest
 from spl import stages
 from spl.artifacts import Run
 from spl.config import ParallelConfig, load_config
+from spl.digests import digest
 from spl.pipeline import run_stage
-from tests.output_digests import digest
 
 pytest.importorskip("distributed")
 

@@ -21,9 +21,9 @@ import pytest
 from spl import machine, reproduce, stages
 from spl.cli import main
 from spl.config import load_config
-from spl.digests import twin_digests
+from spl.digests import run_digests, twin_digests
 from tests.cross_platform import REFERENCE, check, load_reference, summary
-from tests.output_digests import PINNED, run_digests
+from tests.output_digests import PINNED
 
 pytestmark = pytest.mark.e2e
 
