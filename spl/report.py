@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from spl import catalog, stages
+from spl import catalog, machine, stages
 from spl.artifacts import Run, write_text
 from spl.errors import SplError
 from spl.evaluate import summary
@@ -262,6 +262,13 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
         f"code {html.escape(str(git.get('commit')))}{' (uncommitted changes)' if git.get('dirty') else ''}; "
         f"report written {datetime.now(UTC).isoformat(timespec='seconds')}.</p>"
     )
+    keys = sorted({entry.get("platform_key") or "not recorded" for entry in manifest.get("stages", {}).values()})
+    if "platform" in manifest:
+        parts.append(
+            f"<p>Computed on {html.escape(machine.summary(manifest['platform']))}"
+            + (f" (stages on platforms {html.escape(', '.join(keys))})" if len(keys) > 1 else "")
+            + "; what this machine's numbers share with another's: README, Reproducibility across machines.</p>"
+        )
     analysis = run_dir / stages.EVALUATE.name
     if (analysis / "recall_overall.csv").exists():
         parts += _recall_sections(run)

@@ -120,6 +120,7 @@ def test_report_is_self_contained_and_has_both_tables(study):
     assert "Table I: Recall@K of SPL queries" in page and "Table II: Recall@K by query range" in page
     assert "paper (NCLT)" in page and "data:image/png;base64," in page
     assert 'src="http' not in page and 'href="http' not in page  # opens from disk
+    assert f"key {_platform_of(cfg.run_dir)}" in page  # the platform that computed it
     for stage in stages.STAGES:
         assert (index.parent / f"{stage.name}.html").exists()
     overall = pd.read_csv(cfg.run_dir / stages.EVALUATE.name / "recall_overall.csv")
