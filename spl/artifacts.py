@@ -2,13 +2,22 @@
 
 A run is `runs/<run_id>/` with `config.yaml` (the resolved configuration, paths absolute),
 `manifest.json` and one folder per stage. Every file is written under a temporary name and
-renamed when complete. A stage records its cache key and outputs in `<stage>/_stage.json`;
-`spl.pipeline` decides from it whether a stage is reused.
+renamed when complete. A stage records its cache key, its outputs and their digests (size,
+sha256, modification time, taken once when they are written) in `<stage>/_stage.json`;
+`spl.pipeline` decides from it whether a stage is reused, and a later stage's cache key takes
+the digests of the outputs it reads from it. Before a recorded output is reused or read it is
+checked against its record (`Run.changed`): its size always, its sha256 where it is small
+(`VERIFY_SHA256_BYTES`) or its modification time moved.
+
+A stage's code is found from its imports (`module_sources`): the module and every module
+under `spl/` it imports, transitively, less figures modules and the stage registry.
 """
 
 from __future__ import annotations
 
+import ast
 import contextlib
+import contextvars
 import hashlib
 import importlib.metadata
 import json
@@ -17,7 +26,8 @@ import platform
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+import warnings
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -27,13 +37,22 @@ import numpy as np
 import pandas as pd
 
 import spl
-from spl import machine
+from spl import machine, stages
 from spl.config import Config, dump_config, read_config
-from spl.errors import MissingInputError
+from spl.errors import ChangedInputError, MissingInputError, UndeclaredInputError
 from spl.stages import Stage
 
 MANIFEST = "manifest.json"
 STAGE_RECORD = "_stage.json"
+SPL_ROOT = Path(spl.__file__).resolve().parent
+#: Recorded outputs up to this size are hashed again before they are reused or read; larger ones
+#: (04's images.npy: 2.8 GB on the paper profile, 2-4 s to hash) are checked by size, and hashed
+#: again only where their modification time is not the recorded one.
+VERIFY_SHA256_BYTES = 64 << 20
+#: Modules that are not a stage's code though every stage imports them: the registry declares
+#: stages (the fields that shape a stage's outputs enter its cache key themselves), so a caption,
+#: a figure or a new stage recomputes nothing.
+NOT_CODE = ("stages.py",)
 TRACKED_PACKAGES = (
     "numpy",
     "pandas",
@@ -163,24 +182,128 @@ def folder_fingerprint(folder: str | os.PathLike, suffix: str = "") -> dict[str,
     return {"n_files": len(entries), "sha256": fingerprint(entries)}
 
 
-def code_fingerprint(paths: tuple[str, ...], exclude: tuple[str, ...] = ("figures.py",)) -> str:
-    """sha256 of the source files under `paths` (relative to spl/), less those named in `exclude`.
+def output_digests(folder: str | os.PathLike, outputs: Iterable[str]) -> dict[str, dict[str, Any]]:
+    """Size, sha256 and modification time of each output (relative to `folder`)."""
+    folder, digests = Path(folder), {}
+    for name in outputs:
+        st = (folder / name).stat()
+        digests[name] = {"size": st.st_size, "sha256": file_sha256(folder / name), "mtime_ns": st.st_mtime_ns}
+    return digests
 
-    Figures are excluded from a stage's computation: redrawing a plot never recomputes data.
+
+def changed_outputs(
+    folder: str | os.PathLike, digests: dict[str, dict[str, Any]], verify_bytes: int | None = None
+) -> list[str]:
+    """How each recorded output differs from its record ([]: none does), one line per file.
+
+    Every file's size is compared; its sha256 where it is at most `verify_bytes`
+    (`VERIFY_SHA256_BYTES`) or its modification time is not the recorded one.
     """
-    root = Path(spl.__file__).resolve().parent
-    files = []
-    for part in paths:
-        path = root / part
-        if not path.exists():
-            raise FileNotFoundError(f"stage code {path} does not exist (spl/stages.py names it)")
-        files += sorted(path.rglob("*.py")) if path.is_dir() else [path]
-    digest = hashlib.sha256()
-    for f in files:
-        if f.name in exclude:
+    verify_bytes = VERIFY_SHA256_BYTES if verify_bytes is None else verify_bytes
+    changed = []
+    for name, recorded in digests.items():
+        path = Path(folder) / name
+        was = f"{recorded['size']:,} bytes, sha256 {recorded['sha256'][:12]}"
+        try:
+            st = path.stat()
+        except FileNotFoundError:
+            changed.append(f"{path}: recorded {was}, found no file")
             continue
-        digest.update(f.relative_to(root).as_posix().encode())
-        digest.update(f.read_bytes())
+        if st.st_size != recorded["size"]:
+            changed.append(f"{path}: recorded {was}, found {st.st_size:,} bytes")
+        elif st.st_size <= verify_bytes or st.st_mtime_ns != recorded.get("mtime_ns"):
+            sha256 = file_sha256(path)
+            if sha256 != recorded["sha256"]:
+                changed.append(f"{path}: recorded {was}, found {st.st_size:,} bytes, sha256 {sha256[:12]}")
+    return changed
+
+
+# --------------------------------------------------------------------------- code
+
+
+def module_file(name: str, root: Path | None = None) -> Path | None:
+    """The source of module `spl.a.b` (spl/a/b.py or spl/a/b/__init__.py under `root`), None if
+    it is not a module of the package (another package, or an attribute)."""
+    parts = name.split(".")
+    if parts[0] != "spl":
+        return None
+    base = (root or SPL_ROOT).joinpath(*parts[1:])
+    for path in (base / "__init__.py", base.with_suffix(".py")):
+        if path.is_file():
+            return path
+    return None
+
+
+def imported_modules(name: str, path: Path, root: Path | None = None) -> set[str]:
+    """The `spl` modules a module's source imports anywhere (inside functions too), relative
+    imports resolved, with the packages each import executes (`import spl.a.b`: spl, spl.a)."""
+    st = path.stat()
+    memo = (name, str(path), str(root), st.st_mtime_ns, st.st_size)
+    if memo not in _IMPORTS:
+        _IMPORTS[memo] = _imported_modules(name, path, root)
+    return set(_IMPORTS[memo])
+
+
+_IMPORTS: dict[tuple, frozenset[str]] = {}  # parsed once per file version: a stage's key is taken often
+
+
+def _imported_modules(name: str, path: Path, root: Path | None) -> frozenset[str]:
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    named = set()
+    for node in ast.walk(ast.parse(path.read_bytes(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            named.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = package.split(".")
+                base = parts[: len(parts) - node.level + 1]
+                module = ".".join(base + ([node.module] if node.module else []))
+            else:
+                module = node.module or ""
+            named.add(module)
+            named.update(f"{module}.{alias.name}" for alias in node.names)  # a submodule, or an attribute
+    found = set()
+    for module in named:
+        parts = module.split(".")
+        found.update(p for p in (".".join(parts[: i + 1]) for i in range(len(parts))) if module_file(p, root))
+    return frozenset(found)
+
+
+def is_figures(source: str) -> bool:
+    """A figures module (`figures.py`, `detect/figures.py` ...): redrawing a plot never recomputes data."""
+    return Path(source).name == "figures.py"
+
+
+def module_sources(module: str, figures: bool = False, root: Path | None = None) -> tuple[str, ...]:
+    """The sources (relative to spl/, sorted) of `module`, the packages importing it executes,
+    and every `spl` module they import, transitively, less the registry (`NOT_CODE`) and, unless
+    `figures`, figures modules (whose imports are not followed either)."""
+    root = root or SPL_ROOT
+    seen: dict[str, str] = {}
+    parts = module.split(".")
+    todo = [".".join(parts[: i + 1]) for i in range(len(parts))]
+    while todo:
+        name = todo.pop()
+        path = module_file(name, root)
+        if name in seen or path is None:
+            continue
+        source = path.relative_to(root).as_posix()
+        if source in NOT_CODE or (is_figures(source) and not figures):
+            continue
+        seen[name] = source
+        todo.extend(imported_modules(name, path, root))
+    return tuple(sorted(seen.values()))
+
+
+def code_fingerprint(sources: Iterable[str], root: Path | None = None) -> str:
+    """sha256 of the named sources (relative to spl/): their paths and bytes, in sorted order, so
+    neither the checkout's location nor the order of files on disk enters it."""
+    root = root or SPL_ROOT
+    digest = hashlib.sha256()
+    for source in sorted(set(sources)):
+        data = (root / source).read_bytes()
+        digest.update(f"{source}\n{len(data)}\n".encode())
+        digest.update(data)
     return digest.hexdigest()
 
 
@@ -216,6 +339,10 @@ def package_versions() -> dict[str, str]:
 # --------------------------------------------------------------------------- runs
 
 
+class ChangedOutputWarning(UserWarning):
+    """A stage's recorded output is not what was recorded: the stage is computed again."""
+
+
 @dataclass
 class StageResult:
     """What a stage reports to the manifest."""
@@ -230,6 +357,23 @@ class StageResult:
     figure_seconds: float = 0.0
     peak_rss_bytes: int = 0  # peak resident memory of the process tree while computing (spl/memory.py)
     platform_key: str = ""  # the numerical platform that computed it (spl/machine.py)
+    output_digests: dict[str, dict[str, Any]] = field(default_factory=dict)  # output -> size, sha256, mtime_ns
+    digest_seconds: float = 0.0  # taking the output digests
+    input_fingerprint: str | None = None  # of its inputs outside the run (`input_fingerprint(config)`)
+
+
+#: The stage whose `compute` runs in this context (`computing`): `Run.path` refuses it another
+#: stage's file unless spl/stages.py lists that stage in its `reads`.
+_COMPUTING: contextvars.ContextVar[Stage | None] = contextvars.ContextVar("spl_computing", default=None)
+
+
+@contextlib.contextmanager
+def computing(stage: Stage) -> Iterator[None]:
+    token = _COMPUTING.set(stage)
+    try:
+        yield
+    finally:
+        _COMPUTING.reset(token)
 
 
 class Run:
@@ -292,11 +436,18 @@ class Run:
         return path
 
     def path(self, stage: Stage, name: str) -> Path:
-        """Where `stage` keeps `name` (declared in spl/stages.py; nothing is created)."""
+        """Where `stage` keeps `name` (declared in spl/stages.py; nothing is created). While a
+        stage computes, another stage's file is refused unless that stage is in its `reads`."""
         if name not in stage.writes and name not in stage.extra and not _per_method_output(stage, name):
             raise KeyError(
                 f"{stage.name} does not write '{name}' (spl/stages.py declares: "
                 f"{', '.join(stage.writes + tuple(stage.extra))})"
+            )
+        current = _COMPUTING.get()
+        if current is not None and stage.name != current.name and stage.name not in current.reads:
+            raise UndeclaredInputError(
+                f"{current.name} reads {stage.name}/{name}, but spl/stages.py does not list {stage.name} in "
+                f"{current.name}'s reads (the digests of what it reads are part of its cache key)"
             )
         return self.dir / stage.name / name
 
@@ -326,12 +477,35 @@ class Run:
         except (FileNotFoundError, json.JSONDecodeError):
             return None
 
+    def changed(self, stage: Stage, record: dict[str, Any] | None = None) -> list[str] | None:
+        """How the stage's recorded outputs differ from their record, one line per file ([]: they
+        do not); None where there is no record or it has no digests (a folder written by hand, or
+        a record of an earlier version): nothing to check against."""
+        record = self.recorded(stage) if record is None else record
+        digests = (record or {}).get("output_digests")
+        if not isinstance(digests, dict):
+            return None
+        unrecorded = [o for o in record.get("outputs", []) if o not in digests]
+        changed = changed_outputs(self.dir / stage.name, digests)
+        return changed + [f"{self.dir / stage.name / o}: no digest recorded" for o in unrecorded]
+
     def cached(self, stage: Stage, cache_key: str) -> StageResult | None:
-        """The recorded result of `stage` if its key matches and its outputs all exist."""
+        """The recorded result of `stage` if its key matches and every output it records is
+        there as recorded (`changed`); a record without digests (an earlier version's) is not
+        reused. An output that changed is named in a warning: the stage is computed again."""
         record = self.recorded(stage)
         if record is None or record.get("cache_key") != cache_key:
             return None
-        if not all((self.dir / stage.name / out).exists() for out in record.get("outputs", [])):
+        changed = self.changed(stage, record)
+        if changed is None:
+            return None
+        if changed:
+            warnings.warn(
+                f"{stage.name}: its outputs changed since they were recorded, computing it again: "
+                + "; ".join(changed),
+                ChangedOutputWarning,
+                stacklevel=2,
+            )
             return None
         return StageResult(
             outputs=record["outputs"],
@@ -344,7 +518,37 @@ class Run:
             figure_seconds=record.get("figure_seconds", 0.0),
             peak_rss_bytes=record.get("peak_rss_bytes", 0),
             platform_key=record.get("platform_key", ""),
+            output_digests=record["output_digests"],
+            digest_seconds=record.get("digest_seconds", 0.0),
+            input_fingerprint=record.get("input_fingerprint"),
         )
+
+    def check_inputs(self, stage: Stage) -> None:
+        """Refuse to run `stage` on top of an upstream output that is not what its stage recorded:
+        a `ChangedInputError` names each such file, what was recorded and what was found, and the
+        command that rewrites it. An upstream folder without digests has nothing to check."""
+        for name in stage.reads:
+            upstream = stages.get(name)
+            changed = self.changed(upstream)
+            if changed:
+                raise ChangedInputError(
+                    f"{stage.name} reads {upstream.name}, whose outputs changed since {upstream.name} recorded "
+                    f"them: {'; '.join(changed)}. Run `spl {upstream.verb}` (stage {upstream.name}) to rewrite them"
+                )
+
+    def upstream_fingerprint(self, stage: Stage) -> dict[str, Any] | None:
+        """What a later stage's cache key takes from `stage`: the sha256 of every output its record
+        lists and the fingerprint of its inputs outside the run (files a later stage may open
+        through its outputs, as 01's scans.parquet names the scans). For a folder without digests
+        (written by hand, or by an earlier version): its files' names, sizes and times; None if absent."""
+        record = self.recorded(stage)
+        if record is not None and isinstance(record.get("output_digests"), dict):
+            return {
+                "outputs": {name: d["sha256"] for name, d in sorted(record["output_digests"].items())},
+                "inputs": record.get("input_fingerprint"),
+            }
+        folder = self.dir / stage.name
+        return folder_fingerprint(folder) if folder.is_dir() else None
 
     def record(self, stage: Stage, result: StageResult) -> None:
         """Write the stage record (after its outputs, so a crash mid-stage leaves no valid record)."""
@@ -359,6 +563,9 @@ class Run:
             "peak_rss_bytes": int(result.peak_rss_bytes),
             "finished": datetime.now(UTC).isoformat(timespec="seconds"),
             "platform_key": result.platform_key,
+            "input_fingerprint": result.input_fingerprint,
+            "digest_seconds": round(result.digest_seconds, 3),
+            "output_digests": result.output_digests,
         }
         if not result.reused:
             write_json(self.dir / stage.name / STAGE_RECORD, entry)

@@ -23,3 +23,13 @@ class GroundTruthError(InputFormatError):
 
 class MissingInputError(SplError, FileNotFoundError):
     """A required input is absent; the message lists every place that was searched."""
+
+
+class ChangedInputError(SplError):
+    """A recorded output that is not what its stage recorded (truncated, edited, removed): the
+    message names the file, what was recorded and what was found, and the command that rewrites it."""
+
+
+class UndeclaredInputError(SplError):
+    """A stage read a stage spl/stages.py does not list in its `reads`: that stage's output digests
+    would be missing from its cache key."""

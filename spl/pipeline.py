@@ -4,11 +4,26 @@
     result = run_stage(stages.DETECT, run)
 
 A stage's cache key is the fingerprint of its name, the sessions, its configuration sections
-(and the seed where it is seeded), the cache keys of the stages it reads (or, for an
-upstream folder written by hand, its files' sizes and times), its inputs outside the run
-(`input_fingerprint`) and its code. An unchanged key with every output present reuses the
-stage. Figures are written after the outputs are recorded, with their own key (the stage's
-key and the figure code), so redrawing a plot never recomputes data.
+(and the seed where it is seeded), what it declares it writes, its inputs outside the run
+(`input_fingerprint`), its code and, for each stage it reads, the digests of that stage's
+recorded outputs (and of its inputs outside the run): contents, not keys, so a change that
+leaves an upstream stage's outputs byte for byte the same recomputes that stage only. (An
+upstream folder without digests, written by hand or by an earlier version, enters by its
+files' names, sizes and times.)
+
+A stage's code is its module and every module under `spl/` it imports, transitively
+(`artifacts.module_sources`: found from the `import` statements, those inside functions
+too), less figures modules and the registry: a change of a shared module (frames.py,
+config/ ...) recomputes exactly the stages that import it.
+
+Outputs are digested (size, sha256) once, when the stage has written them, into its record.
+`run_stage` then refuses to run a stage on top of an upstream output that is no longer what
+was recorded (`ChangedInputError`: the file, what was recorded and found, the command that
+rewrites it), and reuses a stage only if its key matches and its own outputs are as recorded;
+one that is not is computed again. While a stage computes, it may read only the stages it
+declares (`Stage.reads`): their digests are in its key. Figures are written after the outputs
+are recorded, with their own key (the stage's key and the figures module's code, found the
+same way, figures included), so redrawing a plot never recomputes data.
 """
 
 from __future__ import annotations
@@ -20,7 +35,17 @@ from pathlib import Path
 from typing import Any
 
 from spl import machine, stages
-from spl.artifacts import Run, StageResult, code_fingerprint, fingerprint, folder_fingerprint, timed, write_json
+from spl.artifacts import (
+    Run,
+    StageResult,
+    code_fingerprint,
+    computing,
+    fingerprint,
+    module_sources,
+    output_digests,
+    timed,
+    write_json,
+)
 from spl.config import Config
 from spl.errors import SplError
 from spl.memory import PeakMemory
@@ -81,29 +106,38 @@ class StageContext:
         warnings.warn(text, StageWarning, stacklevel=3)
 
 
+def stage_sources(stage: Stage) -> tuple[str, ...]:
+    """The sources (relative to spl/) whose change recomputes `stage`: its module's imports,
+    transitively, less figures modules and the registry (`artifacts.module_sources`)."""
+    return module_sources(stage.module)
+
+
+def stage_code(stage: Stage) -> str:
+    """The fingerprint of `stage`'s code (`stage_sources`)."""
+    return code_fingerprint(stage_sources(stage))
+
+
 def cache_key(stage: Stage, run: Run, module: Any) -> str:
+    return fingerprint(_key_parts(stage, run, module))
+
+
+def _key_parts(stage: Stage, run: Run, module: Any) -> dict[str, Any]:
     config = run.config
-    upstream = {}
-    for name in stage.reads:
-        record = run.recorded(stages.get(name))
-        folder = run.dir / name
-        upstream[name] = record["cache_key"] if record else (folder_fingerprint(folder) if folder.is_dir() else None)
     inputs = module.input_fingerprint(config) if hasattr(module, "input_fingerprint") else None
     roles = {}
     if config.train_session != config.data.sessions[0]:  # the default roles keep the keys runs already have
         roles = {"train_session": config.train_session}
-    return fingerprint(
-        {
-            "stage": stage.name,
-            "sessions": config.data.sessions,
-            **roles,
-            "sections": {name: config.section(name) for name in stage.sections},
-            "seed": config.seed if stage.seeded else None,
-            "upstream": upstream,
-            "inputs": inputs,
-            "code": code_fingerprint(stage.code),
-        }
-    )
+    return {
+        "stage": stage.name,
+        "sessions": config.data.sessions,
+        **roles,
+        "sections": {name: config.section(name) for name in stage.sections},
+        "seed": config.seed if stage.seeded else None,
+        "declares": {"writes": stage.writes, "extra": sorted(stage.extra), "method_files": stage.method_files},
+        "upstream": {name: run.upstream_fingerprint(stages.get(name)) for name in stage.reads},
+        "inputs": inputs,
+        "code": stage_code(stage),
+    }
 
 
 def compute(ctx: StageContext, module=None) -> StageOutput:
@@ -112,15 +146,22 @@ def compute(ctx: StageContext, module=None) -> StageOutput:
     from spl.parallel import fixed_threads
 
     module = module or importlib.import_module(ctx.stage.module)
-    with fixed_threads(ctx.config.train.threads):
+    with fixed_threads(ctx.config.train.threads), computing(ctx.stage):
         return module.compute(ctx)
 
 
 def run_stage(stage: Stage | str, run: Run, force: bool = False, progress: bool | None = None) -> StageResult:
-    """Compute `stage` in `run` (or reuse it), record it, write its figures."""
+    """Compute `stage` in `run` (or reuse it), record it, write its figures.
+
+    First every upstream output it reads must be what its stage recorded (`Run.check_inputs`
+    raises a `ChangedInputError` naming the file and the command that rewrites it), whether the
+    stage is then reused or computed: nothing here reads a truncated or edited input.
+    """
     stage = stages.get(stage)
     module = importlib.import_module(stage.module)
-    key = cache_key(stage, run, module)
+    parts = _key_parts(stage, run, module)
+    key = fingerprint(parts)
+    run.check_inputs(stage)
     ctx = StageContext(stage, run, force=force, progress=progress)
     result = None if force else run.cached(stage, key)
     if result is not None:
@@ -132,6 +173,7 @@ def run_stage(stage: Stage | str, run: Run, force: bool = False, progress: bool 
         result = _result(stage, run, output, key, clock["seconds"])
         result.peak_rss_bytes = peak.bytes
         result.platform_key = machine.current_key()
+        result.input_fingerprint = fingerprint(parts["inputs"])
     run.record(stage, result)
     _write_figures(ctx, result)
     run.record(stage, result)
@@ -146,7 +188,17 @@ def _result(stage: Stage, run: Run, output: StageOutput, key: str, seconds: floa
     counts = dict(output.counts)
     if output.warnings:
         counts["warnings"] = output.warnings
-    return StageResult(outputs=outputs, counts=counts, skipped=output.skipped, cache_key=key, seconds=seconds)
+    with timed() as clock:
+        digests = output_digests(run.dir / stage.name, outputs)
+    return StageResult(
+        outputs=outputs,
+        counts=counts,
+        skipped=output.skipped,
+        cache_key=key,
+        seconds=seconds,
+        output_digests=digests,
+        digest_seconds=clock["seconds"],
+    )
 
 
 def required_figures(stage: Stage, run: Run, result: StageResult) -> list[Figure]:
@@ -173,9 +225,7 @@ def _write_figures(ctx: StageContext, result: StageResult) -> None:
     wanted = required_figures(stage, run, result)
     folder = run.dir / stage.name / "figures"
     module = importlib.import_module(stage.figures_module)
-    key = fingerprint(
-        [result.cache_key, code_fingerprint((_module_path(stage.figures_module), "figures.py"), exclude=())]
-    )
+    key = fingerprint([result.cache_key, code_fingerprint(module_sources(stage.figures_module, figures=True))])
     record = _read_json(folder / FIGURE_RECORD)
     present = all((folder / f.file).exists() for f in wanted)
     if not (record.get("key") == key and present):
@@ -193,11 +243,6 @@ def _write_figures(ctx: StageContext, result: StageResult) -> None:
         write_json(folder / FIGURE_RECORD, {"key": key, "figures": [f.file for f in wanted]})
         result.figure_seconds = clock["seconds"]
     result.figures = [f"figures/{f.file}" for f in wanted]
-
-
-def _module_path(name: str) -> str:
-    """`spl.detect.figures` -> `detect/figures.py` (relative to spl/)."""
-    return "/".join(name.split(".")[1:]) + ".py"
 
 
 def _read_json(path: Path) -> dict:

@@ -1,15 +1,17 @@
 """The study's stages, declared once: what each reads, computes from, writes and shows.
 
 Everything that needs the list of stages reads it from here: the CLI (one verb per stage),
-`spl reproduce` (one notebook per stage, in order), the cache keys (sections, upstream stages
-and code fingerprints), the report (key figures) and every stage that reads an upstream file
-(`Run.input(stages.TRACK, "observations.parquet")`). A new stage is one entry here plus its
-module; see docs/architecture.md.
+`spl reproduce` (one notebook per stage, in order), the cache keys (sections and the stages
+whose outputs' digests enter a stage's key), the report (key figures) and every stage that
+reads an upstream file (`Run.input(stages.TRACK, "observations.parquet")`). A new stage is
+one entry here plus its module; see docs/architecture.md.
 
 A stage's `module` provides `compute(ctx) -> StageOutput` and may provide
 `input_fingerprint(config) -> dict` (inputs outside the run folder, e.g. the sessions' files);
 its `figures` module provides `write(ctx)`, which writes every figure declared below into
-`<stage>/figures/`. This module imports nothing heavy: it only names modules.
+`<stage>/figures/`. A stage's code (what recomputes it when it changes) is not listed here:
+it is its module and every `spl` module it imports, transitively (`spl.pipeline.stage_sources`),
+less figures modules and this registry. This module imports nothing heavy: it only names modules.
 """
 
 from __future__ import annotations
@@ -41,10 +43,9 @@ class Stage:
     module: str  # compute(ctx) [+ input_fingerprint(config)]
     figures_module: str  # write(ctx)
     sections: tuple[str, ...]  # configuration sections in the cache key
-    reads: tuple[str, ...] = ()  # upstream stages (their cache keys chain into this one's)
+    reads: tuple[str, ...] = ()  # every stage whose files it reads (their outputs' digests enter its key)
     writes: tuple[str, ...] = ()  # files every run writes (relative to the stage folder)
     figures: tuple[Figure, ...] = ()
-    code: tuple[str, ...] = ()  # sources (relative to spl/) whose change invalidates the outputs
     seeded: bool = False  # the seed is part of the cache key
     extra: dict[str, str] = field(default_factory=dict)  # optional outputs: file -> when it exists
     method_files: tuple[str, ...] = ()  # files written per method (and seed): `<method>[/seed<k>]/<file>`
@@ -73,7 +74,6 @@ DECODE = Stage(
         Figure("real_vs_twin.png", "The real NCLT scan beside a twin scan", requires="twin"),
         Figure("real_vs_sessions.png", "Every twin session against the real NCLT scan", requires="twin"),
     ),
-    code=("scans", "datasets", "frames.py", "sensor.py"),
 )
 
 DETECT = Stage(
@@ -96,7 +96,6 @@ DETECT = Stage(
         Figure("centre_errors.png", "Merged-map centre errors by pole type", requires="file:score_summary.parquet"),
         Figure("pole_close_up.png", "A thin pole at mid range, up close", requires="file:score_summary.parquet"),
     ),
-    code=("detect",),
 )
 
 TRACK = Stage(
@@ -122,7 +121,6 @@ TRACK = Stage(
         Figure("spl_by_range.png", "SPL observations by range bin"),
         Figure("landmark_track.png", "One landmark's track in every session"),
     ),
-    code=("track",),
 )
 
 POLE_IMAGE = Stage(
@@ -140,7 +138,6 @@ POLE_IMAGE = Stage(
         Figure("mean_image_by_range.png", "Mean Pole-Image per range bin"),
         Figure("empty_rate_by_range.png", "Empty images and occupied cells by range"),
     ),
-    code=("pole_image",),
 )
 
 TRAIN = Stage(
@@ -162,7 +159,6 @@ TRAIN = Stage(
         Figure("training_curves.png", "Training loss and accuracy per epoch"),
         Figure("tsne.png", "Test-session embeddings of a few landmarks (t-SNE)"),
     ),
-    code=("train",),
     seeded=True,
 )
 
@@ -173,7 +169,7 @@ EVALUATE = Stage(
     module="spl.evaluate.stage",
     figures_module="spl.evaluate.figures",
     sections=("evaluate", "train"),
-    reads=(TRACK.name, POLE_IMAGE.name, TRAIN.name),
+    reads=(DECODE.name, TRACK.name, POLE_IMAGE.name, TRAIN.name),  # 01: the scans fpfh describes
     writes=(
         "database.parquet",
         "queries.parquet",
@@ -202,7 +198,6 @@ EVALUATE = Stage(
         Figure("retrieval_examples_cl.png", "CL: queries and their top-5 retrievals", key=True, requires="method:cl"),
         Figure("retrieval_examples_sl.png", "SL: queries and their top-5 retrievals", requires="method:sl"),
     ),
-    code=("evaluate", "baselines"),
     seeded=True,
 )
 
@@ -232,16 +227,6 @@ RANGE_SWEEP = Stage(
         ),
         Figure("points_by_distance.png", "Range sweep: points per observation against distance", requires="twin"),
         Figure("sweep_gallery.png", "Range sweep: one landmark's Pole-Images from every distance", requires="twin"),
-    ),
-    code=(
-        "sweep",
-        "twin",
-        "track/observations.py",
-        "pole_image",
-        "detect/extractor.py",
-        "evaluate/protocol.py",
-        "evaluate/methods.py",
-        "baselines",
     ),
     seeded=True,
 )

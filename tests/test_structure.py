@@ -11,7 +11,8 @@ import pytest
 
 import spl
 from spl import stages
-from spl.artifacts import code_fingerprint
+from spl.artifacts import module_sources
+from spl.pipeline import stage_sources
 
 SPL = Path(spl.__file__).resolve().parent
 HEAVY = ("torch", "open3d", "matplotlib", "sklearn", "papermill")
@@ -82,14 +83,22 @@ def test_registry_names_existing_modules_code_and_notebooks():
     for stage in stages.STAGES:
         for module in (stage.module, stage.figures_module):
             assert (SPL.parent / (module.replace(".", "/") + ".py")).exists(), module
-        assert code_fingerprint(stage.code)  # every source path exists
+        assert _source(stage.module) in stage_sources(stage)  # its code: found from its imports
         assert (root / "notebooks" / stage.notebook).exists()
         assert set(stage.reads) <= {s.name for s in stages.STAGES[: stages.STAGES.index(stage)]}
         assert stages.get(stage.verb) is stage and stages.get(stage.name) is stage
     assert len({s.verb for s in stages.STAGES}) == len(stages.STAGES)
 
 
+def _source(module: str) -> str:
+    """`spl.detect.stage` -> `detect/stage.py` (relative to spl/)."""
+    return "/".join(module.split(".")[1:]) + ".py"
+
+
 def test_figure_code_is_not_part_of_a_stage_key():
-    """Redrawing a plot must not recompute data: figures.py is left out of the code fingerprint."""
-    with_figures = code_fingerprint(("detect",), exclude=())
-    assert code_fingerprint(("detect",)) != with_figures
+    """Redrawing a plot must not recompute data: no figures module is a stage's code, though
+    each is its figures' code (tests/test_cache.py checks each stage's code set)."""
+    for stage in stages.STAGES:
+        assert not [s for s in stage_sources(stage) if s.endswith("figures.py")], stage.name
+        figure_code = module_sources(stage.figures_module, figures=True)
+        assert {_source(stage.figures_module), "figures.py"} <= set(figure_code), stage.name

@@ -371,6 +371,7 @@ def _assert_schema(run: Run) -> None:
 def test_sessions_without_detections_give_a_warning_and_empty_tables(decoded):
     cfg, run = decoded
     write_parquet(run.path(stages.DETECT, "detections.parquet"), empty_detections())
+    run.invalidate(stages.DETECT)  # detections written by hand: a folder without a record, not 02's outputs
     with pytest.warns(StageWarning) as record:
         result = run_stage(stages.TRACK, run, progress=False)
     text = " ".join(str(w.message) for w in record)
@@ -407,6 +408,7 @@ def test_sessions_without_a_common_landmark_give_observations_with_landmark_minu
             )
     det = pd.DataFrame(rows).assign(det_id=lambda f: f.groupby("session").cumcount())[DETECTION_COLUMNS]
     write_parquet(run.path(stages.DETECT, "detections.parquet"), det)
+    run.invalidate(stages.DETECT)  # detections written by hand: a folder without a record, not 02's outputs
     with pytest.warns(StageWarning, match="no common landmark"):
         result = run_stage(stages.TRACK, run, force=True, progress=False)
     _assert_schema(run)
