@@ -9,6 +9,11 @@ each method's similarity. 04_pole_image's own rate is printed from the run's man
 comparison (the issue's bar: a baseline describes at least as many observations per second as
 04 images them).
 
+Each path that 06 changed is timed against the one it replaced, kept here (`_reference_*`), in the
+same run: ringkey's matching (shared columns by popcount, in cache-sized blocks; the same bytes),
+ringkey's and fourier's describing (the same bytes), and `raw`'s matching (06's sparse cosine
+against the dense float64 product; equal to ~1e-16).
+
 `fpfh` describes points, not images: `--points` observation rows (drawn at random) are described
 through 06's `PointDescriptors` store (their scans read by `workers` processes), against reading
 and cutting the same scans alone (decode-only: the part no descriptor can avoid) in the same run.
@@ -23,15 +28,19 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.fft
+from threadpoolctl import threadpool_limits
 
 from spl import catalog, parallel
 from spl.artifacts import Run
-from spl.baselines import IMAGE_BASED
+from spl.baselines import IMAGE_BASED, ringkey
 from spl.config import load_config
-from spl.evaluate.methods import describe_images, method_similarity
+from spl.evaluate.methods import describe_images, method_similarity, raw_sparse, sparse_cosine
 from spl.evaluate.points import FpfhTask, PointDescriptors, pole_frame_clouds
 from spl.pole_image.stage import scan_groups, scan_points_world
 from spl.train.embedding import raw_embeddings
+
+MATCH_REPEATS = 4  # best of: a shared machine's other work moves a single run by 30 %
 
 
 def rate(call, n: int, repeats: int = 2) -> float:
@@ -69,17 +78,98 @@ def main() -> None:
     rng = np.random.default_rng(0)
     query_rows = rng.choice(len(block), min(args.queries, len(block)), replace=False)
     db_rows = rng.choice(len(block), min(args.database, len(block)), replace=False)
-    for name in IMAGE_BASED:
-        described = rate(lambda name=name: describe_images(config, name, block), len(block))
-        q, d = describe_images(config, name, block[query_rows]), describe_images(config, name, block[db_rows])
-        matched = rate(lambda name=name, q=q, d=d: method_similarity(name)(q, d), len(q))
-        print(
-            f"{name:<8} describe        : {described:10.0f} images/s  ratio to raw {described / raw_rate:6.2f}  "
-            f"ratio to 04 {described / (n_images / record['seconds']):6.2f}"
-        )
-        print(f"{name:<8} match           : {matched:10.0f} queries/s against {len(d)} entries")
+    with threadpool_limits(1, user_api="blas"):  # as in a stage (spl.parallel.fixed_threads)
+        for name in IMAGE_BASED:
+            described = rate(lambda name=name: describe_images(config, name, block), len(block))
+            old = rate(lambda name=name: REFERENCE_DESCRIBE[name](block), len(block))
+            same = np.array_equal(describe_images(config, name, block[:500]), REFERENCE_DESCRIBE[name](block[:500]))
+            q, d = describe_images(config, name, block[query_rows]), describe_images(config, name, block[db_rows])
+            matched = rate(lambda name=name, q=q, d=d: method_similarity(name)(q, d), len(q), MATCH_REPEATS)
+            print(
+                f"{name:<8} describe        : {described:10.0f} images/s  ratio to raw {described / raw_rate:6.2f}  "
+                f"ratio to 04 {described / (n_images / record['seconds']):6.2f}  "
+                f"ratio to the old path ({old:.0f}/s) {described / old:5.2f} ({_verdict(same)})"
+            )
+            line = f"{name:<8} match           : {matched:10.0f} queries/s against {len(d)} entries"
+            if name == "ringkey":
+                old = rate(lambda q=q, d=d: _reference_ringkey_similarity(q, d), len(q), MATCH_REPEATS)
+                same = np.array_equal(method_similarity(name)(q, d), _reference_ringkey_similarity(q, d))
+                line += f"  ratio to the old path ({old:.0f}/s) {matched / old:5.2f} ({_verdict(same)})"
+            print(line)
+        bench_raw_matching(block[query_rows], block[db_rows])
     if args.points:
         bench_fpfh(Run.open(run), args.points)
+
+
+def _verdict(same: bool) -> str:
+    return "identical" if same else "DIFFERENT"
+
+
+def bench_raw_matching(queries: np.ndarray, entries: np.ndarray) -> None:
+    """06's `raw`: sparse unit vectors and their cosines, against the dense float64 product it replaced."""
+    dense_q, dense_d = (raw_embeddings(x, np.arange(len(x))) for x in (queries, entries))
+    sparse_q, sparse_d = raw_sparse(queries), raw_sparse(entries)
+    dense = rate(lambda: _reference_raw_similarity(dense_q, dense_d), len(queries), MATCH_REPEATS)
+    sparse = rate(lambda: sparse_cosine(sparse_q, sparse_d), len(queries), MATCH_REPEATS)
+    described = rate(lambda: raw_sparse(entries), len(entries))
+    diff = np.abs(sparse_cosine(sparse_q, sparse_d) - _reference_raw_similarity(dense_q, dense_d)).max()
+    print(
+        f"raw      match (sparse)  : {sparse:10.0f} queries/s against {len(entries)} entries  ratio to the old "
+        f"dense product ({dense:.0f}/s) {sparse / dense:6.1f}  (max difference {diff:.1e}); "
+        f"made sparse {described:.0f} images/s"
+    )
+
+
+# ------------------------------------------------------------------ the paths 06 replaced
+
+
+def _reference_raw_similarity(query: np.ndarray, database: np.ndarray) -> np.ndarray:
+    """`raw` as 06 compared it before: the dense float64 product of the flattened unit images."""
+    return np.asarray(query, dtype=np.float64) @ np.asarray(database, dtype=np.float64).T
+
+
+def _reference_ringkey_spectra(grids: np.ndarray):
+    grids = np.asarray(grids, dtype=np.float64)
+    norm = np.linalg.norm(grids, axis=1, keepdims=True)
+    unit = grids / np.where(norm > 0, norm, 1.0)
+    spectra = np.ascontiguousarray(np.fft.rfft(unit, axis=-1).transpose(2, 0, 1))
+    masks = (norm[:, 0, :] > 0).astype(np.float64)
+    shift = (np.arange(ringkey.SECTORS)[:, None] + np.arange(ringkey.SECTORS)[None, :]) % ringkey.SECTORS
+    return spectra, masks, np.ascontiguousarray(masks[:, shift].transpose(1, 2, 0))
+
+
+def _reference_ringkey_similarity(query: np.ndarray, database: np.ndarray) -> np.ndarray:
+    """ringkey before: shared columns as a (Q, 60) x (60, 60, D) product of 0/1 masks, a division."""
+    _, _, d_rolled = db = _reference_ringkey_spectra(database)
+    out = np.empty((len(query), len(database)))
+    for start in range(0, len(query), 64):
+        qf, qm, _ = _reference_ringkey_spectra(query[start : start + 64])
+        cos_sum = np.fft.irfft(np.conj(qf) @ db[0].transpose(0, 2, 1), n=ringkey.SECTORS, axis=0)
+        shared = qm @ d_rolled
+        cos_sum *= np.divide(1.0, shared, out=np.zeros_like(shared), where=shared > 0.5)
+        out[start : start + 64] = cos_sum.max(axis=0)
+    return out
+
+
+def _reference_ringkey_describe(images: np.ndarray) -> np.ndarray:
+    n, rows, cols = images.shape
+    blocks = images.reshape(n, ringkey.RINGS, rows // ringkey.RINGS, ringkey.SECTORS, cols // ringkey.SECTORS)
+    blocks = blocks.max(axis=(2, 4)).astype(np.float32)
+    steps = np.where(blocks > 1, blocks - 1, np.float32(0.25))
+    return np.where(blocks > 0, steps * np.float32(8.0 / 254.0), 0).astype(np.float32)
+
+
+def _reference_fourier_describe(images: np.ndarray) -> np.ndarray:
+    """fourier before: every row transformed, empty ones too."""
+    n, rows, cols = images.shape
+    out = np.empty((n, rows * (cols // 2 + 1)), dtype=np.float32)
+    for start in range(0, n, 1024):
+        block = images[start : start + 1024].astype(np.float32)
+        out[start : start + len(block)] = np.abs(scipy.fft.rfft(block, axis=-1)).reshape(len(block), -1)
+    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
+
+
+REFERENCE_DESCRIBE = {"fourier": _reference_fourier_describe, "ringkey": _reference_ringkey_describe}
 
 
 def _cut_only(task: FpfhTask) -> int:

@@ -8,6 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import scipy.fft
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -75,6 +76,52 @@ def test_ringkey_of_a_rotated_observation_matches_at_distance_0_with_shift_k(k, 
     assert shift[0, 0] == k or np.isclose(ringkey.shifted_scores(base, turned)[k, 0, 0], 1.0)
 
 
+def _shared_loop(query: np.ndarray, database: np.ndarray) -> np.ndarray:
+    """(SECTORS, Q, D) columns non-empty in both at every shift, pair by pair and shift by shift."""
+    out = np.zeros((ringkey.SECTORS, len(query), len(database)), dtype=np.int64)
+    for i, q in enumerate(query):
+        for j, d in enumerate(database):
+            for shift in range(ringkey.SECTORS):
+                rolled = np.roll(d, -shift, axis=1)  # column j of `rolled` is column j + shift of d
+                out[shift, i, j] = (q.any(axis=0) & rolled.any(axis=0)).sum()
+    return out
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), density=st.sampled_from([0.0, 0.002, 0.01, 0.2]), n=st.integers(1, 5))
+def test_ringkey_counts_the_shared_columns_of_every_shift_as_the_loop_does(seed, density, n):
+    grids = ringkey.describe(_sparse_images(np.random.default_rng(seed), n + 4, density))
+    (_, qm), (_, dm) = ringkey._spectra(grids[:n]), ringkey._spectra(grids[n:])
+    counts = ringkey.shared_columns(qm, ringkey.rotated_masks(dm))
+    np.testing.assert_array_equal(counts, _shared_loop(grids[:n], grids[n:]))
+    # and the scores are the FFT's cosine sums over those counts, exactly as divided
+    cos_sum = np.fft.irfft(ringkey._products(*(ringkey._spectra(g)[0] for g in (grids[:n], grids[n:]))), n=60, axis=0)
+    shared = _shared_loop(grids[:n], grids[n:]).astype(np.float64)
+    expected = cos_sum * np.divide(1.0, shared, out=np.zeros_like(shared), where=shared > 0)
+    np.testing.assert_array_equal(ringkey.shifted_scores(grids[:n], grids[n:]), expected)
+
+
+def test_ringkey_similarity_does_not_depend_on_how_a_chunk_is_cut_into_blocks(monkeypatch):
+    """The FFT, the counts and the maximum are per pair: the block size moves no bit (the chunk
+    of the complex product does, BLAS summing a product's last rows in another order)."""
+    grids = ringkey.describe(_sparse_images(np.random.default_rng(8), 150, density=0.004))
+    monkeypatch.setattr(ringkey, "BLOCK", 64)
+    whole = ringkey.similarity(grids[:70], grids[70:])
+    for block in (1, 3, 4):
+        monkeypatch.setattr(ringkey, "BLOCK", block)
+        np.testing.assert_array_equal(ringkey.similarity(grids[:70], grids[70:]), whole)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), density=st.sampled_from([0.0, 0.001, 0.01, 0.3]))
+def test_ringkey_grid_is_the_maximum_over_each_block_of_cells(seed, density):
+    images = _sparse_images(np.random.default_rng(seed), 3, density)
+    blocks = images.reshape(3, 20, 4, 60, 6).max(axis=(2, 4)).astype(np.float32)
+    steps = np.where(blocks > 1, blocks - 1, np.float32(0.25))
+    expected = np.where(blocks > 0, steps * np.float32(8.0 / 254.0), 0).astype(np.float32)
+    np.testing.assert_array_equal(ringkey.describe(images), expected)
+
+
 def test_ringkey_bins_hold_the_maximum_height_of_the_points_in_them():
     """The grid read from the Pole-Image is the points' maximum height per ring and sector (to the
     image's 3.1 cm height quantisation)."""
@@ -105,6 +152,17 @@ def test_fourier_is_invariant_to_a_column_roll(shift, seed):
     a, b = fourier.describe(images), fourier.describe(np.roll(images, shift, axis=2))
     np.testing.assert_allclose(a, b, atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(a, axis=1), 1.0, rtol=1e-6)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), density=st.sampled_from([0.0, 0.0005, 0.01, 0.5]))
+def test_fourier_skips_empty_rows_to_the_same_bits(seed, density):
+    """Every row transformed, as fourier did before it skipped the empty ones: the same bytes."""
+    images = _sparse_images(np.random.default_rng(seed), 4, density)
+    images[1] = 0  # an empty image: the zero descriptor
+    out = np.abs(scipy.fft.rfft(images.astype(np.float32), axis=-1)).reshape(4, -1)
+    expected = out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
+    np.testing.assert_array_equal(fourier.describe(images), expected)
 
 
 def test_fourier_tells_different_images_apart():
@@ -230,4 +288,10 @@ def test_fpfh_describes_the_pole_images_cut(small_twin, tmp_path):
     halves = PointDescriptors(run)
     halves.get(rows[::2])
     np.testing.assert_array_equal(halves.get(rows), got)
+    # set going in the background (the stage ranks other methods meanwhile), collected when asked
+    started = PointDescriptors(run)
+    started.start(rows)
+    assert not started.done.any()
+    np.testing.assert_array_equal(started.get(rows[::3]), got[::3])
+    assert started.done.sum() == 60
     assert (np.abs(got).sum(axis=1) > 0).sum() == (image_stats["points_used"].to_numpy()[rows] > 0).sum()

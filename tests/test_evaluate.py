@@ -139,20 +139,19 @@ def test_range_bins_are_closed_on_the_right():
     assert labels.tolist() == ["<= 5 m", "<= 5 m", "(5, 10] m", "(5, 10] m", "> 10 m"]
 
 
-def test_stage_writes_tables_for_every_method(tmp_path):
+def _small_study(tmp_path, patterns=None, **overrides) -> Run:
+    """A run with 03's observations and landmarks, 04's images (one per-landmark pattern) and 05's
+    split and embeddings (cl: perfect), as 06 reads them."""
     obs = observations()
-    cfg = load_config(
-        "quick",
-        overrides={
-            "output_root": str(tmp_path),
-            "evaluate.n_seeds": 3,
-            "evaluate.bootstrap": 200,
-            "evaluate.extra_database_sizes": [10],
-            "train.methods": ["cl", "raw"],
-            "evaluate.baselines": ["fourier", "ringkey"],  # no scans here for fpfh (tested in test_baselines)
-        },
-    )
-    run = Run.create(cfg)
+    settings = {
+        "output_root": str(tmp_path),
+        "evaluate.n_seeds": 3,
+        "evaluate.bootstrap": 200,
+        "evaluate.extra_database_sizes": [10],
+        "train.methods": ["cl", "raw"],
+        "evaluate.baselines": ["fourier", "ringkey"],  # no scans here for fpfh (tested in test_baselines)
+    }
+    run = Run.create(load_config("quick", overrides={**settings, **overrides}))
     run.stage_dir(stages.TRACK)
     write_parquet(run.path(stages.TRACK, "observations.parquet"), obs)
     write_parquet(
@@ -169,7 +168,7 @@ def test_stage_writes_tables_for_every_method(tmp_path):
     )
     rng = np.random.default_rng(1)
     # Images: a per-landmark pattern, so raw retrieval beats chance; cl: perfect embeddings.
-    patterns = rng.integers(0, 2, (31, 80, 360)).astype(np.uint8) * 200
+    patterns = rng.integers(0, 2, (31, 80, 360)).astype(np.uint8) * 200 if patterns is None else patterns
     lm = np.where(obs["landmark_id"] >= 0, obs["landmark_id"], 30)
     run.stage_dir(stages.POLE_IMAGE)
     np.save(run.path(stages.POLE_IMAGE, "images.npy"), patterns[lm])
@@ -178,6 +177,11 @@ def test_stage_writes_tables_for_every_method(tmp_path):
     roles = np.where(np.arange(31) < 20, "train", "unseen")
     write_parquet(run.path(stages.TRAIN, "split.parquet"), pd.DataFrame({"track_id": np.arange(31), "role": roles}))
     write_json(run.path(stages.TRAIN, "raw/method.json"), {"method": "raw"})
+    return run
+
+
+def test_stage_writes_tables_for_every_method(tmp_path):
+    run = _small_study(tmp_path)
     result = run_stage(stages.EVALUATE, run, progress=False)
     assert result.counts["methods"] == ["cl", "raw", "fourier", "ringkey"] and result.counts["landmarks"] == 30
     tables = catalog.recall_tables(run)
@@ -210,6 +214,66 @@ def test_stage_writes_tables_for_every_method(tmp_path):
     assert sorted(queries["seed"].unique()) == [0, 1, 2] and sorted(queries["database"].unique()) == [0, 10]
     styled = paper_style(summary.headline(tables["recall_overall"], 0))
     assert {"ours", "paper (NCLT)"} <= set(styled["data"])
+
+
+def _sparse_patterns(seed: int, n: int = 31) -> np.ndarray:
+    """Pole-Image-like patterns: a few percent of the cells lit, some rows and sectors empty."""
+    rng = np.random.default_rng(seed)
+    return ((rng.random((n, 80, 360)) < 0.02) * rng.integers(1, 256, (n, 80, 360))).astype(np.uint8)
+
+
+def test_ranks_and_tables_do_not_depend_on_the_workers(tmp_path, monkeypatch):
+    """06 ranks a draw's jobs in pool tasks: the same bytes from one process as from two."""
+    from spl.evaluate import stage
+
+    monkeypatch.setattr(stage, "POOL_MIN_PAIRS", 0)  # a pool even for this small study
+    outputs = {}
+    for workers in (1, 2):
+        run = _small_study(tmp_path / str(workers), _sparse_patterns(3), workers=workers)
+        run_stage(stages.EVALUATE, run, progress=False)
+        folder = run.dir / stages.EVALUATE.name
+        outputs[workers] = {p.name: p.read_bytes() for p in folder.iterdir() if p.suffix in (".csv", ".parquet")}
+    assert outputs[1] == outputs[2] and "ranks.parquet" in outputs[1]
+
+
+def test_row_descriptors_are_each_methods_descriptors_of_the_rows_asked(tmp_path):
+    from spl.evaluate.methods import RowDescriptors, method_embeddings
+
+    run = _small_study(tmp_path, _sparse_patterns(4))
+    rows = np.array([40, 3, 17, 3, 90, 41, 0])  # a row twice: kept once, in first-seen order
+    described = RowDescriptors(run, rows)
+    assert described.rows.tolist() == [40, 3, 17, 90, 41, 0]
+    for asked in (described.rows, np.array([0, 90, 3]), np.array([17])):
+        for method in ("cl", "fourier", "ringkey"):
+            expected = method_embeddings(run, method, asked)
+            got = described.get(method, asked)
+            np.testing.assert_array_equal(got, expected.astype(got.dtype))
+            assert got.dtype in (expected.dtype, np.float64)
+        raw = described.get("raw", asked).toarray()
+        np.testing.assert_array_equal(raw, method_embeddings(run, "raw", asked).astype(np.float64))
+    # all the rows in their order: the descriptors held, not a copy
+    assert described.get("ringkey", described.rows) is described.get("ringkey", described.rows.copy())
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 9), batch=st.integers(1, 4))
+def test_raw_sparse_holds_raw_embeddings_bits_and_compares_as_their_cosines(seed, n, batch):
+    from spl.evaluate import methods
+    from spl.train.embedding import raw_embeddings
+
+    images = _sparse_patterns(seed, n)
+    if n > 1:
+        images[1] = 0  # an empty image: the zero vector
+    old, methods.RAW_BATCH = methods.RAW_BATCH, batch  # blocks cut anywhere
+    try:
+        sparse = methods.raw_sparse(images)
+    finally:
+        methods.RAW_BATCH = old
+    dense = raw_embeddings(images, np.arange(n)).astype(np.float64)
+    np.testing.assert_array_equal(sparse.toarray(), dense)
+    # summed over the shared cells only, in another order than the dense product: ~1e-15, far below 1e-9
+    np.testing.assert_allclose(methods.sparse_cosine(sparse, sparse), dense @ dense.T, rtol=0, atol=1e-13)
+    assert methods.raw_sparse(images[:0]).shape == (0, 80 * 360)
 
 
 def test_every_method_against_cl_reads_either_order_of_a_pair_and_says_too_few():

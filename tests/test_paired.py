@@ -88,3 +88,64 @@ def test_mcnemar_without_discordant_pairs_or_with_equal_ones_is_one():
 def test_resample_weights_count_every_draw():
     w = paired.resample_weights(7, 25, np.random.default_rng(0))
     assert w.shape == (25, 7) and (w.sum(axis=1) == 7).all() and (w >= 0).all()
+
+
+def _add_at_weights(n: int, n_resamples: int, rng: np.random.Generator) -> np.ndarray:
+    """The weights as `np.add.at` counted them, one draw at a time."""
+    picks = rng.integers(0, n, size=(n_resamples, n))
+    weights = np.zeros((n_resamples, n))
+    np.add.at(weights, (np.arange(n_resamples)[:, None], picks), 1.0)
+    return weights
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 40), n_resamples=st.integers(1, 60), seed=st.integers(0, 10_000))
+def test_resample_weights_are_the_counts_of_every_draw(n, n_resamples, seed):
+    got = paired.resample_weights(n, n_resamples, np.random.default_rng(seed))
+    np.testing.assert_array_equal(got, _add_at_weights(n, n_resamples, np.random.default_rng(seed)))
+    assert got.dtype == np.float64
+
+
+def _einsum_means(cube: np.ndarray, weights: tuple) -> np.ndarray:
+    """`weighted_means` as one three-operand einsum per sum (how it summed before its matrix products)."""
+    w_s, w_d, w_l = weights
+    held = np.isfinite(cube)
+    total = np.einsum("bl,bl->b", np.einsum("sdl,bs,bd->bl", np.where(held, cube, 0.0), w_s, w_d), w_l)
+    count = np.einsum("bl,bl->b", np.einsum("sdl,bs,bd->bl", held.astype(np.float64), w_s, w_d), w_l)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1e-300), np.nan)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    shape=st.tuples(st.integers(1, 3), st.integers(1, 5), st.integers(1, 40)),
+    kind=st.sampled_from(["hits", "differences", "means"]),
+    seed=st.integers(0, 10_000),
+)
+def test_weighted_means_give_the_einsums_bytes(shape, kind, seed):
+    """Hits and differences of hits sum as integers (any order, the same bytes); other cubes (07's
+    per-landmark means) keep the einsum."""
+    rng = np.random.default_rng(seed)
+    if kind == "hits":
+        cube = (rng.random(shape) < 0.5).astype(np.float64)
+    elif kind == "differences":
+        cube = ((rng.random(shape) < 0.5).astype(np.float64) - (rng.random(shape) < 0.5)) * 100.0
+    else:
+        cube = rng.integers(0, 4, shape) / 3.0
+    cube[rng.random(shape) < 0.3] = np.nan
+    weights = tuple(_add_at_weights(n, 50, rng) for n in shape)
+    np.testing.assert_array_equal(paired.weighted_means(cube, weights), _einsum_means(cube, weights))
+
+
+def test_weights_drawn_again_are_kept_and_leave_the_generator_where_drawing_would():
+    first, second = np.random.default_rng([5, 1]), np.random.default_rng([5, 1])
+    a = paired.bootstrap_weights((2, 3, 17), 40, first)
+    b = paired.bootstrap_weights((2, 3, 17), 40, second)
+    assert all(x is y for x, y in zip(a, b)) and not a[2].flags.writeable
+    fresh = np.random.default_rng([5, 1])
+    expected = [_add_at_weights(n, 40, fresh) for n in (2, 3, 17)]
+    for got, want in zip(b, expected):
+        np.testing.assert_array_equal(got, want)
+    assert first.random() == second.random() == fresh.random()  # each generator advanced past the draws
+    other = paired.bootstrap_weights((2, 3, 17), 40, np.random.default_rng([5, 2]))
+    assert not np.array_equal(other[2], a[2])

@@ -18,18 +18,21 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft
 
-BATCH = 1024  # images transformed at once: (1024, 80, 181) complex64 is 119 MB
+BATCH = 1024  # images transformed at once: at most (1024 x 80, 181) complex64, 119 MB
 
 
 def describe(images: np.ndarray) -> np.ndarray:
     """(n, rows * (cols // 2 + 1)) float32 unit descriptors of (n, rows, cols) images."""
     images = np.asarray(images)
     n, rows, cols = images.shape
-    out = np.empty((n, rows * (cols // 2 + 1)), dtype=np.float32)
+    out = np.zeros((n, rows, cols // 2 + 1), dtype=np.float32)
     for start in range(0, n, BATCH):
-        block = images[start : start + BATCH].astype(np.float32)
+        block = images[start : start + BATCH]
+        # an empty row's transform is zero (half the rows of a paper image): only the others are made
+        image, row = np.nonzero(block.any(axis=2))
         # scipy's FFT keeps float32 and runs ~10x numpy's on these small rows
-        out[start : start + len(block)] = np.abs(scipy.fft.rfft(block, axis=-1)).reshape(len(block), -1)
+        out[start + image, row] = np.abs(scipy.fft.rfft(block[image, row].astype(np.float32), axis=-1))
+    out = out.reshape(n, -1)
     norm = np.linalg.norm(out, axis=1, keepdims=True)
     return out / np.maximum(norm, 1e-12)
 

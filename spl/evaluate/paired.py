@@ -16,6 +16,7 @@ queries (one seed, one draw): the two-sided binomial test of the discordant pair
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from math import comb
 
 import numpy as np
@@ -24,9 +25,8 @@ import numpy as np
 def resample_weights(n: int, n_resamples: int, rng: np.random.Generator) -> np.ndarray:
     """(n_resamples, n) how often each of n units is drawn when n are drawn with replacement."""
     picks = rng.integers(0, n, size=(n_resamples, n))
-    weights = np.zeros((n_resamples, n))
-    np.add.at(weights, (np.arange(n_resamples)[:, None], picks), 1.0)
-    return weights
+    flat = (picks + (np.arange(n_resamples) * n)[:, None]).ravel()  # one bin per (resample, unit)
+    return np.bincount(flat, minlength=n_resamples * n).reshape(n_resamples, n).astype(np.float64)
 
 
 def cube_means(cube: np.ndarray, n_resamples: int, rng: np.random.Generator) -> np.ndarray:
@@ -44,18 +44,54 @@ def cube_means(cube: np.ndarray, n_resamples: int, rng: np.random.Generator) -> 
 
 
 def bootstrap_weights(shape: tuple[int, int, int], n_resamples: int, rng: np.random.Generator) -> tuple:
-    """(seed, draw, landmark) resample weights, each (n_resamples, n), drawn in that order."""
-    return tuple(resample_weights(n, n_resamples, rng) for n in shape)
+    """(seed, draw, landmark) resample weights, each (n_resamples, n), drawn in that order (read-only).
+
+    Weights depend on the shape and the generator's state alone, and 06's tables draw the same ones
+    for every method (and pair of methods) of a cell: kept by (shape, resamples, state), a repeat
+    returns them and leaves `rng` where drawing them would have."""
+    key = (tuple(shape), n_resamples, repr(rng.bit_generator.state))
+    if key in _WEIGHTS:
+        _WEIGHTS.move_to_end(key)
+        weights, rng.bit_generator.state = _WEIGHTS[key]
+        return weights
+    weights = tuple(resample_weights(n, n_resamples, rng) for n in shape)
+    for w in weights:
+        w.setflags(write=False)
+    _WEIGHTS[key] = (weights, rng.bit_generator.state)
+    while sum(w.nbytes for ws, _ in _WEIGHTS.values() for w in ws) > WEIGHTS_BYTES and len(_WEIGHTS) > 1:
+        _WEIGHTS.popitem(last=False)
+    return weights
+
+
+WEIGHTS_BYTES = 256 << 20  # kept weights, least recently used dropped first (06's tables: ~150 MB)
+_WEIGHTS: OrderedDict = OrderedDict()
 
 
 def weighted_means(cube: np.ndarray, weights: tuple) -> np.ndarray:
     """(n_resamples,) means of a (seeds, draws, landmarks) cube under resample weights (NaN: no cell)."""
     w_s, w_d, w_l = weights
     held = np.isfinite(cube)
-    total = np.einsum("bl,bl->b", np.einsum("sdl,bs,bd->bl", np.where(held, cube, 0.0), w_s, w_d), w_l)
-    count = np.einsum("bl,bl->b", np.einsum("sdl,bs,bd->bl", held.astype(np.float64), w_s, w_d), w_l)
+    values = np.where(held, cube, 0.0)
+    if np.array_equal(values, np.round(values)):
+        total, count = _integer_sums(values, held, weights)
+    else:
+        total = np.einsum("bl,bl->b", np.einsum("sdl,bs,bd->bl", values, w_s, w_d), w_l)
+        count = np.einsum("bl,bl->b", np.einsum("sdl,bs,bd->bl", held.astype(np.float64), w_s, w_d), w_l)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(count > 0, total / np.maximum(count, 1e-300), np.nan)
+
+
+def _integer_sums(values: np.ndarray, held: np.ndarray, weights: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """`weighted_means`' sums of an integer cube (hits, differences of hits) as matrix products. Every
+    term and partial sum is an integer (at most max |value| x seeds x draws x landmarks, far below
+    2**53), so any order of summation gives the einsum's bytes; the three-operand einsum loops over
+    every (resample, seed, draw, landmark) and was a third of 06's tables."""
+    w_s, w_d, w_l = weights
+    pairs = (w_s[:, :, None] * w_d[:, None, :]).reshape(len(w_s), -1)  # (resamples, seeds x draws)
+    cells = values.shape[0] * values.shape[1]
+    total = np.einsum("bl,bl->b", pairs @ values.reshape(cells, -1), w_l)
+    count = np.einsum("bl,bl->b", pairs @ held.reshape(cells, -1).astype(np.float64), w_l)
+    return total, count
 
 
 def interval(values: np.ndarray, level: float) -> tuple[float, float]:

@@ -5,11 +5,14 @@ request for a row reads that row's scan (as 04_pole_image does: one pool task pe
 observation of the scan at once), cuts the Pole-Image's neighbourhood about the pole centre at
 the ground level 04 used (`image_stats.parquet` ground_z), describes it, and keeps it for the
 rest of the stage. A scan that cannot be read leaves its observations' descriptors zero, like
-its empty images, and is counted (`unreadable_scans`).
+its empty images, and is counted (`unreadable_scans`). `start(rows)` sets the pool to work on rows
+and returns at once: the stage ranks the other methods while the workers read the scans.
 """
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -78,15 +81,36 @@ class PointDescriptors:
         self.done = np.zeros(len(self.observations), dtype=bool)
         self.unreadable_scans = 0
         self._ground: np.ndarray | None = None
+        self._pending: tuple | None = None  # (rows, groups, results) that `start` set going
+
+    def start(self, rows: np.ndarray) -> None:
+        """Describe `rows` on the pool in the background (the local pool works through every scan
+        unasked; Dask's keeps `parallel.max_in_flight` chunks going); `get` collects them."""
+        self._finish()
+        missing = self._missing(rows)
+        if len(missing):
+            groups, results = self._launch(missing)
+            self._pending = (missing, groups, _started(results))
 
     def get(self, rows: np.ndarray) -> np.ndarray:
+        self._finish()
         rows = np.asarray(rows, dtype=np.int64)
-        missing = np.unique(rows[~self.done[rows]])
+        missing = self._missing(rows)
         if len(missing):
-            self._compute(missing)
+            self._collect(missing, *self._launch(missing))
         return self.values[rows]
 
-    def _compute(self, rows: np.ndarray) -> None:
+    def _missing(self, rows: np.ndarray) -> np.ndarray:
+        rows = np.asarray(rows, dtype=np.int64)
+        return np.unique(rows[~self.done[rows]])
+
+    def _finish(self) -> None:
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            self._collect(*pending)
+
+    def _launch(self, rows: np.ndarray) -> tuple[list[np.ndarray], Iterator[tuple[np.ndarray, int]]]:
+        """(row positions per scan, the scans' results as the pool yields them) of `rows`."""
         config = self.run.config
         if self._ground is None:
             self._ground = catalog.image_stats(self.run)["ground_z"].to_numpy(np.float64)
@@ -119,7 +143,19 @@ class PointDescriptors:
             chunksize=4,
             progress=self.progress,
         )
+        return groups, results
+
+    def _collect(self, rows: np.ndarray, groups: list[np.ndarray], results) -> None:
         for idx, (values, bad) in zip(groups, results):
             self.values[rows[idx]] = values
             self.unreadable_scans += bad
         self.done[rows] = True
+
+
+def _started(results: Iterator):
+    """`results` run up to its first item, so that the pool behind it starts (and goes on working)."""
+    try:
+        first = next(results)
+    except StopIteration:
+        return iter(())
+    return itertools.chain([first], results)

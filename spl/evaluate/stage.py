@@ -15,15 +15,17 @@ and `recall_curve.csv`. Landmarks are `seen` (their training-session track was t
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 
-from spl import catalog
-from spl.artifacts import write_csv, write_parquet
+from spl import catalog, parallel
+from spl.artifacts import Run, write_csv, write_parquet
 from spl.baselines import POINT_BASED
 from spl.config import Config
 from spl.evaluate import grid, protocol, summary
-from spl.evaluate.methods import available_methods, method_embeddings, method_similarity, training_seeds
+from spl.evaluate.methods import RowDescriptors, available_methods, training_seeds
 from spl.evaluate.points import PointDescriptors
 from spl.pipeline import StageContext, StageOutput
 
@@ -44,6 +46,9 @@ RANK_COLUMNS = [
     "grid_range_bin",
     "rank",
 ]
+#: Fewer (query, database entry) pairs are ranked in the stage's process: a spawned worker takes
+#: seconds to start (torch), ~2 M pairs' ranking (the paper profile: 37 M).
+POOL_MIN_PAIRS = 2_000_000
 GROUP_OF_ROLE = {"train": "seen", "unseen": "unseen", "validation": "validation", "too_few_views": "too_few_views"}
 
 
@@ -63,8 +68,8 @@ def compute(ctx: StageContext) -> StageOutput:
         jobs += j
     points = PointDescriptors(ctx.run, ctx.progress, observations)  # the table already read
     if any(m in POINT_BASED for m in methods):  # one pass over the scans for every row any draw uses
-        points.get(np.concatenate([np.concatenate([d["row"], q["row"]]) for d, q, _ in jobs]).astype(np.int64))
-    ranks = [r for database, query, meta in jobs for r in _rank(ctx, methods, database, query, meta, points)]
+        points.start(np.concatenate([np.concatenate([d["row"], q["row"]]) for d, q, _ in jobs]).astype(np.int64))
+    ranks = _rank_jobs(ctx, methods, jobs, points)
     ranks = pd.concat(ranks, ignore_index=True) if ranks else pd.DataFrame(columns=RANK_COLUMNS)
     write_parquet(ctx.output("database.parquet"), pd.concat(databases, ignore_index=True))
     write_parquet(ctx.output("queries.parquet"), pd.concat(queries, ignore_index=True))
@@ -254,24 +259,72 @@ def _query_meta(
     )
 
 
-def _rank(
-    ctx: StageContext,
-    methods: list[str],
-    database: pd.DataFrame,
-    query: pd.DataFrame,
-    meta: pd.DataFrame,
-    points: PointDescriptors,
-) -> list[pd.DataFrame]:
-    """Every method's and training seed's ranks of one draw's queries."""
-    out = []
-    for method in methods:
-        for train_seed, k_seed in training_seeds(ctx.config, method):
-            q = method_embeddings(ctx.run, method, query["row"].to_numpy(), k_seed, points)
-            d = method_embeddings(ctx.run, method, database["row"].to_numpy(), k_seed, points)
-            r = protocol.correct_ranks(
-                q, d, query["landmark_id"].to_numpy(), database["landmark_id"].to_numpy(), method_similarity(method)
-            )
-            out.append(meta.assign(method=method, train_seed=train_seed, rank=r)[RANK_COLUMNS])
+def _rank_jobs(ctx: StageContext, methods: list[str], jobs: list, points: PointDescriptors) -> list[pd.DataFrame]:
+    """Every job's ranks per method and training seed, in the order jobs x methods x training seeds.
+
+    One task per draw and database size (its test sessions and query sets rank against the same
+    database entries: described once per method), on `workers` spawned local processes beside the
+    pool that reads the point-based methods' scans (`PointDescriptors.start`); those methods rank
+    last, here."""
+    late = [m for m in methods if m in POINT_BASED]
+    early = [m for m in methods if m not in POINT_BASED]
+    keys = [(meta["seed"].iloc[0], meta["database"].iloc[0]) for _, _, meta in jobs]
+    tasks = [
+        RankTask(ctx.run, early, [(i, *jobs[i][:2]) for i in range(len(jobs)) if keys[i] == key])
+        for key in dict.fromkeys(keys)
+    ]
+    ranks = {}
+    pairs = sum(len(query) * len(database) for database, query, _ in jobs)
+    # spawned, not forked: the stage's process runs the fpfh pool's threads by now, and a fork
+    # copies the locks they hold; the workers compute at the stage's thread counts (the same bytes)
+    pool = parallel.imap_spawned(
+        rank_task,
+        tasks,
+        workers=ctx.config.workers if pairs >= POOL_MIN_PAIRS else 1,
+        initializer=parallel.fixed_worker_threads,
+        initargs=(ctx.config.train.threads,),
+    )
+    for done in pool:
+        ranks.update(done)
+    ranks.update(rank_task(RankTask(ctx.run, late, [(i, d, q) for i, (d, q, _) in enumerate(jobs)], points)))
+    return [
+        meta.assign(method=m, train_seed=s, rank=ranks[i, m, s])[RANK_COLUMNS]
+        for i, (_, _, meta) in enumerate(jobs)
+        for m in methods
+        for s, _ in training_seeds(ctx.config, m)
+    ]
+
+
+@dataclass
+class RankTask:
+    """Jobs (index, database, queries) that rank against entries of one draw, for some methods
+    (picklable: one pool task; `points` only in the stage's process)."""
+
+    run: Run
+    methods: list[str]
+    jobs: list[tuple[int, pd.DataFrame, pd.DataFrame]]
+    points: PointDescriptors | None = None
+
+
+def rank_task(task: RankTask) -> dict[tuple[int, str, int], np.ndarray]:
+    """{(job, method, training seed): 0-based ranks of the job's queries}; the database entries of all
+    of the task's jobs described once, each job's queries once for every method."""
+    if not task.methods or not task.jobs:
+        return {}
+    entries = RowDescriptors(task.run, np.concatenate([d["row"] for _, d, _ in task.jobs]), task.points)
+    out = {}
+    for job, database, query in task.jobs:
+        asked = RowDescriptors(task.run, query["row"].to_numpy(), task.points)
+        q_rows, d_rows = query["row"].to_numpy(), database["row"].to_numpy()
+        for method in task.methods:
+            for train_seed, k_seed in training_seeds(task.run.config, method):
+                out[job, method, train_seed] = protocol.correct_ranks(
+                    asked.get(method, q_rows, k_seed),
+                    entries.get(method, d_rows, k_seed),
+                    query["landmark_id"].to_numpy(),
+                    database["landmark_id"].to_numpy(),
+                    RowDescriptors.similarity(method),
+                )
     return out
 
 
