@@ -1,9 +1,16 @@
-"""Encoder throughput on this machine: training images/s for SL and CL, and embedding images/s.
+"""Encoder throughput on this machine: training images/s for SL and CL, embedding images/s, and
+the training of several encoders at once as 05_train runs them (a pool of spawned workers).
 
-    python benchmarks/bench_train.py [--steps 10] [--batch-tracks 32]
+    python benchmarks/bench_train.py [--steps 10] [--batch-tracks 32] [--device cpu|cuda] [--no-amp]
+    python benchmarks/bench_train.py --jobs 2          # + 2 encoders at once vs one at a time
+    python benchmarks/bench_train.py --run runs/paper  # + a full-size epoch of the run, per step
 
 Random 80 x 360 Pole-Images (7% occupied) in batches of 2B images, the study's default
-encoder; the ratio is training throughput over forward-only (embedding) throughput.
+encoder; ratios are against a baseline measured in the same run: training against forward-only
+(embedding) throughput; `--jobs`: the pool's total training images/s against one encoder at a
+time in this process (the same thread count per encoder, so the same bytes either way: the
+speed-up comes from filling the cores that one small network leaves idle). `--run`: one epoch
+of the run's training set through 05's own loop pieces, with the share of time per step.
 """
 
 from __future__ import annotations
@@ -15,57 +22,177 @@ import numpy as np
 import torch
 
 from spl.config import TrainConfig
-from spl.train.loop import pick_device, set_threads
+from spl.parallel import PASSIVE_OPENMP, fixed_worker_threads, imap_spawned
+from spl.train.augment import augment
 from spl.train.losses import classification, nt_xent
 from spl.train.model import PoleEncoder, images_to_tensor
 from spl.train.objectives import SupervisedObjective
+
+
+def synthetic_images(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.where(rng.random((n, 80, 360)) < 0.07, rng.integers(1, 256, (n, 80, 360)), 0).astype(np.uint8)
+
+
+def train_rate(args: tuple[str, int, int, str, bool]) -> float:
+    """Training images/s of one encoder: `steps` steps of 2B synthetic images (after 2 warm-up steps)."""
+    method, steps, batch_tracks, device_name, amp = args
+    cfg = TrainConfig()
+    device = torch.device(device_name)
+    n = 2 * batch_tracks
+    images = synthetic_images(n)
+    torch.manual_seed(0)
+    encoder = PoleEncoder(cfg.widths, cfg.embedding_dim).to(device)
+    head = SupervisedObjective(cfg.embedding_dim, 1000, cfg.sl_head, cfg.sl_scale).to(device)
+    params = list(encoder.parameters()) + (list(head.parameters()) if method == "sl" else [])
+    optimizer = torch.optim.Adam(params, lr=cfg.lr)
+    labels = torch.arange(n, device=device) % batch_tracks
+    mixed = device.type == "cuda" and amp
+    scaler = torch.amp.GradScaler("cuda") if mixed else None
+    generator = torch.Generator().manual_seed(0)
+    for step in range(steps + 2):
+        if step == 2:
+            _sync(device)
+            start = time.perf_counter()  # two warm-up steps
+        x = augment(images_to_tensor(images), cfg.augment_shift_deg, cfg.augment_dropout, generator)
+        x = x.pin_memory().to(device, non_blocking=True) if device.type == "cuda" else x
+        with torch.autocast(device.type, dtype=torch.float16, enabled=mixed):
+            z = encoder(x)
+            loss = classification(head.logits(z), labels) if method == "sl" else nt_xent(z[: n // 2], z[n // 2 :], 0.07)
+        optimizer.zero_grad()
+        if scaler is None:
+            loss.backward()
+            optimizer.step()
+        else:
+            scaler.scale(loss).backward()
+            scaler.step(optimizer)
+            scaler.update()
+    _sync(device)
+    return steps * n / (time.perf_counter() - start)
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def embed_rate(device: torch.device) -> float:
+    cfg = TrainConfig()
+    encoder = PoleEncoder(cfg.widths, cfg.embedding_dim).to(device).eval()
+    images = synthetic_images(cfg.eval_batch)
+    with torch.inference_mode():
+        encoder(images_to_tensor(images, device))
+        _sync(device)
+        start = time.perf_counter()
+        for _ in range(4):
+            encoder(images_to_tensor(images, device))
+        _sync(device)
+    return 4 * len(images) / (time.perf_counter() - start)
+
+
+def epoch_profile(run_dir: str) -> None:
+    """One epoch of SL and CL on the run's training set, timed per step of `spl.train.loop._epoch`."""
+    from spl import catalog
+    from spl.artifacts import Run
+    from spl.npy_rows import NpyRows
+    from spl.stages import POLE_IMAGE
+    from spl.train.loop import build, read_batch, validate
+    from spl.train.sampler import epoch_batches
+    from spl.train.stage import training_inputs
+
+    run = Run.open(run_dir)
+    config, cfg = run.config, run.config.train
+    observations = catalog.observations(run)
+    images = NpyRows(run.input(POLE_IMAGE, "images.npy"))
+    _, ts, validation = training_inputs(observations, config)
+    print(f"\n{run_dir}: {ts.n_classes} training tracks, {len(ts.rows)} observations; one epoch per method")
+    for method in ("sl", "cl"):
+        encoder, objective = build(method, cfg, ts.n_classes, config.seed)
+        optimizer = torch.optim.Adam(list(encoder.parameters()) + list(objective.parameters()), lr=cfg.lr)
+        spent = dict.fromkeys(("sampler", "read", "augment", "forward", "loss", "backward", "optimizer"), 0.0)
+        rng = np.random.default_rng([config.seed, 1])
+        generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        clock = time.perf_counter()
+        batches = epoch_batches(ts, cfg.batch_tracks, rng, objective.views)
+        spent["sampler"] += time.perf_counter() - clock
+        encoder.train()
+        for positions in batches:
+            t0 = time.perf_counter()
+            batch = read_batch(images, ts.rows[positions])
+            t1 = time.perf_counter()
+            x = augment(images_to_tensor(batch), cfg.augment_shift_deg, cfg.augment_dropout, generator)
+            t2 = time.perf_counter()
+            z = encoder(x)
+            t3 = time.perf_counter()
+            result = objective(z, torch.as_tensor(ts.labels[positions]))
+            t4 = time.perf_counter()
+            optimizer.zero_grad(set_to_none=True)
+            result.loss.backward()
+            t5 = time.perf_counter()
+            optimizer.step()
+            t6 = time.perf_counter()
+            for name, a, b in (
+                ("read", t0, t1),
+                ("augment", t1, t2),
+                ("forward", t2, t3),
+                ("loss", t3, t4),
+                ("backward", t4, t5),
+                ("optimizer", t5, t6),
+            ):
+                spent[name] += b - a
+        clock = time.perf_counter()
+        validate(encoder, images, validation, cfg.eval_batch)
+        spent["validation (once)"] = time.perf_counter() - clock
+        total = sum(spent.values())
+        n_images = len(batches) * 2 * cfg.batch_tracks
+        shares = "  ".join(f"{k} {100 * v / total:.1f} %" for k, v in spent.items())
+        print(f"{method.upper()}: {total:.2f} s, {n_images / total:.0f} images/s  {shares}")
+    rate = embed_rate(torch.device("cpu"))
+    print(f"embedding every observation ({len(images)}): {len(images) / rate:.0f} s at {rate:.0f} images/s")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--batch-tracks", type=int, default=TrainConfig.batch_tracks)
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu", choices=("cpu", "cuda"))
+    parser.add_argument("--no-amp", action="store_true", help="on CUDA: float32 instead of mixed precision")
+    parser.add_argument("--jobs", type=int, default=0, help="also train this many encoders at once (spawned pool)")
+    parser.add_argument("--run", default=None, help="also profile one full-size epoch of this run folder")
     args = parser.parse_args()
     cfg = TrainConfig()
-    set_threads(cfg.threads)
-    device = pick_device(cfg.device)
-    rng = np.random.default_rng(0)
+    torch.set_num_threads(cfg.threads)
+    device = torch.device(args.device)
+    amp = not args.no_amp
+    rates = {m: train_rate((m, args.steps, args.batch_tracks, args.device, amp)) for m in ("sl", "cl")}
+    embedding = embed_rate(device)
     n = 2 * args.batch_tracks
-    images = np.where(rng.random((n, 80, 360)) < 0.07, rng.integers(1, 256, (n, 80, 360)), 0).astype(np.uint8)
-    x = images_to_tensor(images, device)
-    rates = {}
-    for method in ("sl", "cl"):
-        torch.manual_seed(0)
-        encoder = PoleEncoder(cfg.widths, cfg.embedding_dim).to(device)
-        head = SupervisedObjective(cfg.embedding_dim, 1000).to(device)
-        params = list(encoder.parameters()) + (list(head.parameters()) if method == "sl" else [])
-        optimizer = torch.optim.Adam(params, lr=cfg.lr)
-        labels = torch.arange(n, device=device) % args.batch_tracks
-        for step in range(args.steps + 2):
-            if step == 2:
-                start = time.perf_counter()  # two warm-up steps
-            z = encoder(x)
-            loss = (
-                classification(head.logits(z), labels)
-                if method == "sl"
-                else nt_xent(z[: n // 2], z[n // 2 :], cfg.temperature)
-            )
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-        rates[method] = args.steps * n / (time.perf_counter() - start)
-    encoder.eval()
-    with torch.no_grad():
-        batch = images_to_tensor(np.repeat(images, 4, axis=0), device)
-        encoder(batch)
-        start = time.perf_counter()
-        for _ in range(3):
-            encoder(batch)
-        embed_rate = 3 * len(batch) / (time.perf_counter() - start)
-    print(f"device {device}, {torch.get_num_threads()} threads, batches of {n} images")
+    precision = "mixed precision" if device.type == "cuda" and amp else "float32"
+    print(f"device {device} ({precision}), {torch.get_num_threads()} threads, batches of {n} images")
     for method, rate in rates.items():
-        print(f"train {method.upper()}   {rate:8.1f} images/s   ratio to embedding {rate / embed_rate:.3f}")
-    print(f"embed      {embed_rate:8.1f} images/s")
+        print(f"train {method.upper()}   {rate:8.1f} images/s   ratio to embedding {rate / embedding:.3f}")
+    print(f"embed      {embedding:8.1f} images/s")
+    if args.jobs > 1:
+        for method in ("sl", "cl"):
+            work = [(method, args.steps * 3, args.batch_tracks, args.device, amp)] * args.jobs
+            start = time.perf_counter()
+            pool = imap_spawned(
+                train_rate,
+                work,
+                workers=args.jobs,
+                initializer=fixed_worker_threads,
+                initargs=(cfg.threads,),
+                env=PASSIVE_OPENMP,
+            )
+            list(pool)
+            pooled = args.jobs * args.steps * 3 * n / (time.perf_counter() - start)  # pool start-up included
+            alone = train_rate(work[0])
+            print(
+                f"{args.jobs} {method.upper()} encoders at once: {pooled:8.1f} images/s in all (spawn included), "
+                f"one at a time {alone:8.1f}: ratio {pooled / alone:.2f}"
+            )
+    if args.run:
+        epoch_profile(args.run)
 
 
 if __name__ == "__main__":

@@ -125,3 +125,66 @@ def check_reachable(backend: ParallelConfig | None, workers: int, folders: Seque
     from spl import dask_backend
 
     dask_backend.check_reachable(backend, workers, [str(f) for f in folders])
+
+
+#: Set in a training worker's environment before it starts (OpenMP reads it once, at load): two
+#: workers of two torch threads each share 2 cores, and OpenMP's default of spinning between
+#: parallel regions would have each worker's idle threads take the other's core.
+PASSIVE_OPENMP = {"OMP_WAIT_POLICY": "PASSIVE"}
+
+
+def fixed_worker_threads(torch_threads: int) -> None:
+    """Pool initializer of a torch worker: the thread counts `fixed_threads` gives a stage's own
+    process (BLAS 1, torch `torch_threads`), so a job gives the same bytes in a worker and in-process."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1, user_api="blas")
+    torch.set_num_threads(torch_threads or os.cpu_count() or 1)
+
+
+def imap_spawned(
+    fn: Callable[[T], R],
+    items: Sequence[T],
+    *,
+    workers: int,
+    initializer: Callable[..., None],
+    initargs: tuple = (),
+    env: dict[str, str] | None = None,
+) -> Iterator[R]:
+    """Yield fn(item) for every item, in order, from `workers` fresh (spawned) processes, each
+    set up once by `initializer(*initargs)` (load a scene, fix thread counts); streaming.
+
+    For work that holds state a fork must not copy: torch after its OpenMP pool has run (a fork
+    can deadlock), an Open3D scene with its own threads. `env` is set while the workers start
+    (they inherit it) and restored after. One worker or one item runs in this process."""
+    if workers <= 1 or len(items) <= 1:
+        initializer(*initargs)
+        for item in items:
+            yield fn(item)
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    # not multiprocessing.Pool: a worker whose initializer fails is replaced there, over and over;
+    # here the pool breaks and the error reaches the stage
+    pool = ProcessPoolExecutor(
+        min(workers, len(items)),
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=initializer,
+        initargs=initargs,
+    )
+    saved = {name: os.environ.get(name) for name in env or {}}
+    os.environ.update(env or {})
+    try:
+        futures = [pool.submit(fn, item) for item in items]  # the workers start here, with `env`
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+    try:
+        for future in futures:
+            yield future.result()
+    finally:  # after a failure (or an early stop) the tasks not yet started are dropped
+        pool.shutdown(wait=True, cancel_futures=True)

@@ -209,11 +209,13 @@ def test_a_cli_only_run_reports_every_key_figure(study, capsys):
     assert "scored_map.png is missing" in capsys.readouterr().err
 
 
-def test_the_range_sweep_is_reproducible_byte_for_byte(study, tmp_path):
+@pytest.mark.parametrize("pooled", [False, True], ids=["in-process", "pooled"])
+def test_the_range_sweep_is_reproducible_byte_for_byte(study, tmp_path, monkeypatch, pooled):
     """The sweep computed again (same run, same seed) into another folder writes the same bytes,
-    though this time in-process (workers=1, the run used 2) and with BLAS and torch at other thread
-    counts than the notebook's kernel had: results depend on neither (`pipeline.compute` fixes
-    them; ringkey's near-ties once flipped with them)."""
+    with BLAS and torch at other thread counts than the notebook's kernel had, and either
+    in-process (workers=1) or with its casting and its ranking in spawned workers (the quick
+    run itself is too small for either pool): results depend on none of it (`pipeline.compute`
+    fixes the thread counts; ringkey's near-ties once flipped with them)."""
     import dataclasses
 
     import torch
@@ -221,16 +223,23 @@ def test_the_range_sweep_is_reproducible_byte_for_byte(study, tmp_path):
 
     from spl.artifacts import Run
     from spl.pipeline import StageContext, compute
+    from spl.sweep import casting, retrieval
 
     cfg, _ = study
     assert cfg.workers == 2
+    observations = pd.read_parquet(cfg.run_dir / stages.RANGE_SWEEP.name / "observations.parquet")
+    assert len(observations) // 2 < casting.POOL_MIN_POSITIONS and len(observations) < retrieval.POOL_MIN_QUERIES
+    if pooled:
+        monkeypatch.setattr(casting, "POOL_MIN_POSITIONS", 1)
+        monkeypatch.setattr(casting, "CHUNK", 5)  # several tasks per worker, a short last one
+        monkeypatch.setattr(retrieval, "POOL_MIN_QUERIES", 1)  # one task per method and seed here
 
     class Elsewhere(StageContext):
         def output(self, name: str) -> Path:
             return tmp_path / name
 
     run = Run.open(cfg.run_dir)
-    run = Run(dataclasses.replace(run.config, workers=1), run.dir)
+    run = Run(dataclasses.replace(run.config, workers=2 if pooled else 1), run.dir)
     torch_threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

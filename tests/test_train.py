@@ -205,19 +205,7 @@ def test_stage_trains_only_on_the_training_session(tmp_path):
     images, obs = synthetic_tracks(n_tracks=4, per_track=3)
     test_images, test_obs = synthetic_tracks(n_tracks=2, per_track=3, seed=5)
     test_obs = test_obs.assign(session="test", obs_id=test_obs["obs_id"] + len(obs))
-    cfg = load_config(
-        "quick",
-        overrides={
-            "output_root": str(tmp_path),
-            "data.sessions": ["train", "test"],
-            **{f"train.{k}": v for k, v in FAST.items()},
-            "train.epochs": 2,
-            "train.batch_tracks": 4,
-            "train.validation_share": 0.0,
-            "train.unseen_share": 0.0,
-            "train.patience": 0,
-        },
-    )
+    cfg = _two_epoch_stage_config(tmp_path)
     run = _run_with_inputs(cfg, pd.concat([obs, test_obs], ignore_index=True), np.concatenate([images, test_images]))
     result = run_stage(stages.TRAIN, run, progress=False)
     assert result.counts["training_tracks"] == 4
@@ -229,6 +217,24 @@ def test_stage_trains_only_on_the_training_session(tmp_path):
         assert len(history) == (1 if method == "random" else 2)  # random: its one (untrained) state
     assert run.path(stages.TRAIN, "raw/method.json").exists()
     assert run_stage(stages.TRAIN, run, progress=False).reused
+
+
+def _two_epoch_stage_config(root, extra: dict | None = None):
+    """The quick profile with sessions train/test, the FAST encoder, two epochs, no held-out tracks."""
+    return load_config(
+        "quick",
+        overrides={
+            "output_root": str(root),
+            "data.sessions": ["train", "test"],
+            **{f"train.{k}": v for k, v in FAST.items()},
+            "train.epochs": 2,
+            "train.batch_tracks": 4,
+            "train.validation_share": 0.0,
+            "train.unseen_share": 0.0,
+            "train.patience": 0,
+            **(extra or {}),
+        },
+    )
 
 
 def _run_with_inputs(cfg, obs: pd.DataFrame, images: np.ndarray) -> Run:
@@ -356,3 +362,53 @@ def test_bad_parameters_name_the_key():
         load_config("quick", overrides={"train.methods": ["sl", "svm"]})
     with pytest.raises(ConfigError, match="train.batch_tracks"):
         load_config("quick", overrides={"train.batch_tracks": 1})
+
+
+def test_pooled_encoders_are_the_bytes_of_in_process_ones(tmp_path):
+    """05 with its encoders in two spawned workers writes what one process writes."""
+    images, obs = synthetic_tracks(n_tracks=4, per_track=3)
+    outputs = {}
+    for workers in (1, 2):
+        cfg = _two_epoch_stage_config(tmp_path / f"w{workers}", {"workers": workers, "train.threads": 2})
+        run = _run_with_inputs(cfg, obs, images)
+        run_stage(stages.TRAIN, run, progress=False)
+        outputs[workers] = {m: catalog.embeddings(run, m).tobytes() for m in ("sl", "cl", "random")}
+    assert outputs[1] == outputs[2]
+
+
+def test_mixed_precision_is_ignored_on_the_cpu(tmp_path):
+    images, obs = synthetic_tracks()
+    ts = training_set(obs, "train", 2)
+    states = []
+    for amp in (True, False):
+        cfg = TrainConfig(**{**FAST, "epochs": 2, "amp": amp, "device": "cpu"})
+        train_encoder("sl", images, ts, cfg, seed=1, out_dir=tmp_path / str(amp))
+        states.append(torch.load(tmp_path / str(amp) / "model.pt", weights_only=False)["encoder"])
+    assert all(torch.equal(states[0][k], states[1][k]) for k in states[0])
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device here")
+def test_the_cuda_path_is_chosen_and_trains_in_mixed_precision(tmp_path):
+    from spl.train.loop import pick_device
+
+    assert pick_device("auto").type == "cuda"
+    images, obs = synthetic_tracks()
+    ts = training_set(obs, "train", 2)
+    cfg = TrainConfig(**{**FAST, "epochs": 20, "device": "auto"})
+    history = train_encoder("cl", images, ts, cfg, seed=0, out_dir=tmp_path)
+    assert np.isfinite(history["loss"]).all() and history["loss"].iloc[-3:].mean() < history["loss"].iloc[:3].mean()
+    encoder = load_encoder(tmp_path / "model.pt", "cuda")
+    assert next(encoder.parameters()).is_cuda
+    embed(encoder, images, tmp_path / "e.npy")
+    z = np.load(tmp_path / "e.npy")
+    np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, atol=1e-3)
+
+
+def test_auto_picks_cuda_when_torch_sees_a_device(monkeypatch):
+    from spl.train.loop import pick_device
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert pick_device("auto").type == "cuda"
+    assert pick_device("cpu").type == "cpu"
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert pick_device("auto").type == "cpu"

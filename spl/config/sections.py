@@ -247,6 +247,7 @@ class TrainConfig(Section):
     augment_shift_deg: int = 3  # random column roll of up to this many degrees (pose yaw noise)
     augment_dropout: float = 0.1  # share of occupied pixels randomly emptied (sparser views)
     device: str = "auto"  # auto (CUDA when available), cpu or cuda
+    amp: bool = True  # on CUDA: mixed precision (float16 autocast, a loss scale); the CPU always trains in float32
     # torch CPU threads while any stage computes. A result, not only a speed: a convolution's
     # weight gradient sums in an order set by the thread count (spl doctor), so the same value
     # gives the same encoder on a 2-core and a 64-core machine; 0 = one per core (not portable)

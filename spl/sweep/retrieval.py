@@ -12,10 +12,13 @@ whose landmark is not in a draw's database (a subsampled database) is left out o
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 
-from spl import catalog, stages
+from spl import catalog, parallel, stages
 from spl.artifacts import Run
 from spl.config import Config
 from spl.evaluate import protocol
@@ -28,6 +31,7 @@ from spl.evaluate.methods import (
     training_seeds,
 )
 from spl.evaluate.stage import landmark_groups
+from spl.npy_rows import NpyRows
 
 RANK_COLUMNS = [
     "method",
@@ -45,6 +49,8 @@ RANK_COLUMNS = [
     "rank",
 ]
 QUERY_CHUNK = 8192
+#: Fewer sweep observations are ranked in-process: each worker's start (torch) takes seconds.
+POOL_MIN_QUERIES = QUERY_CHUNK
 
 
 def query_embedder(run: Run, config: Config, method: str, k: int):
@@ -65,33 +71,74 @@ def query_embedder(run: Run, config: Config, method: str, k: int):
     )
 
 
-def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images: np.ndarray) -> pd.DataFrame:
+def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_path: Path) -> pd.DataFrame:
     """RANK_COLUMNS: every sweep observation's rank per method, training seed and database draw.
 
-    Queries are embedded a chunk at a time (never all of them at once: `raw` embeddings are the
-    images themselves) and each chunk is ranked against every draw's database.
+    One task per method, training seed and chunk of queries (never all queries at once: `raw`
+    embeddings are the images themselves), each ranked against every draw's database, on
+    `workers` spawned processes at the stage's thread counts (from POOL_MIN_QUERIES observations);
+    the tasks' frames are concatenated in task order, so the bytes do not depend on the workers.
     """
     database = catalog.draws(run)[0]
     database = database[database["database"] == config.evaluate.database_size]
-    draws = [(int(seed), entries) for seed, entries in database.groupby("seed", sort=True)]
-    answered = observations["detected"].to_numpy() | (observations["variant"] == "true").to_numpy()
-    landmark = observations["landmark_id"].to_numpy()
     groups = landmark_groups(catalog.landmarks(run), catalog.split(run))
     observations = observations.assign(landmarks=observations["landmark_id"].map(groups))
-    out = []
-    for method in available_methods(config, run, images_only=True):
-        for train_seed, k in training_seeds(config, method):
-            embed = query_embedder(run, config, method, k)
-            dbs = [method_embeddings(run, method, entries["row"].to_numpy(), k) for _, entries in draws]
-            for start in range(0, len(observations), QUERY_CHUNK):
-                rows = np.arange(start, min(start + QUERY_CHUNK, len(observations)))
-                query = embed(np.asarray(images[rows]))
-                for (seed, entries), db in zip(draws, dbs):
-                    out.append(_rank_chunk(observations, rows, query, (db, method), entries, answered, landmark))
-                    out[-1] = out[-1].assign(method=method, train_seed=train_seed, seed=seed)
-    if not out:
+    shared = RankInputs(run, observations, database, Path(images_path))
+    tasks = [
+        RankTask(shared, method, train_seed, k, start, min(start + QUERY_CHUNK, len(observations)))
+        for method in available_methods(config, run, images_only=True)
+        for train_seed, k in training_seeds(config, method)
+        for start in range(0, len(observations), QUERY_CHUNK)
+    ]
+    out = parallel.imap_spawned(
+        rank_task,
+        tasks,
+        workers=config.workers if len(observations) >= POOL_MIN_QUERIES else 1,
+        initializer=parallel.fixed_worker_threads,
+        initargs=(config.train.threads,),
+        env=parallel.PASSIVE_OPENMP,
+    )
+    frames = [frame for frames in out for frame in frames]
+    if not frames:
         return pd.DataFrame({c: pd.Series(dtype="int64") for c in RANK_COLUMNS})
-    return pd.concat(out, ignore_index=True)[RANK_COLUMNS]
+    return pd.concat(frames, ignore_index=True)[RANK_COLUMNS]
+
+
+@dataclass
+class RankInputs:
+    """What every ranking task reads (picklable: the run, the sweep's observations, 06's draws)."""
+
+    run: Run
+    observations: pd.DataFrame
+    database: pd.DataFrame  # 06's draws of the headline database size
+    images: Path  # 07's images.npy
+
+
+@dataclass
+class RankTask:
+    inputs: RankInputs
+    method: str
+    train_seed: int
+    k: int
+    start: int  # the chunk's observations: start .. stop - 1
+    stop: int
+
+
+def rank_task(task: RankTask) -> list[pd.DataFrame]:
+    """One chunk of sweep queries of one method and seed, ranked against every draw (in draw order)."""
+    run, observations = task.inputs.run, task.inputs.observations
+    config, method, k = run.config, task.method, task.k
+    draws = [(int(seed), entries) for seed, entries in task.inputs.database.groupby("seed", sort=True)]
+    answered = observations["detected"].to_numpy() | (observations["variant"] == "true").to_numpy()
+    landmark = observations["landmark_id"].to_numpy()
+    rows = np.arange(task.start, task.stop)
+    query = query_embedder(run, config, method, k)(NpyRows(task.inputs.images)[rows])
+    out = []
+    for seed, entries in draws:
+        db = method_embeddings(run, method, entries["row"].to_numpy(), k)
+        frame = _rank_chunk(observations, rows, query, (db, method), entries, answered, landmark)
+        out.append(frame.assign(method=method, train_seed=task.train_seed, seed=seed))
+    return out
 
 
 def _rank_chunk(observations, rows, query, db_of_method, entries, answered, landmark) -> pd.DataFrame:

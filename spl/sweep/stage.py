@@ -28,46 +28,25 @@ Outputs (row i of observations.parquet is image i):
 
 from __future__ import annotations
 
+import contextlib
+import os
 import time
 
 import numpy as np
 import pandas as pd
 
-from spl import catalog
+from spl import catalog, parallel
 from spl.artifacts import NpyRowWriter, atomic_path, write_csv, write_parquet
 from spl.baselines import POINT_BASED
 from spl.config import Config
 from spl.parallel import progress_enabled
 from spl.pipeline import StageContext, StageOutput
-from spl.sweep import summary
+from spl.sweep import casting, summary
+from spl.sweep.casting import OBS_COLUMNS
 from spl.sweep.positions import SWEEP_STREAM, Probe, Surroundings, place_sensors
-from spl.sweep.render import VARIANTS, SweepTarget, cast, observe
+from spl.sweep.render import VARIANTS
 from spl.sweep.retrieval import RANK_COLUMNS, sweep_ranks
 from spl.track.landmarks import track_in_session
-
-OBS_COLUMNS = [
-    "obs_id",
-    "landmark_id",
-    "pole_id",
-    "variant",
-    "distance",
-    "distance_index",
-    "bearing_index",
-    "bearing",
-    "sensor_x",
-    "sensor_y",
-    "yaw",
-    "centre_x",
-    "centre_y",
-    "n_points",
-    "is_spl",
-    "occluded_share",
-    "detected",
-    "centre_error",
-    "ground_z",
-    "occupied_cells",
-    "rays",
-]
 
 
 def compute(ctx: StageContext) -> StageOutput:
@@ -78,15 +57,20 @@ def compute(ctx: StageContext) -> StageOutput:
         _write_nothing_swept(ctx)
         return out
     t0 = time.perf_counter()
-    world, routes, caster = _test_world(config)
+    from spl.twin.sensor_model import Caster
+
+    world, routes, scene = _test_world(config)
+    caster = Caster(scene, config.twin)
     targets, eligible = sweep_targets(ctx, world.poles)
     env = _surroundings(config, world, routes[_session_index(config)], caster)
     positions, unplaced = place_sensors(env, targets, config.sweep, config.seed)
+    rays_per_scan = caster.pattern.laser.size
+    del world, routes, env  # the workers cast from the scene alone
     t1 = time.perf_counter()
-    observations = _observe_all(ctx, caster, positions, targets)
+    observations = _observe_all(ctx, caster, scene, positions, targets)
+    del caster, scene
     t2 = time.perf_counter()
-    images = np.load(ctx.output("images.npy"), mmap_mode="r")
-    ranks = sweep_ranks(ctx.run, config, observations, images)
+    ranks = sweep_ranks(ctx.run, config, observations, ctx.output("images.npy"))
     _tabulate(ctx, observations, ranks, out)
     out.counts = {
         "eligible_landmarks": eligible,
@@ -95,7 +79,7 @@ def compute(ctx: StageContext) -> StageOutput:
         "unplaced_positions": int(unplaced),
         "observations": int(len(observations)),
         "detected_share": float(observations["detected"].mean()) if len(observations) else 0.0,
-        "rays_cast_share": float(observations["rays"].sum() / max(len(observations), 1) / caster.pattern.laser.size),
+        "rays_cast_share": float(observations["rays"].sum() / max(len(observations), 1) / rays_per_scan),
         "seconds_world_and_placement": round(t1 - t0, 1),
         "seconds_scans": round(t2 - t1, 1),
         "seconds_retrieval": round(time.perf_counter() - t2, 1),
@@ -119,12 +103,12 @@ def input_fingerprint(config: Config) -> dict:
 
 
 def _test_world(config: Config):
-    from spl.twin.sensor_model import Caster
+    """(world, routes, the test session's scene arrays), rebuilt as the twin on disk was cast."""
     from spl.twin.writer import check_written_by, world_and_routes
 
     check_written_by(config.data_root, config.twin, config.data.sessions, config.seed)
     world, routes = world_and_routes(config.twin, config.data.sessions, config.seed)
-    return world, routes, Caster(world.scene(_session_index(config)), config.twin)
+    return world, routes, world.scene(_session_index(config))
 
 
 def sweep_session(config: Config) -> str:
@@ -198,59 +182,46 @@ def _track_ground(ctx: StageContext, track_ids: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- scans and observations
 
 
-def _observe_all(ctx: StageContext, caster, positions: pd.DataFrame, targets: pd.DataFrame) -> pd.DataFrame:
-    """Cast and observe every position (both variants), images streamed into images.npy."""
+def _observe_all(
+    ctx: StageContext, caster, scene: dict, positions: pd.DataFrame, targets: pd.DataFrame
+) -> pd.DataFrame:
+    """Cast and observe every position (both variants), images streamed into images.npy in order.
+
+    With `workers` > 1 and enough positions to pay for the workers' start (casting.POOL_MIN_POSITIONS),
+    spawned workers cast (spl/sweep/casting.py), each loading the scene once from a temporary file
+    in the stage folder; every position draws from its own random stream, so the bytes do not
+    depend on which process cast it or on the chunking."""
     from tqdm.auto import tqdm
 
     config = ctx.config
-    by_landmark = {int(t.landmark_id): t for t in targets.itertuples(index=False)}
+    chunks = casting.chunks(positions, targets)
     n = len(positions) * len(VARIANTS)
     rows = []
     shape = (n, config.image.rows, config.image.cols)
-    with atomic_path(ctx.output("images.npy")) as tmp, NpyRowWriter(tmp, shape, np.uint8) as images:
-        bar = tqdm(total=len(positions), desc="sweep", unit="scan", disable=not progress_enabled(ctx.progress))
-        for i, p in enumerate(positions.itertuples(index=False)):
-            t = by_landmark[int(p.landmark_id)]
-            target = SweepTarget(int(t.landmark_id), t.x, t.y, t.cut_radius, t.z_min, t.z_max, t.ground_z)
-            pose = np.array([p.x, p.y, p.z, 0.0, 0.0, p.yaw])
-            rng = np.random.default_rng(
-                [config.seed, SWEEP_STREAM, target.landmark_id, p.distance_index, p.bearing_index]
-            )
-            body, n_rays, _ = cast(caster, pose, np.array([t.x, t.y]), config.sweep.neighbourhood_m, rng)
-            seen = observe(body, pose, target, config)
-            images.write(np.arange(2 * i, 2 * i + 2), seen.images)
-            for v, variant in enumerate(VARIANTS):
-                rows.append(_row(2 * i + v, p, variant, seen, v, target, n_rays, config))
-            bar.update()
-        bar.close()
+    bar = tqdm(total=len(positions), desc="sweep", unit="scan", disable=not progress_enabled(ctx.progress))
+    workers = config.workers if len(positions) >= casting.POOL_MIN_POSITIONS else 1
+    with contextlib.ExitStack() as stack:
+        for stale in ctx.out_dir.glob(".scene-*.npz"):  # of a run killed while casting
+            stale.unlink(missing_ok=True)
+        if workers > 1:
+            scene_path = ctx.out_dir / f".scene-{os.getpid()}.npz"
+            stack.callback(scene_path.unlink, missing_ok=True)
+            with open(scene_path, "wb") as fh:  # a file object: np.savez would append ".npz"
+                np.savez(fh, **scene)
+            setup, setup_args = casting.start_worker, (str(scene_path), config)
+        else:
+            setup, setup_args = casting.use_caster, (caster, config)
+        tmp = stack.enter_context(atomic_path(ctx.output("images.npy")))
+        images = stack.enter_context(NpyRowWriter(tmp, shape, np.uint8))
+        done = parallel.imap_spawned(
+            casting.observe_chunk, chunks, workers=workers, initializer=setup, initargs=setup_args
+        )
+        for first, chunk_images, chunk_rows in done:
+            images.write(np.arange(2 * first, 2 * first + len(chunk_images)), chunk_images)
+            rows += chunk_rows
+            bar.update(len(chunk_rows) // len(VARIANTS))
+    bar.close()
     return pd.DataFrame(rows, columns=OBS_COLUMNS) if rows else _empty_observations()
-
-
-def _row(obs_id, p, variant, seen, v, target: SweepTarget, n_rays: int, config: Config) -> tuple:
-    centre = seen.centres[v]
-    return (
-        obs_id,
-        int(p.landmark_id),
-        int(p.pole_id),
-        variant,
-        float(p.distance),
-        int(p.distance_index),
-        int(p.bearing_index),
-        float(p.bearing),
-        float(p.x),
-        float(p.y),
-        float(p.yaw),
-        float(centre[0]),
-        float(centre[1]),
-        int(seen.n_points[v]),
-        bool(np.isfinite(centre[0]) and seen.n_points[v] < config.track.spl_max_points),  # a miss is no observation
-        float(p.occluded_share),
-        bool(seen.detected),
-        float(np.hypot(seen.centres[1, 0] - target.x, seen.centres[1, 1] - target.y)),
-        float(seen.ground_z[v]),
-        int(seen.occupied_cells[v]),
-        int(n_rays),
-    )
 
 
 def _empty_observations() -> pd.DataFrame:

@@ -62,12 +62,12 @@ def load(path: Path, device: torch.device | str = "cpu") -> dict[str, Any]:
 
 #: Settings that say how to compute, not what: a checkpoint resumes across them (not `threads`:
 #: the thread count changes a CPU-trained encoder's bytes).
-HOW_NOT_WHAT = ("device", "eval_batch")
+HOW_NOT_WHAT = ("device", "eval_batch", "amp")
 
 
 def resumable(state: dict[str, Any], ident: dict[str, Any]) -> bool:
     """A checkpoint of this format and identity (anything else is trained anew); the device and
-    evaluation batch a run used do not count."""
+    evaluation batch and mixed-precision setting a run used do not count."""
 
     def what(values: dict[str, Any]) -> dict[str, Any]:
         return {**values, "config": {k: v for k, v in (values.get("config") or {}).items() if k not in HOW_NOT_WHAT}}

@@ -199,14 +199,26 @@ def _epoch(
     generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
     encoder.train()
     objective.train()
+    # Mixed precision on a GPU only: the CPU path stays float32, bit for bit the pinned results.
+    # The loss scale restarts at a resume (a GPU run resumed is equal up to float rounding).
+    mixed = device.type == "cuda" and cfg.amp
+    scaler = torch.amp.GradScaler("cuda") if mixed else None
     start, losses, correct, seen = time.perf_counter(), [], 0, 0
     for positions in epoch_batches(ts, cfg.batch_tracks, rng, objective.views):
         batch = read_batch(images, ts.rows[positions])
-        x = augment(images_to_tensor(batch), cfg.augment_shift_deg, cfg.augment_dropout, generator).to(device)
-        result = objective(encoder(x), torch.as_tensor(ts.labels[positions], device=device))
+        x = augment(images_to_tensor(batch), cfg.augment_shift_deg, cfg.augment_dropout, generator)
+        x = x.pin_memory().to(device, non_blocking=True) if device.type == "cuda" else x
+        labels = torch.as_tensor(ts.labels[positions], device=device)
+        with torch.autocast(device.type, dtype=torch.float16, enabled=mixed):
+            result = objective(encoder(x), labels)
         optimizer.zero_grad(set_to_none=True)
-        result.loss.backward()
-        optimizer.step()
+        if scaler is None:
+            result.loss.backward()
+            optimizer.step()
+        else:
+            scaler.scale(result.loss).backward()
+            scaler.step(optimizer)
+            scaler.update()
         losses.append(result.loss.detach().item())
         correct, seen = correct + result.correct, seen + result.seen
     return {

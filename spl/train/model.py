@@ -74,4 +74,6 @@ def images_to_tensor(images, device: torch.device | str = "cpu") -> torch.Tensor
     if not array.flags.writeable:  # a slice of the read-only memmap: torch wants its own copy
         array = array.copy()
     t = torch.from_numpy(array)
+    if torch.device(device).type == "cuda":  # uint8 over the bus (a quarter of float32), from pinned memory
+        t = t.pin_memory().to(device, non_blocking=True)
     return t.to(device=device, dtype=torch.float32).unsqueeze(1).div_(255.0)

@@ -1,8 +1,8 @@
 """Stage 05_train: train every configured method on the training session, embed every observation.
 
-Reads `03_track/observations.parquet` and `04_pole_image/images.npy` (memory-mapped). First
-splits the training session's tracks (`split.parquet`: track_id, role; spl/train/split.py):
-the methods train on the `train` tracks only, are validated on the `validation` tracks, and
+Reads `03_track/observations.parquet` and `04_pole_image/images.npy` (rows read through the
+file: spl/npy_rows.py). First splits the training session's tracks (`split.parquet`: track_id,
+role; spl/train/split.py): the methods train on the `train` tracks only, are validated on the `validation` tracks, and
 never see the `unseen` ones. Then, for every method and training seed (`seed + k`, k <
 `train.seeds`), writes `05_train/<method>/seed<k>/` with `model.pt` (spl/train/checkpoint.py),
 `history.csv` (epoch, loss, accuracy, seconds, validation Recall@1/5/10, the chosen epoch)
@@ -10,6 +10,9 @@ and `embeddings.npy` (float32, N x dim, row i = observation i). `random` is the 
 encoder of each seed (BatchNorm statistics estimated like the trained ones, validated once);
 `raw` (cosine similarity of flattened, normalised images) needs no training and writes no
 embeddings: `spl.train.embedding.raw_embeddings` computes them for the rows an evaluation needs.
+
+The encoders train one per process of a pool of `workers` (each at `train.threads` torch threads,
+so a job gives the same bytes in a pool and in-process; one at a time on a GPU).
 
 One loop serves both objectives: a batch is B distinct training tracks x 2 observations
 from different scans; SL applies cross-entropy over track ids to all 2B images, CL applies
@@ -19,13 +22,16 @@ NT-Xent to the B pairs. Every method runs under the same budget rule (spl/train/
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from spl import catalog
+from spl import catalog, parallel
 from spl.artifacts import write_csv, write_json, write_parquet
+from spl.config import TrainConfig
 from spl.errors import InputFormatError
+from spl.npy_rows import NpyRows
 from spl.parallel import progress_enabled
 from spl.pipeline import StageContext, StageOutput
 from spl.stages import POLE_IMAGE, TRAIN
@@ -54,29 +60,8 @@ def compute(ctx: StageContext) -> StageOutput:
             f"{ctx.input(POLE_IMAGE, 'images.npy')} has {len(images)} images for "
             f"{len(observations)} observations (expected one per observation)"
         )
-    split = split_tracks(
-        observations,
-        config.train_session,
-        cfg.min_track_observations,
-        cfg.validation_share,
-        cfg.unseen_share,
-        config.seed,
-    )
+    split, ts, validation = training_inputs(observations, config)
     write_parquet(ctx.output("split.parquet"), split)
-    tracks = {role: split.loc[split["role"] == role, "track_id"].to_numpy() for role in ("train", "validation")}
-    ts = training_set(observations, config.train_session, cfg.min_track_observations, tracks["train"])
-    validation = (
-        validation_set(
-            observations,
-            config.train_session,
-            tracks["validation"],
-            config.track.spl_max_points,
-            cfg.validation_queries,
-            config.seed,
-        )
-        if len(tracks["validation"])
-        else None
-    )
     set_threads(cfg.threads)
     out = StageOutput(
         counts={
@@ -89,17 +74,100 @@ def compute(ctx: StageContext) -> StageOutput:
         },
         outputs=["split.parquet"],
     )
-    for method in cfg.methods:
-        if method == "raw":
-            out.outputs.append(_raw(ctx, images, validation))
-            continue
-        for k in range(cfg.seeds):
-            start = time.perf_counter()
-            folder = f"{method}/seed{k}"
-            _train_and_embed(ctx, method, config.seed + k, images, ts, validation, ctx.out_dir / folder)
-            out.counts[f"{method}_seed{k}_seconds"] = round(time.perf_counter() - start, 2)
-            out.outputs += [f"{folder}/model.pt", f"{folder}/history.csv", f"{folder}/embeddings.npy"]
+    if "raw" in cfg.methods:
+        out.outputs.append(_raw(ctx, images, validation))
+    jobs = encoder_jobs(ctx, ts, validation)
+    if jobs and jobs[0].method in TRAINED and ts.n_classes < 2:
+        raise InputFormatError(
+            f"{TRAIN.name}: {ts.n_classes} training track(s) with >= {cfg.min_track_observations} "
+            f"observations in session {config.train_session}; {jobs[0].method} needs at least 2"
+        )
+    workers = 1 if pick_device(cfg.device).type == "cuda" else config.workers  # one GPU: one job at a time
+    seconds = parallel.imap_spawned(
+        train_and_embed,
+        jobs,
+        workers=workers,
+        initializer=parallel.fixed_worker_threads,
+        initargs=(cfg.threads,),
+        env=parallel.PASSIVE_OPENMP,
+    )
+    for job, elapsed in zip(jobs, seconds):
+        out.counts[f"{job.method}_seed{job.k}_seconds"] = round(elapsed, 2)
+        out.outputs += [f"{job.folder_name}/{name}" for name in ("model.pt", "history.csv", "embeddings.npy")]
     return out
+
+
+def training_inputs(observations, config) -> tuple:
+    """(split of the training session's tracks, the training set, the validation set or None)."""
+    cfg = config.train
+    split = split_tracks(
+        observations,
+        config.train_session,
+        cfg.min_track_observations,
+        cfg.validation_share,
+        cfg.unseen_share,
+        config.seed,
+    )
+    tracks = {role: split.loc[split["role"] == role, "track_id"].to_numpy() for role in ("train", "validation")}
+    ts = training_set(observations, config.train_session, cfg.min_track_observations, tracks["train"])
+    validation = None
+    if len(tracks["validation"]):
+        validation = validation_set(
+            observations,
+            config.train_session,
+            tracks["validation"],
+            config.track.spl_max_points,
+            cfg.validation_queries,
+            config.seed,
+        )
+    return split, ts, validation
+
+
+@dataclass
+class EncoderJob:
+    """One encoder to train (or initialise) and embed with: a method and training seed (picklable)."""
+
+    method: str
+    seed: int
+    k: int  # the folder index: `<method>/seed<k>`
+    folder: Path
+    images: Path  # 04_pole_image/images.npy
+    cfg: TrainConfig
+    ts: TrainingSet
+    validation: ValidationSet | None
+    progress: bool
+
+    @property
+    def folder_name(self) -> str:
+        return f"{self.method}/seed{self.k}"
+
+
+def encoder_jobs(ctx: StageContext, ts: TrainingSet, validation: ValidationSet | None) -> list[EncoderJob]:
+    """Every encoder of the stage, the trained ones first (the longest jobs start first in a pool)."""
+    config, cfg = ctx.config, ctx.config.train
+    methods = [m for m in cfg.methods if m in TRAINED] + [m for m in cfg.methods if m not in TRAINED and m != "raw"]
+    jobs = []
+    for method in methods:
+        for k in range(cfg.seeds):
+            folder = ctx.out_dir / f"{method}/seed{k}"
+            folder.mkdir(parents=True, exist_ok=True)
+            if ctx.force:
+                for name in ("model.pt", "last.pt", "best.pt"):
+                    (folder / name).unlink(missing_ok=True)
+            jobs.append(
+                EncoderJob(
+                    method,
+                    config.seed + k,
+                    k,
+                    folder,
+                    ctx.input(POLE_IMAGE, "images.npy"),
+                    cfg,
+                    ts,
+                    validation,
+                    progress_enabled(ctx.progress) and config.workers <= 1,  # bars of parallel jobs interleave
+                )
+            )
+    return jobs
 
 
 def _raw(ctx: StageContext, images: np.ndarray, validation: ValidationSet | None) -> str:
@@ -117,26 +185,11 @@ def _raw(ctx: StageContext, images: np.ndarray, validation: ValidationSet | None
     return "raw/method.json"
 
 
-def _train_and_embed(
-    ctx: StageContext,
-    method: str,
-    seed: int,
-    images: np.ndarray,
-    ts: TrainingSet,
-    validation: ValidationSet | None,
-    folder: Path,
-) -> None:
-    config, cfg = ctx.config, ctx.config.train
-    progress = progress_enabled(ctx.progress)
-    folder.mkdir(parents=True, exist_ok=True)
-    if ctx.force:
-        for name in ("model.pt", "last.pt", "best.pt"):
-            (folder / name).unlink(missing_ok=True)
-    if method in TRAINED and ts.n_classes < 2:
-        raise InputFormatError(
-            f"{TRAIN.name}: {ts.n_classes} training track(s) with >= {cfg.min_track_observations} "
-            f"observations in session {config.train_session}; {method} needs at least 2"
-        )
+def train_and_embed(job: EncoderJob) -> float:
+    """Train (or resume, or reuse) one encoder and write its embeddings; seconds taken."""
+    start = time.perf_counter()
+    method, seed, cfg, folder, ts, validation = job.method, job.seed, job.cfg, job.folder, job.ts, job.validation
+    images, progress = NpyRows(job.images), job.progress
     if method == "random":
         encoder, _ = build(method, cfg, ts.n_classes, seed)
         encoder.to(pick_device(cfg.device))
@@ -167,3 +220,4 @@ def _train_and_embed(
         cfg.eval_batch,
         progress=progress,
     )
+    return time.perf_counter() - start
