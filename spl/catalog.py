@@ -30,10 +30,16 @@ def detections(run: Run) -> pd.DataFrame:
 
 def detection_scores(run: Run) -> dict[str, pd.DataFrame]:
     """02_detect/score_*.parquet by table name ({} where there was no reference map)."""
-    names = [name for name in DETECT.extra if (run.dir / DETECT.name / name).exists()]
+    names = [name for name in DETECT.extra if name.startswith("score_") and (run.dir / DETECT.name / name).exists()]
     return {
         name.removeprefix("score_").removesuffix(".parquet"): pd.read_parquet(run.path(DETECT, name)) for name in names
     }
+
+
+def polex_vs_real(run: Run) -> pd.DataFrame | None:
+    """02_detect/polex_vs_real.csv (None where no session has real Polex output)."""
+    path = run.dir / DETECT.name / "polex_vs_real.csv"
+    return pd.read_csv(path) if path.exists() else None
 
 
 def tracks(run: Run) -> pd.DataFrame:

@@ -206,6 +206,30 @@ def _ablation_sections(out: Path) -> list[str]:
     return parts
 
 
+def _real_polex_section(run: Run) -> list[str]:
+    """This run's detections against real Polex output on the same NCLT session (where shipped)."""
+    held = catalog.polex_vs_real(run)
+    if held is None:
+        return []
+    method, extent = held["method"].iloc[0], held["extent"].iloc[0]
+    parts = [
+        "<h2>Pole detection against real Polex output</h2><p>This run's detector "
+        f"(<code>{html.escape(method)}</code>, {html.escape(extent)}) on the session beside Polex's own output on "
+        "the real NCLT session (spl/data/nclt_polex): poles per local map, their range from the robot, and each "
+        "session map against the PRBonn ground-truth poles (1:1 within 1 m). "
+        + ("" if method == "polex" else "A different detector: like is compared with like with detect.method polex.")
+        + "</p>",
+        _table(held.drop(columns=["method", "extent"])),
+    ]
+    figure = run.figure(stages.DETECT, "polex_vs_real.png")
+    if figure.exists():
+        parts.append(
+            f"<figure>{_img(figure)}<figcaption>Range from the robot and poles per local map: "
+            "this run against real Polex output.</figcaption></figure>"
+        )
+    return parts
+
+
 def _sweep_section(run: Run) -> list[str]:
     """The range sweep (twin only): recall against distance, the effective range, what the sensor saw."""
     if not run.path(stages.RANGE_SWEEP, "recall_by_distance.csv").exists():
@@ -282,6 +306,7 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
     detect_summary = run.path(stages.DETECT, "score_summary.parquet")
     if detect_summary.exists():
         parts.append("<h2>Pole detection against the reference map</h2>" + _table(pd.read_parquet(detect_summary)))
+    parts += _real_polex_section(run)
     figures = key_figures(run, manifest)
     if figures:
         parts.append("<h2>Key figures</h2>")

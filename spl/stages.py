@@ -86,13 +86,17 @@ DETECT = Stage(
     reads=(DECODE.name,),
     writes=("detections.parquet",),
     extra={
-        f"score_{t}.parquet": "a reference pole map exists"
-        for t in ("summary", "by_type", "by_range", "matches", "merged", "reference", "local_maps")
+        **{
+            f"score_{t}.parquet": "a reference pole map exists"
+            for t in ("summary", "by_type", "by_range", "matches", "merged", "reference", "local_maps")
+        },
+        "polex_vs_real.csv": "a session has real Polex output shipped (2012-01-15)",
     },
     figures=(
         Figure(
             "scored_map.png", "Detections against the reference map", key=True, requires="file:score_summary.parquet"
         ),
+        Figure("polex_vs_real.png", "Detections against real Polex output", requires="file:polex_vs_real.csv"),
         Figure("centre_errors.png", "Merged-map centre errors by pole type", requires="file:score_summary.parquet"),
         Figure("pole_close_up.png", "A thin pole at mid range, up close", requires="file:score_summary.parquet"),
     ),

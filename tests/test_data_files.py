@@ -35,3 +35,34 @@ def test_pole_maps_have_the_documented_arrays():
     assert path.shape == (12999, 2)
     steps = np.hypot(*np.diff(path, axis=0).T)
     assert steps.max() < 5.0 and steps.sum() == pytest.approx(6470, rel=0.01)
+
+
+def test_real_polex_output_gives_the_documented_statistics():
+    """spl/data/nclt_polex on 2012-01-15 as the shared data's README measured it: 6.0 poles per
+    local map (median 5), range p50 10.5 m, 11.0 % within 5 m and 35.0 % in (5, 10] m; the
+    session map's 1,579 poles 51 % on a PRBonn pole (1 m), its route 7.52 km."""
+    from spl.detect import real_polex
+
+    table, n_maps = real_polex.real_local_maps("2012-01-15")
+    assert n_maps == 5054 and len(table) == 30331
+    stats = real_polex.local_map_statistics(np.bincount(table["map"], minlength=n_maps), table["range"])
+    assert round(stats["poles per local map, mean"], 1) == 6.0 and stats["poles per local map, median"] == 5
+    assert round(stats["range p50 (m)"], 1) == 10.5
+    assert round(100 * stats["share within 5 m"], 1) == 11.0 and round(100 * stats["share 5-10 m"], 1) == 35.0
+    poles, route = real_polex.real_session_map("2012-01-15")
+    assert len(poles) == 1579 and np.hypot(*np.diff(route, axis=0).T).sum() == pytest.approx(7520, abs=10)
+    on_map = real_polex.session_map_statistics(poles, route, near=1e9)
+    assert round(100 * on_map["session map on a ground-truth pole"]) == 51
+
+
+def test_a_changed_real_polex_file_is_refused_before_it_is_unpickled(tmp_path, monkeypatch):
+    from spl.detect import real_polex
+    from spl.errors import InputFormatError
+
+    (tmp_path / "2012-01-15").mkdir()
+    (tmp_path / "2012-01-15" / "localmaps_6_7.npz").write_bytes(b"not the shipped file")
+    monkeypatch.setattr(real_polex, "REAL_DIR", tmp_path)
+    with pytest.raises(InputFormatError, match="localmaps_6_7.npz: sha256"):
+        real_polex.real_local_maps("2012-01-15")
+    with pytest.raises(InputFormatError, match="no real Polex output is shipped for session 2013-01-10"):
+        real_polex.real_local_maps("2013-01-10")

@@ -69,15 +69,36 @@ class RobotConfig(Section):
             raise ConfigError(f"robot.min_return_range must be >= 0, got {self.min_return_range}")
 
 
+DETECT_METHODS = ("spl", "polex")
+DETECT_EXTENTS = ("disc", "square")
+
+
 @dataclass
 class DetectConfig(Section):
     """02_detect: local maps and the pole extractor's geometry (m); see spl/detect/extractor.py."""
 
     NAME: ClassVar[str] = "detect"
 
+    method: str = "spl"  # spl: this project's extractor (below); polex: Schaefer et al. 2019 (polex_* below)
     window_m: float = 1.5  # travel accumulated into one local map (Polex: ~1.5 m)
     max_window_scans: int = 12  # a stopped robot still closes its window after this many scans
-    max_range: float = 30.0  # poles farther from the map's reference sensor are not reported
+    # Where a local map reports poles (spl/extent.py): disc = within max_range of its reference
+    # sensor; square = inside a square_m square centred there and turned with the robot's heading
+    # (Polex's local map: 15 m along its axes, 21.2 m at its corners). 03 observes a pole only
+    # where 02 could have reported it, so the same extent bounds the observations.
+    extent: str = "disc"
+    max_range: float = 30.0  # the disc's radius (m)
+    square_m: float = 30.0  # the square's side (m)
+    # polex: its NCLT configuration (acschaefer/polex, ncltpoles.py), see spl/detect/polex.py
+    polex_voxel: float = 0.2  # cubic voxels (m)
+    polex_height: float = 5.0  # the map's height (m) ...
+    polex_floor: float = -0.5  # ... from this far below the robot's ground-level origin
+    polex_occupied: float = 0.05  # a voxel is occupied where its reflectivity exceeds this
+    polex_max_width: int = 7  # pole widths 1..this many voxels
+    polex_free_length: float = 0.5  # free ring about a pole (m; rounded to voxels half to even)
+    polex_min_score: float = 0.6  # a layer is pole-like from this score
+    polex_min_height: float = 1.0  # a pole's run of pole-like layers reaches this (m)
+    polex_shift_sigma: float = 0.2  # the centre's mean shift: Gaussian of this sigma (m)
     voxel: float = 0.1  # horizontal grid of the core / free-ring test
     ground_cell: float = 0.5  # terrain height = lowest return per cell of this size
     band_low: float = 0.3  # height band (above ground) in which cores are found
@@ -107,6 +128,25 @@ class DetectConfig(Section):
     reference_map: str = ""  # pole map to score against; "" = the twin's poles_gt.csv (or the public NCLT map)
 
     def check(self) -> None:
+        if self.method not in DETECT_METHODS:
+            raise ConfigError(f"detect.method must be one of {', '.join(DETECT_METHODS)}, got {self.method!r}")
+        if self.extent not in DETECT_EXTENTS:
+            raise ConfigError(f"detect.extent must be one of {', '.join(DETECT_EXTENTS)}, got {self.extent!r}")
+        polex_positive = ("polex_voxel", "polex_height", "polex_occupied", "polex_min_score", "polex_shift_sigma")
+        for name in polex_positive + ("square_m",):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"detect.{name} must be > 0, got {getattr(self, name)}")
+        if self.polex_occupied >= 1 or self.polex_min_score >= 1:
+            raise ConfigError("detect.polex_occupied and detect.polex_min_score must be below 1")
+        if self.polex_max_width < 1:
+            raise ConfigError(f"detect.polex_max_width must be >= 1 voxel, got {self.polex_max_width}")
+        if self.polex_free_length < self.polex_voxel / 2:
+            raise ConfigError(
+                f"detect.polex_free_length ({self.polex_free_length}) must be at least half a voxel "
+                f"(detect.polex_voxel = {self.polex_voxel})"
+            )
+        if not 0 <= self.polex_min_height < self.polex_height:
+            raise ConfigError(f"detect.polex_min_height must be in [0, detect.polex_height ({self.polex_height}))")
         positive = (
             "window_m",
             "voxel",
@@ -161,7 +201,7 @@ class TrackConfig(Section):
     max_misses: int = 5  # a track ends after this many local maps without a detection in range
     merge_distance: float = 0.3  # fragments of one pole closer than this are merged
     weight_min_range: float = 2.0  # position weight 1 / max(range, this)^2: centre error grows with range
-    max_range: float = 30.0  # observations: poles within this range of the sensor (m)
+    max_range: float = 30.0  # observations: poles within this range of the sensor (m) and inside detect.extent
     cut_margin: float = 0.1  # observation points: within track radius + margin of the centre
     spl_max_points: int = 10  # is_spl = n_points < spl_max_points (the paper's threshold)
     match_radius: float = 1.0  # landmarks: mutual nearest train/test tracks within this (m)

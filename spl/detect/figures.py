@@ -8,6 +8,7 @@ import pandas as pd
 
 from spl import catalog
 from spl.config import DetectConfig
+from spl.detect import real_polex
 from spl.detect.maps import load_local_map, local_maps
 from spl.figures import placeholder, save_figure
 from spl.pipeline import StageContext
@@ -16,6 +17,15 @@ from spl.pipeline import StageContext
 def write(ctx: StageContext) -> None:
     """Where the run has a reference map: the training session's scored map, the centre errors
     and a thin pole at mid range up close."""
+    held = catalog.polex_vs_real(ctx.run)
+    if held is not None:
+        date = held["session"].iloc[0]
+        detections = catalog.detections(ctx.run)
+        stats = held[held["session"] == date].set_index("statistic")
+        fig = against_real_polex(
+            detections[detections.session == date], int(stats.loc["local maps", "this_run"]), date, stats
+        )
+        save_figure(fig, ctx.figure("polex_vs_real.png"))
     scores = catalog.detection_scores(ctx.run)
     if not scores:
         return
@@ -138,4 +148,40 @@ def pole_close_up(
     side.axhspan(det["z_min"], det["z_max"], color="tab:red", alpha=0.1, label="detected z range")
     side.set(xlabel="lateral offset (m)", ylabel="z in W (m)", title="from the side")
     side.legend(fontsize=8)
+    return fig
+
+
+def against_real_polex(detections: pd.DataFrame, n_maps: int, session: str, stats: pd.DataFrame) -> plt.Figure:
+    """This run's detections of `session` beside real Polex output on it: range from the robot and
+    poles per local map (both as shares, every local map counted)."""
+    real, real_maps = real_polex.real_local_maps(session)
+    method, extent = stats["method"].iloc[0], stats["extent"].iloc[0]
+    fig, (ax_range, ax_count) = plt.subplots(1, 2, figsize=(11, 4))
+    bins = np.arange(0, 31, 1.0)
+    for ranges, label, colour in (
+        (detections["range"].to_numpy(), f"this run ({method}, {extent}): {len(detections)}", "tab:blue"),
+        (real["range"].to_numpy(), f"real Polex, NCLT {session}: {len(real)}", "tab:orange"),
+    ):
+        weights = np.full(len(ranges), 1.0 / max(len(ranges), 1))
+        ax_range.hist(ranges, bins=bins, weights=weights, histtype="step", lw=2, color=colour, label=label)
+    ax_range.set(xlabel="range from the robot (m)", ylabel="share of detections", title="Where poles are reported")
+    ax_range.legend(fontsize=8)
+    run_counts = np.concatenate(
+        [detections.groupby("utime").size().to_numpy(), np.zeros(n_maps - detections["utime"].nunique())]
+    )
+    real_counts = np.bincount(real["map"].to_numpy(), minlength=real_maps)
+    edges = np.arange(0, 21) - 0.5
+    for counts, label, colour in (
+        (run_counts, f"this run: {n_maps} local maps", "tab:blue"),
+        (real_counts, f"real Polex: {real_maps} local maps", "tab:orange"),
+    ):
+        weights = np.full(len(counts), 1.0 / max(len(counts), 1))
+        ax_count.hist(
+            np.minimum(counts, 19), bins=edges, weights=weights, histtype="step", lw=2, color=colour, label=label
+        )
+    ax_count.set(
+        xlabel="poles per local map (19 = 19 or more)", ylabel="share of local maps", title="Poles per local map"
+    )
+    ax_count.legend(fontsize=8)
+    fig.tight_layout()
     return fig

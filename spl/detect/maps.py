@@ -28,7 +28,7 @@ def reference_scan(rows: pd.DataFrame) -> pd.Series:
 
 
 def load_local_map(rows: pd.DataFrame, min_return_range: float) -> tuple[np.ndarray, np.ndarray, int]:
-    """(points in W, horizontal sensor position per point, unreadable scans) of one local map."""
+    """(points (N, 3) in W, each point's sensor origin (N, 3) in W, unreadable scans) of one local map."""
     points, sensors, bad = [], [], 0
     for row in rows.itertuples(index=False):
         try:
@@ -42,7 +42,7 @@ def load_local_map(rows: pd.DataFrame, min_return_range: float) -> tuple[np.ndar
         world = frames.transform(body[~frames.robot_returns(body, min_return_range)], m[:3, :3], m[:3, 3])
         origin = frames.sensor_positions(xyz, rpy)[0]
         points.append(world)
-        sensors.append(np.broadcast_to(origin[:2], (len(world), 2)))
+        sensors.append(np.broadcast_to(origin, (len(world), 3)))
     if not points:
-        return np.zeros((0, 3)), np.zeros((0, 2)), bad
+        return np.zeros((0, 3)), np.zeros((0, 3)), bad
     return np.concatenate(points), np.concatenate(sensors), bad

@@ -3,12 +3,13 @@
 Two views, both 1:1 (optimal assignment, `scipy.optimize.linear_sum_assignment`) within a
 match radius:
 
-- per local map: each map's detections against the reference poles within `max_range` of
-  its sensor; range bins by the pole's range from that sensor. Occlusion counts against
-  recall here, so this is the pessimistic, per-observation view.
+- per local map: each map's detections against the reference poles inside its extent (a
+  disc of `max_range`, or Polex's square; spl/extent.py); range bins by the pole's range
+  from that sensor. Occlusion counts against recall here, so this is the pessimistic, per-observation view.
 - merged map: a session's detections clustered (`merge_radius`, single linkage) into one
   pole map, kept where at least `min_support` local maps saw the pole, against the poles
-  the session's route passes within `max_range`; range bins by that closest approach.
+  the session's route passes within `max_range` (the extent's inscribed radius: a pole that
+  close is inside some local map); range bins by that closest approach.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from spl.errors import InputFormatError
+from spl.extent import Extent
 
 RANGE_BINS = (0.0, 5.0, 10.0, 20.0, 30.0)
 MATCH_RADII = (0.5, 1.0)
@@ -197,17 +199,19 @@ def score_merged(
 
 
 def score_local_maps(
-    det: pd.DataFrame, poles: pd.DataFrame, sensors: pd.DataFrame, max_range: float = 30.0, radius: float = 1.0
+    det: pd.DataFrame, poles: pd.DataFrame, sensors: pd.DataFrame, extent: Extent, radius: float = 1.0
 ) -> pd.DataFrame:
-    """Per-local-map scores by range bin (utime, sensor x, y from `sensors`); occlusion included."""
+    """Per-local-map scores by range bin (utime, x, y, yaw of each map's reference scan from
+    `sensors`; reference poles inside its `extent`); occlusion included."""
     tree = cKDTree(poles[["x", "y"]].to_numpy())
     pole_xy = poles[["x", "y"]].to_numpy()
     by_utime = {utime: group[["x", "y"]].to_numpy() for utime, group in det.groupby("utime")}
     # Arrays per map, one table at the end: a table per map cost more than the matching.
     ref_range, ref_hit, det_range = [np.zeros(0)], [np.zeros(0, bool)], [np.zeros(0)]
-    for utime, sx, sy in sensors[["utime", "x", "y"]].itertuples(index=False):
+    for utime, sx, sy, yaw in sensors[["utime", "x", "y", "yaw"]].itertuples(index=False):
         det_xy = by_utime.get(utime, np.zeros((0, 2)))
-        near = np.array(tree.query_ball_point([sx, sy], max_range), dtype=np.int64)
+        near = np.array(tree.query_ball_point([sx, sy], extent.reach), dtype=np.int64)
+        near = near[extent.contains(pole_xy[near, 0] - sx, pole_xy[near, 1] - sy, yaw)]
         _, ri = match(det_xy, pole_xy[near], radius)
         ref_range.append(np.hypot(pole_xy[near, 0] - sx, pole_xy[near, 1] - sy))
         det_range.append(np.hypot(det_xy[:, 0] - sx, det_xy[:, 1] - sy))

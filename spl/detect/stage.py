@@ -14,12 +14,14 @@ import numpy as np
 import pandas as pd
 
 from spl import DATA_DIR, catalog, frames, parallel
-from spl.artifacts import write_parquet
+from spl.artifacts import write_csv, write_parquet
 from spl.config import Config, DetectConfig
-from spl.detect import scoring
+from spl.detect import real_polex, scoring
 from spl.detect.canopy import reject_canopied
-from spl.detect.extractor import DETECTION_COLUMNS, extract_poles
+from spl.detect.extractor import DETECTION_COLUMNS
 from spl.detect.maps import load_local_map, local_maps, reference_scan
+from spl.detect.methods import extract
+from spl.extent import Extent
 from spl.pipeline import StageContext, StageOutput
 
 COLUMNS = ["session", "utime", "det_id", "x", "y", "z_min", "z_max", "radius", "n_points", "range", "score"]
@@ -35,11 +37,15 @@ class LocalMapTask:
 
 
 def detect_local_map(task: LocalMapTask) -> tuple[pd.DataFrame, int]:
-    """Detections of one local map (COLUMNS less session and det_id) and its unreadable scans."""
-    points, sensors, bad = load_local_map(task.rows, task.min_return_range)
+    """Detections of one local map (COLUMNS less session and det_id) and its unreadable scans.
+
+    The map's reference is its middle scan: detections carry its utime, their range is from its
+    sensor, and the extent (a disc, or a square turned with the robot's heading) is about it."""
+    points, origins, bad = load_local_map(task.rows, task.min_return_range)
     ref = reference_scan(task.rows)
     ref_sensor = frames.sensor_positions([ref.x, ref.y, ref.z], [ref.roll, ref.pitch, ref.yaw])[0, :2]
-    found = pd.DataFrame(extract_poles(points, sensors, ref_sensor, task.params), columns=DETECTION_COLUMNS)
+    poles = extract(points, origins, ref_sensor, ref.z, ref.yaw, task.params)
+    found = pd.DataFrame(poles, columns=DETECTION_COLUMNS)
     found.insert(0, "utime", np.int64(ref.utime))
     found["range"] = np.hypot(found["x"] - ref_sensor[0], found["y"] - ref_sensor[1])
     return found, bad
@@ -54,7 +60,7 @@ def compute(ctx: StageContext) -> StageOutput:
     """Detect poles in every configured session's local maps; score them where a reference exists."""
     config, scans = ctx.config, catalog.scans(ctx.run)
     parallel.check_reachable(config.parallel, config.workers, config.session_folders)
-    tables, counts, skipped = [], {}, {}
+    tables, counts, skipped, held = [], {}, {}, []
     for date in config.data.sessions:
         session = scans[scans["session"] == date].reset_index(drop=True)
         maps = local_maps(session, config.detect.window_m, config.detect.max_window_scans)
@@ -78,6 +84,8 @@ def compute(ctx: StageContext) -> StageOutput:
             else empty_detections().drop(columns=["session", "det_id"]).assign(canopied=pd.Series(dtype=bool))
         )
         frame, n_trees = reject_canopied(frame, config.detect.map_merge_radius, config.detect.max_canopied_share)
+        if date in real_polex.SESSIONS:
+            held.append(held_against_real(config, date, frame, session, len(maps)))
         frame.insert(0, "session", date)
         frame.insert(2, "det_id", np.arange(len(frame), dtype=np.int64))
         tables.append(frame[COLUMNS])
@@ -94,12 +102,34 @@ def compute(ctx: StageContext) -> StageOutput:
     detections = detections.astype({"utime": "int64", "det_id": "int64", "n_points": "int64"})
     write_parquet(ctx.output("detections.parquet"), detections)
     outputs = []
+    if held:
+        write_csv(ctx.output("polex_vs_real.csv"), pd.concat(held, ignore_index=True))
+        outputs.append("polex_vs_real.csv")
     reference = reference_map(config)
     if reference is not None:
         for name, table in score_sessions(config, detections, scans, reference).items():
             write_parquet(ctx.output(f"score_{name}.parquet"), table)
             outputs.append(f"score_{name}.parquet")
     return StageOutput(counts=counts, skipped={"counts": skipped}, outputs=outputs)
+
+
+def held_against_real(
+    config: Config, date: str, found: pd.DataFrame, session: pd.DataFrame, n_maps: int
+) -> pd.DataFrame:
+    """This run's detections of `date` against the real Polex output on it (spl/detect/real_polex.py):
+    per local map (every map counted) and as a session map (`map_min_support` local maps)."""
+    p = config.detect
+    per_map = np.concatenate([found.groupby("utime").size().to_numpy(), np.zeros(n_maps - found["utime"].nunique())])
+    local = real_polex.local_map_statistics(per_map, found["range"].to_numpy())
+    merged = scoring.merge_detections(found, p.map_merge_radius, p.map_min_support, p.map_min_score)
+    near = Extent.of(p).inscribed
+    route = session[["x", "y"]].to_numpy(np.float64)
+    session_map = real_polex.session_map_statistics(merged[["x", "y"]].to_numpy(), route, near)
+    table = real_polex.comparison(local, session_map, date, near)
+    table.insert(0, "session", date)
+    table.insert(1, "method", p.method)
+    table.insert(2, "extent", f"{p.extent} {Extent.of(p).size:g} m")
+    return table
 
 
 def input_fingerprint(config: Config) -> dict:
@@ -127,19 +157,19 @@ def score_sessions(
     config: Config, detections: pd.DataFrame, scans: pd.DataFrame, reference: Path
 ) -> dict[str, pd.DataFrame]:
     """Merged-map and per-local-map scores of every session against `reference`."""
-    p = config.detect
+    p, extent = config.detect, Extent.of(config.detect)
     tables: dict[str, list[pd.DataFrame]] = {}
     for date in config.data.sessions:
         poles = scoring.load_pole_map(reference, date)
         det = detections[detections["session"] == date]
         route = scans.loc[scans["session"] == date, ["x", "y"]].to_numpy()
         merged = scoring.score_merged(
-            det, poles, route, p.max_range, p.map_merge_radius, p.map_min_support, p.map_min_score
+            det, poles, route, extent.inscribed, p.map_merge_radius, p.map_min_support, p.map_min_score
         )
         session = scans[scans["session"] == date].reset_index(drop=True)
         middles = [m[len(m) // 2] for m in local_maps(session, p.window_m, p.max_window_scans)]
         ref_scans = session.iloc[middles]  # every local map's reference scan, with or without detections
-        merged["local_maps"] = scoring.score_local_maps(det, poles, ref_scans, p.max_range)
+        merged["local_maps"] = scoring.score_local_maps(det, poles, ref_scans, extent)
         for name, table in merged.items():
             tables.setdefault(name, []).append(table.assign(session=date))
     return {name: pd.concat(parts, ignore_index=True) for name, parts in tables.items()}

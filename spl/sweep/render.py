@@ -16,7 +16,7 @@ rays of a whole scan (tested against whole scans with noise off).
 Two variants of each observation (`VARIANTS`):
 
 - `true`: the cut and image centred on the pole's true centre;
-- `detected`: centred on the detection the extractor (02_detect's `extract_poles`, on this one
+- `detected`: centred on the detection the extractor (02_detect's `detect.methods.extract`, on this one
   scan as its local map) reports nearest the pole within the tracker's gate
   (`track.gate_base + track.gate_per_metre * distance`), a detection under a canopy counting as
   none (the session-wide tree vote on a single view); no such detection: a miss, with an empty
@@ -36,7 +36,7 @@ import numpy as np
 from spl import frames, sensor
 from spl.config import Config
 from spl.datasets.nclt import decode_scan, encode_scan
-from spl.detect.extractor import extract_poles
+from spl.detect.methods import extract
 from spl.pole_image.stage import ImageTask, image_cloud, world_points
 from spl.track.observations import CutTask, cut_points
 
@@ -103,8 +103,9 @@ def detect_centre(body: np.ndarray, pose: np.ndarray, target: SweepTarget, confi
     rotation = frames.body_to_world_matrix(pose[:3], pose[3:])[:3, :3]
     kept = body[~frames.robot_returns(body, config.robot.min_return_range)].astype(np.float64)
     world = frames.transform(kept, rotation, pose[:3])
-    apex = frames.sensor_positions(pose[:3], pose[3:])[0, :2]
-    found = extract_poles(world, np.broadcast_to(apex, (len(world), 2)), apex, config.detect)
+    origin = frames.sensor_positions(pose[:3], pose[3:])[0]
+    apex = origin[:2]
+    found = extract(world, np.broadcast_to(origin, (len(world), 3)), apex, pose[2], pose[5], config.detect)
     if not len(found["x"]):
         return None
     distance = float(np.hypot(target.x - apex[0], target.y - apex[1]))

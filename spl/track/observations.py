@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 from spl import frames, parallel
 from spl.datasets.nclt import read_scan
 from spl.errors import ScanFormatError
+from spl.extent import Extent
 
 OBS_COLUMNS = [
     "obs_id",
@@ -137,8 +138,10 @@ def scan_tasks(
     max_range: float,
     cut_margin: float,
     min_return_range: float,
+    extent: Extent | None = None,
 ) -> Iterator[CutTask]:
-    """Lazily, one task per scan row (tracks within `max_range` of its sensor)."""
+    """Lazily, one task per scan row: the tracks within `max_range` of its sensor and inside the
+    detector's `extent` about it (where 02 could have reported them; None = no further bound)."""
     track_xy = tracks[["x", "y"]].to_numpy(np.float64)
     cylinders = np.column_stack(
         [track_xy, tracks["radius"].to_numpy() + cut_margin, tracks["z_min"].to_numpy(), tracks["z_max"].to_numpy()]
@@ -147,8 +150,12 @@ def scan_tasks(
     near = cKDTree(track_xy).query_ball_point(sensor_xyz[:, :2], max_range) if len(tracks) else None
     rotations = frames.body_rotations(scans[["roll", "pitch", "yaw"]].to_numpy(np.float64))
     origins = scans[["x", "y", "z"]].to_numpy(np.float64)
+    headings = scans["yaw"].to_numpy(np.float64)
     for i, path in enumerate(scans["path"]):
         sel = np.sort(np.asarray(near[i], dtype=np.int64)) if near is not None else np.zeros(0, np.int64)
+        if extent is not None and len(sel):
+            delta = track_xy[sel] - sensor_xyz[i, :2]
+            sel = sel[extent.contains(delta[:, 0], delta[:, 1], headings[i])]
         yield CutTask(path, rotations[i], origins[i], ids[sel], cylinders[sel], min_return_range)
 
 
@@ -162,12 +169,13 @@ def extract_observations(
     progress: bool | None = None,
     desc: str = "observe",
     backend=None,
+    extent: Extent | None = None,
 ) -> tuple[pd.DataFrame, int]:
     """One session's observations (OBS_COLUMNS less obs_id, landmark_id, is_spl) and its unreadable scans."""
     if len(tracks) == 0:  # nothing to cut: no need to read the session's scans
         return empty_observations().drop(columns=["obs_id", "landmark_id", "is_spl"]), 0
     sensor_xyz = sensor_positions(scans)
-    tasks = scan_tasks(scans, sensor_xyz, tracks, max_range, cut_margin, min_return_range)
+    tasks = scan_tasks(scans, sensor_xyz, tracks, max_range, cut_margin, min_return_range, extent)
     scan_row, track_id, n_points, bad = [], [], [], 0
     results = parallel.imap(
         cut_scan, tasks, workers=workers, total=len(scans), desc=desc, chunksize=8, progress=progress, backend=backend

@@ -32,6 +32,7 @@ from spl.config import Config
 from spl.detect.maps import local_maps
 from spl.detect.scoring import load_pole_map
 from spl.errors import InputFormatError
+from spl.extent import Extent
 from spl.pipeline import StageContext, StageOutput
 from spl.stages import DECODE, DETECT
 from spl.track.landmarks import landmark_of_track, match_landmarks
@@ -147,7 +148,12 @@ def _track_session(
         if len(s_scans)
         else None
     )
-    local = track_detections(s_det, windows, params, config.detect.max_range) if len(s_det) else np.zeros(0, np.int64)
+    extent = Extent.of(config.detect)
+    local = (
+        track_detections(s_det, windows, params, extent.inscribed, extent.reach)
+        if len(s_det)
+        else np.zeros(0, np.int64)
+    )
     track_id = np.where(local >= 0, local + first_id, -1)
     tracks = summarise_tracks(s_det, track_id, params.weight_min_range)
     assigned = s_det[["session", "det_id", "utime"]].assign(track_id=track_id)
@@ -199,6 +205,7 @@ def _observations(
             backend=config.parallel,
             progress=ctx.progress,
             desc=f"observe {date}",
+            extent=Extent.of(config.detect),
         )
         frames.append(obs)
         skipped[date] = {"unreadable scan file": bad} if bad else {}

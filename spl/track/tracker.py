@@ -47,9 +47,20 @@ def range_weights(rng: np.ndarray, weight_min_range: float) -> np.ndarray:
 
 
 def associate(
-    step: np.ndarray, xy: np.ndarray, rng: np.ndarray, sensor_xy: np.ndarray, params: TrackConfig, visible_range: float
+    step: np.ndarray,
+    xy: np.ndarray,
+    rng: np.ndarray,
+    sensor_xy: np.ndarray,
+    params: TrackConfig,
+    visible_range: float,
+    reach_range: float | None = None,
 ) -> np.ndarray:
-    """Fragment index of every detection (step: its window index into `sensor_xy`)."""
+    """Fragment index of every detection (step: its window index into `sensor_xy`).
+
+    A fragment within `visible_range` of a window's sensor that gets no detection counts a miss;
+    detections are gated against fragments up to `reach_range` (default: visible_range), the
+    farthest the detector reports (a square extent reports beyond the disc it always covers)."""
+    reach_range = visible_range if reach_range is None else reach_range
     n_det = len(step)
     fragment = np.full(n_det, -1, dtype=np.int64)
     if n_det == 0:
@@ -63,7 +74,7 @@ def associate(
     misses = np.zeros(n_det, dtype=np.int64)
     alive = np.zeros(n_det, dtype=bool)
     n_frag = 0
-    reach = visible_range + params.gate_base + params.gate_per_metre * visible_range
+    reach = reach_range + params.gate_base + params.gate_per_metre * reach_range
     for s in range(len(sensor_xy)):
         idx = order[bounds[s] : bounds[s + 1]]
         live = np.flatnonzero(alive[:n_frag])
@@ -136,7 +147,13 @@ def merge_fragments(
     return roots[fragment]
 
 
-def track_detections(det: pd.DataFrame, windows: pd.DataFrame, params: TrackConfig, visible_range: float) -> np.ndarray:
+def track_detections(
+    det: pd.DataFrame,
+    windows: pd.DataFrame,
+    params: TrackConfig,
+    visible_range: float,
+    reach_range: float | None = None,
+) -> np.ndarray:
     """Track id (0..T-1, by first window then x, y) of every row of `det`; -1 = in no track.
 
     det: utime, x, y, range (one session). windows: utime, sensor_x, sensor_y of every local
@@ -151,7 +168,7 @@ def track_detections(det: pd.DataFrame, windows: pd.DataFrame, params: TrackConf
     xy = det[["x", "y"]].to_numpy(np.float64)
     rng = det["range"].to_numpy(np.float64)
     sensor_xy = windows[["sensor_x", "sensor_y"]].to_numpy(np.float64)
-    fragment = associate(step, xy, rng, sensor_xy, params, visible_range)
+    fragment = associate(step, xy, rng, sensor_xy, params, visible_range, reach_range)
     fragment = merge_fragments(fragment, step, xy, range_weights(rng, params.weight_min_range), params.merge_distance)
     _, group, hits = np.unique(fragment, return_inverse=True, return_counts=True)
     confirmed = hits[group] >= params.min_hits
