@@ -17,8 +17,10 @@ from spl.extent import Extent
 
 
 def walk_ray(start, end, shape):
-    """Explicit reference: Amanatides-Woo traversal of one ray clipped to the grid, one voxel at a
-    time. Returns (voxels traversed before the end voxel, the end voxel or None if outside)."""
+    """Explicit reference: the voxels whose interior the ray's segment inside the grid passes
+    through, in order, one per interval between consecutive plane crossings (each found by a
+    loop over every plane). Returns (voxels traversed other than the end voxel, the end voxel
+    or None if the end lies outside)."""
     start, end = np.asarray(start, float), np.asarray(end, float)
     d = end - start
     t0, t1 = 0.0, 1.0
@@ -29,27 +31,25 @@ def walk_ray(start, end, shape):
             continue
         ta, tb = (0 - start[a]) / d[a], (shape[a] - start[a]) / d[a]
         t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
-    if t0 > t1:
-        return [], None
     end_inside = all(0 <= end[a] < shape[a] for a in range(3))
     end_voxel = tuple(int(math.floor(end[a])) for a in range(3)) if end_inside else None
-    p = start + t0 * d
-    voxel = [min(max(int(math.floor(p[a])), 0), shape[a] - 1) for a in range(3)]
-    last = [int(math.floor((start + t1 * d)[a])) for a in range(3)]
-    step = [1 if d[a] > 0 else -1 for a in range(3)]
-    t_next = [((voxel[a] + (step[a] > 0)) - start[a]) / d[a] if d[a] != 0 else math.inf for a in range(3)]
-    t_delta = [abs(1 / d[a]) if d[a] != 0 else math.inf for a in range(3)]
+    if t0 > t1 or (t0 == t1 and np.any(d != 0)):
+        return [], end_voxel if t0 <= t1 else None
+    crossings = {t0, t1}
+    for a in range(3):
+        if d[a] != 0:
+            for k in range(shape[a] + 1):
+                t = (k - start[a]) / d[a]
+                if t0 < t < t1:
+                    crossings.add(t)
+    ts = sorted(crossings)
     visited = []
-    remaining = sum(abs(last[a] - voxel[a]) for a in range(3))
-    while True:
-        if tuple(voxel) != end_voxel and all(0 <= voxel[a] < shape[a] for a in range(3)):
-            visited.append(tuple(voxel))
-        if remaining == 0:
-            break
-        a = int(np.argmin(t_next))
-        voxel[a] += step[a]
-        t_next[a] += t_delta[a]
-        remaining -= 1
+    for lo, hi in zip(ts[:-1], ts[1:]) if len(ts) > 1 else [(t0, t1)]:
+        mid = start + 0.5 * (lo + hi) * d
+        voxel = tuple(int(math.floor(mid[a])) for a in range(3))
+        inside = all(0 <= voxel[a] < shape[a] for a in range(3))
+        if inside and voxel != end_voxel and (not visited or visited[-1] != voxel):
+            visited.append(voxel)
     return visited, end_voxel
 
 
@@ -87,20 +87,34 @@ def test_hand_counted_rays_through_a_tiny_grid():
     np.testing.assert_array_equal(misses, expected_misses)
 
 
-coords = st.floats(-3.0, 9.0, allow_nan=False, allow_infinity=False)
+# Exact halves and integers often: rays from and to faces, edges and corners of voxels.
+coords = st.one_of(
+    st.integers(-3, 9).map(float),
+    st.integers(-6, 18).map(lambda k: k / 2),
+    # micrometre steps: a segment of 1e-264 has no midpoint in floating point to test against
+    st.floats(-3.0, 9.0, allow_nan=False, allow_infinity=False).map(lambda v: round(v, 6)),
+)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.lists(st.tuples(coords, coords, coords, coords, coords, coords), min_size=1, max_size=12))
 def test_traversal_equals_an_explicit_walk(rays):
     shape = (6, 5, 4)
     arr = np.array(rays)
     starts, ends = arr[:, :3], arr[:, 3:]
-    # Crossings exactly through a voxel edge or corner are ambiguous (either neighbour is right):
-    # nudge away from integers so that the reference and the vectorised walk agree on the voxel.
-    starts, ends = starts + 1e-3 * (np.round(starts) == starts), ends + 1e-3 * (np.round(ends) == ends)
     hits, misses = polex.trace_rays(starts, ends, shape)
     ref_hits, ref_misses = reference_counts(starts, ends, shape)
+    np.testing.assert_array_equal(hits, ref_hits)
+    np.testing.assert_array_equal(misses, ref_misses)
+
+
+def test_rays_from_a_voxel_corner_walk_only_the_voxels_they_pass_through():
+    """The map's centre (the robot) lies on a voxel corner: 15 m / 0.2 m = 75 exactly."""
+    rng = np.random.default_rng(0)
+    ends = np.column_stack([rng.uniform(60, 90, 400), rng.uniform(60, 90, 400), rng.uniform(0, 12, 400)])
+    starts = np.broadcast_to([75.0, 75.0, 7.0], ends.shape)
+    hits, misses = polex.trace_rays(starts, ends, (150, 150, 25))
+    ref_hits, ref_misses = reference_counts(starts, ends, (150, 150, 25))
     np.testing.assert_array_equal(hits, ref_hits)
     np.testing.assert_array_equal(misses, ref_misses)
 
@@ -118,6 +132,7 @@ def test_beta_prior_is_the_method_of_moments_and_unobserved_voxels_take_the_prio
     assert occ[4] == pytest.approx(1 - special.betainc(alpha, beta, 0.05))
     assert occ[3] > occ[2] > occ[1]  # more hits, fewer misses: more surely occupied
     assert polex.beta_prior(np.zeros(3), np.zeros(3)) == (1.0, 1.0)  # nothing seen: uniform
+    np.testing.assert_array_equal(polex.occupancy(np.zeros(3), np.zeros(3), 0.05), 0.0)  # ... and empty
 
 
 VOXEL = 0.2

@@ -23,12 +23,24 @@ paper did. One local map (the scans of `detect.window_m` of travel) becomes pole
    stronger one are dropped.
 5. The session map (scoring) keeps clusters seen in >= 3 local maps (`map_min_support`).
 
-Two deliberate departures from the published code, both where it is wrong rather than different:
-the top of a run is interpolated on the falling edge (the original passes a decreasing sequence
-to `np.interp`, whose result is then undefined), and a prior whose moments admit no beta
-distribution (variance >= mean * (1 - mean)) falls back to the uniform prior instead of NaN.
-Everything is vectorised over rays, voxels and cells with numpy/scipy, whose sums and maxima
-are the same on every CPU (the study's digests are per platform, its results must not be).
+Where this differs from the published code (acschaefer/polex, poles.py and mapping.py):
+
+- the mean shift iterates until a step is below 1 mm, as described; the published loop stops
+  after one step (its "last centroid" is a view of the centroid it updates), so its centres
+  can lie up to a few cm from these;
+- the top of a run is interpolated on the falling edge (the original passes a decreasing
+  sequence to `np.interp`, whose result is then undefined: it returns the run's top layer);
+- a prior whose moments admit no beta distribution (no spread, or variance >= mean * (1 - mean))
+  falls back to the uniform prior instead of NaN;
+- the map's floor follows the robot's ground-level origin (Polex's is fixed at -0.5 m in its
+  odometry frame's z) and its centre is the sensor's apex, not the body's origin (a few cm);
+- core means come from a summed-area table, the published code's from a convolution: they
+  agree to ~1e-13, so cells of exactly equal score (synthetic grids) may break ties the other way.
+
+The traversal walks exactly the voxels whose interior a ray passes through, also from a
+voxel's face, edge or corner (the map's centre lies on one: 15 m / 0.2 m = 75). Everything is
+vectorised over rays, voxels and cells with numpy/scipy; sums, maxima and stable sorts give the
+same result on every CPU (the study's digests are per platform, its results must not be).
 """
 
 from __future__ import annotations
@@ -66,6 +78,9 @@ def _trace_block(s: np.ndarray, e: np.ndarray, shape: tuple[int, int, int]) -> t
     n_cells = shape[0] * shape[1] * shape[2]
     dims = np.array(shape, dtype=np.float64)
     d = e - s
+    end_inside = np.all((e >= 0) & (e < dims), axis=1)
+    end_flat = np.where(end_inside, _flat(np.floor(e).astype(np.int64), shape), -1)
+    hits = np.bincount(end_flat[end_inside], minlength=n_cells)
     # Slab clipping to [0, shape]: the parameter interval [t0, t1] of the segment inside the grid.
     with np.errstate(divide="ignore", invalid="ignore"):
         ta = np.where(d != 0, (0.0 - s) / d, -np.inf)
@@ -73,17 +88,17 @@ def _trace_block(s: np.ndarray, e: np.ndarray, shape: tuple[int, int, int]) -> t
     inside_axis = (d != 0) | ((s >= 0) & (s < dims))  # a ray parallel to a slab must lie in it
     t0 = np.maximum(np.max(np.minimum(ta, tb), axis=1), 0.0)
     t1 = np.minimum(np.min(np.maximum(ta, tb), axis=1), 1.0)
-    ok = inside_axis.all(axis=1) & (t0 <= t1)
-    s, e, d, t0, t1 = s[ok], e[ok], d[ok], t0[ok], t1[ok]
+    zero_length = np.all(d == 0, axis=1)
+    ok = inside_axis.all(axis=1) & ((t0 < t1) | zero_length)  # touching an edge or a corner: no voxel
+    s, d, t0, t1, end_flat = s[ok], d[ok], t0[ok], t1[ok], end_flat[ok]
     cs, ce = s + t0[:, None] * d, s + t1[:, None] * d
-    end_inside = np.all((e >= 0) & (e < dims), axis=1)
-    end_voxel = np.floor(e).astype(np.int64)
-    end_flat = np.where(end_inside, _flat(end_voxel, shape), -1)
-    hits = np.bincount(end_flat[end_inside], minlength=n_cells)
-
-    # A ray entering through the grid's upper face starts on it: its first voxel is the last layer.
-    first = np.clip(np.floor(cs).astype(np.int64), 0, np.array(shape) - 1)
-    last = np.floor(ce).astype(np.int64)
+    # A coordinate on a plane belongs to the voxel the ray is about to enter (its start) or has
+    # just left (its end): a ray from a voxel's face, edge or corner (the map's centre lies on
+    # one) walks only the voxels whose interior it passes through.
+    top = np.array(shape) - 1
+    first = np.clip(_voxel_after(cs, d), 0, top)
+    last = np.clip(np.where(d > 0, np.ceil(ce) - 1, np.floor(ce)).astype(np.int64), 0, top)
+    low, high = np.minimum(first, last), np.maximum(first, last)
     start_flat = _flat(first, shape)
     traversed = [start_flat[start_flat != end_flat]]
     strides = (shape[1] * shape[2], shape[2], 1)
@@ -92,27 +107,33 @@ def _trace_block(s: np.ndarray, e: np.ndarray, shape: tuple[int, int, int]) -> t
         total = int(count.sum())
         if total == 0:
             continue
-        # Per ray, the other axes' coordinates along this one are affine: b = b0 + plane * slope.
-        # Repeating per-ray constants (sequential) is far cheaper than gathering by ray index.
+        # Repeating per-ray values (sequential) is far cheaper than gathering by ray index.
         forward = d[:, axis] > 0
         step = np.arange(total) - np.repeat(np.cumsum(count) - count, count)
         sign = np.where(forward, 1, -1)
         plane = np.repeat(np.where(forward, first[:, axis] + 1, first[:, axis]), count) + np.repeat(sign, count) * step
-        entered = plane - np.repeat(~forward, count)
-        in_grid = (entered >= 0) & (entered < shape[axis])
-        flat = entered * strides[axis]
+        flat = (plane - np.repeat(~forward, count)) * strides[axis]
+        t = (plane - np.repeat(s[:, axis], count)) / np.repeat(d[:, axis], count)
+        tied = np.zeros(total, dtype=bool)
         for other in range(3):
             if other == axis:
                 continue
-            with np.errstate(divide="ignore", invalid="ignore"):
-                slope = np.where(count > 0, d[:, other] / d[:, axis], 0.0)
-            offset = s[:, other] - s[:, axis] * slope
-            position = np.repeat(offset, count) + plane * np.repeat(slope, count)
-            flat += np.clip(np.floor(position).astype(np.int64), 0, shape[other] - 1) * strides[other]
-        keep = in_grid & (flat != np.repeat(end_flat, count))
+            d_other = np.repeat(d[:, other], count)
+            position = np.repeat(s[:, other], count) + t * d_other
+            voxel = np.where(d_other < 0, np.ceil(position) - 1, np.floor(position)).astype(np.int64)
+            voxel = np.clip(voxel, np.repeat(low[:, other], count), np.repeat(high[:, other], count))
+            flat += voxel * strides[other]
+            if other < axis:  # both planes crossed at once: the lower axis's crossing enters the voxel
+                tied |= (d_other != 0) & (position == np.round(position))
+        keep = ~tied & (flat != np.repeat(end_flat, count))
         traversed.append(flat[keep])
     misses = np.bincount(np.concatenate(traversed), minlength=n_cells)
     return hits, misses
+
+
+def _voxel_after(p: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """The voxel index a ray at p moving along d occupies just after p (per axis)."""
+    return np.where(d < 0, np.ceil(p) - 1, np.floor(p)).astype(np.int64)
 
 
 def _flat(voxel: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
@@ -124,7 +145,7 @@ def beta_prior(hits: np.ndarray, misses: np.ndarray) -> tuple[float, float]:
     the uniform prior (1, 1) where they admit no beta distribution (none, or no spread)."""
     seen = (hits + misses) > 0
     if not seen.any():
-        return 1.0, 1.0
+        return 1.0, 1.0  # unused: occupancy() reports an unobserved map as empty
     reflectivity = hits[seen] / (hits[seen] + misses[seen])
     mean, var = float(reflectivity.mean()), float(reflectivity.var())
     if var <= 0 or var >= mean * (1 - mean):
@@ -135,9 +156,11 @@ def beta_prior(hits: np.ndarray, misses: np.ndarray) -> tuple[float, float]:
 
 def occupancy(hits: np.ndarray, misses: np.ndarray, threshold: float) -> np.ndarray:
     """P(reflectivity > threshold) per voxel under the fitted beta prior (unobserved: the prior's)."""
+    hits, misses = np.asarray(hits, np.int64), np.asarray(misses, np.int64)
+    if not ((hits + misses) > 0).any():
+        return np.zeros(hits.shape)  # nothing observed: nothing occupied (as Polex)
     alpha, beta = beta_prior(hits, misses)
     # Most voxels share a (hits, misses) pair (most are never observed): one betainc per pair.
-    hits, misses = np.asarray(hits, np.int64), np.asarray(misses, np.int64)
     base = int(misses.max(initial=0)) + 1
     pairs, inverse = np.unique((hits * base + misses).ravel(), return_inverse=True)
     pair_hits, pair_misses = np.divmod(pairs, base)
@@ -272,7 +295,8 @@ def detect(
     score = (weight * per_width).sum(axis=0) / weight.sum(axis=0)
     x, y = (centres + f).T * voxel
     poles = np.column_stack([x, y, z_start, z_end, width, score])
-    return _suppress(poles[np.argsort(-poles[:, 5], kind="stable")], free_length)
+    # Strongest first; among equal scores the later seed first, as the published flip(argsort).
+    return _suppress(poles[np.argsort(poles[:, 5], kind="stable")[::-1]], free_length)
 
 
 def _mean_shift(seeds: np.ndarray, weight: np.ndarray, sigma: float, tolerance: float) -> np.ndarray:

@@ -8,10 +8,10 @@ route's local-map centres). The same statistics are computed from a run's 02 det
 
 - poles per local map (every map counted, empty ones too), and their range from the robot:
   quantiles and the shares within 5, 5-10, 10-15 and beyond 15 m;
-- the session map against the PRBonn ground-truth pole map, one matcher for both (1:1 within
-  1 m, `spl.detect.scoring.match`): the share of its poles on a ground-truth pole (precision,
-  against the whole map) and the share of the ground-truth poles within `near` of the route
-  that it holds (coverage).
+- the session map (clusters seen in >= MIN_SUPPORT local maps) against the PRBonn ground-truth
+  pole map, one matcher for both (1:1 within 1 m, `spl.detect.scoring.match`): the share of
+  its poles on a ground-truth pole (precision, against the whole map) and the share of the
+  ground-truth poles within NEAR_ROUTE of the route that it holds (coverage).
 """
 
 from __future__ import annotations
@@ -34,6 +34,12 @@ CHECKSUMS = {
 }
 SESSIONS = sorted({name.split("/")[0] for name in CHECKSUMS})
 RANGE_EDGES = (0.0, 5.0, 10.0, 15.0, np.inf)
+#: Polex's session map: clusters seen in this many local maps, whatever their score; a run's
+#: detections are merged the same way for the comparison (whatever its detect.map_min_support)
+MIN_SUPPORT = 3
+#: coverage counts the ground-truth poles this close to the route (m), for the real and the run
+#: alike: the largest disc inside Polex's 30 x 30 m local map, which every such pole enters
+NEAR_ROUTE = 15.0
 QUANTILES = (5, 25, 50, 75, 95)
 MATCH_RADIUS = 1.0
 
@@ -108,13 +114,13 @@ def session_map_statistics(poles_xy: np.ndarray, route_xy: np.ndarray, near: flo
     }
 
 
-def comparison(run_local: dict[str, float], run_map: dict[str, float], session: str, near: float) -> pd.DataFrame:
+def comparison(run_local: dict[str, float], run_map: dict[str, float], session: str) -> pd.DataFrame:
     """One table: statistic, this_run (a run's statistics), real_polex, ratio (this_run / real_polex)."""
     real, n_maps = real_local_maps(session)
     per_map = np.bincount(real["map"].to_numpy(), minlength=n_maps)
     real_stats = local_map_statistics(per_map, real["range"].to_numpy())
     poles, route = real_session_map(session)
-    real_stats.update(session_map_statistics(poles, route, near))
+    real_stats.update(session_map_statistics(poles, route, NEAR_ROUTE))
     run = {**run_local, **run_map}
     table = pd.DataFrame({"statistic": list(real_stats), "this_run": [run[k] for k in real_stats]})
     table["real_polex"] = list(real_stats.values())

@@ -211,7 +211,8 @@ def score_local_maps(
     for utime, sx, sy, yaw in sensors[["utime", "x", "y", "yaw"]].itertuples(index=False):
         det_xy = by_utime.get(utime, np.zeros((0, 2)))
         near = np.array(tree.query_ball_point([sx, sy], extent.reach), dtype=np.int64)
-        near = near[extent.contains(pole_xy[near, 0] - sx, pole_xy[near, 1] - sy, yaw)]
+        if extent.kind == "square":  # a disc is the query itself
+            near = near[extent.contains(pole_xy[near, 0] - sx, pole_xy[near, 1] - sy, yaw)]
         _, ri = match(det_xy, pole_xy[near], radius)
         ref_range.append(np.hypot(pole_xy[near, 0] - sx, pole_xy[near, 1] - sy))
         det_range.append(np.hypot(det_xy[:, 0] - sx, det_xy[:, 1] - sy))

@@ -117,15 +117,14 @@ def held_against_real(
     config: Config, date: str, found: pd.DataFrame, session: pd.DataFrame, n_maps: int
 ) -> pd.DataFrame:
     """This run's detections of `date` against the real Polex output on it (spl/detect/real_polex.py):
-    per local map (every map counted) and as a session map (`map_min_support` local maps)."""
+    per local map (every map counted) and as a session map built as Polex builds its own."""
     p = config.detect
     per_map = np.concatenate([found.groupby("utime").size().to_numpy(), np.zeros(n_maps - found["utime"].nunique())])
     local = real_polex.local_map_statistics(per_map, found["range"].to_numpy())
-    merged = scoring.merge_detections(found, p.map_merge_radius, p.map_min_support, p.map_min_score)
-    near = Extent.of(p).inscribed
+    merged = scoring.merge_detections(found, p.map_merge_radius, real_polex.MIN_SUPPORT, 0.0)
     route = session[["x", "y"]].to_numpy(np.float64)
-    session_map = real_polex.session_map_statistics(merged[["x", "y"]].to_numpy(), route, near)
-    table = real_polex.comparison(local, session_map, date, near)
+    session_map = real_polex.session_map_statistics(merged[["x", "y"]].to_numpy(), route, real_polex.NEAR_ROUTE)
+    table = real_polex.comparison(local, session_map, date)
     table.insert(0, "session", date)
     table.insert(1, "method", p.method)
     table.insert(2, "extent", f"{p.extent} {Extent.of(p).size:g} m")

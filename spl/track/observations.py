@@ -147,13 +147,16 @@ def scan_tasks(
         [track_xy, tracks["radius"].to_numpy() + cut_margin, tracks["z_min"].to_numpy(), tracks["z_max"].to_numpy()]
     )
     ids = tracks["track_id"].to_numpy(np.int64)
-    near = cKDTree(track_xy).query_ball_point(sensor_xyz[:, :2], max_range) if len(tracks) else None
+    # The detector's disc bounds the query itself; its square is tested per scan below.
+    radius = max_range if extent is None else min(max_range, extent.reach)
+    square = extent is not None and extent.kind == "square"
+    near = cKDTree(track_xy).query_ball_point(sensor_xyz[:, :2], radius) if len(tracks) else None
     rotations = frames.body_rotations(scans[["roll", "pitch", "yaw"]].to_numpy(np.float64))
     origins = scans[["x", "y", "z"]].to_numpy(np.float64)
     headings = scans["yaw"].to_numpy(np.float64)
     for i, path in enumerate(scans["path"]):
         sel = np.sort(np.asarray(near[i], dtype=np.int64)) if near is not None else np.zeros(0, np.int64)
-        if extent is not None and len(sel):
+        if square and len(sel):
             delta = track_xy[sel] - sensor_xyz[i, :2]
             sel = sel[extent.contains(delta[:, 0], delta[:, 1], headings[i])]
         yield CutTask(path, rotations[i], origins[i], ids[sel], cylinders[sel], min_return_range)
