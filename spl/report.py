@@ -221,13 +221,8 @@ def _real_polex_section(run: Run) -> list[str]:
         + "</p>",
         _table(held.drop(columns=["method", "extent"])),
     ]
-    figure = run.figure(stages.DETECT, "polex_vs_real.png")
-    if figure.exists():
-        parts.append(
-            f"<figure>{_img(figure)}<figcaption>Range from the robot and poles per local map: "
-            "this run against real Polex output.</figcaption></figure>"
-        )
-    return parts
+    caption = "Range from the robot and poles per local map: this run against real Polex output."
+    return parts + _figure(run.figure(stages.DETECT, "polex_vs_real.png"), caption)
 
 
 def _sweep_section(run: Run) -> list[str]:
@@ -253,13 +248,18 @@ def _sweep_section(run: Run) -> list[str]:
         f"(&gt; {max(sweep.distances_m):g} m: never within the sweep), and the range to half of the curve's peak.</p>",
         _table(effective_style(tables["effective_range"], sweep.distances_m)),
     ]
-    points = run.figure(stages.RANGE_SWEEP, "points_by_distance.png")
-    if points.exists():
-        parts.append(
-            f"<figure>{_img(points)}<figcaption>Points on the pole per sweep observation against distance, "
-            "beside the SPL threshold; shares detected, with a clear line of sight, and SPL.</figcaption></figure>"
-        )
-    return parts
+    caption = (
+        "Points on the pole per sweep observation against distance, beside the SPL threshold; shares "
+        "detected, with a clear line of sight, and SPL."
+    )
+    return parts + _figure(run.figure(stages.RANGE_SWEEP, "points_by_distance.png"), caption)
+
+
+def _figure(path: Path, caption: str) -> list[str]:
+    """An embedded figure with its caption, or nothing where the run has not written it."""
+    if not path.exists():
+        return []
+    return [f"<figure>{_img(path)}<figcaption>{html.escape(caption)}</figcaption></figure>"]
 
 
 def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
