@@ -165,7 +165,7 @@ def against_real_polex(detections: pd.DataFrame, n_maps: int, session: str, stat
         weights = np.full(len(ranges), 1.0 / max(len(ranges), 1))
         ax_range.hist(ranges, bins=bins, weights=weights, histtype="step", lw=2, color=colour, label=label)
     ax_range.set(xlabel="range from the robot (m)", ylabel="share of detections", title="Where poles are reported")
-    ax_range.legend(fontsize=8)
+    ax_range.legend(fontsize=8, loc="lower right")
     run_counts = np.concatenate(
         [detections.groupby("utime").size().to_numpy(), np.zeros(n_maps - detections["utime"].nunique())]
     )
