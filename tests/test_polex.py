@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy import special
 
@@ -45,6 +45,8 @@ def walk_ray(start, end, shape):
     ts = sorted(crossings)
     visited = []
     for lo, hi in zip(ts[:-1], ts[1:]) if len(ts) > 1 else [(t0, t1)]:
+        if hi - lo < 1e-9 and len(ts) > 2:  # two planes crossed at once, apart only by rounding
+            continue
         mid = start + 0.5 * (lo + hi) * d
         voxel = tuple(int(math.floor(mid[a])) for a in range(3))
         inside = all(0 <= voxel[a] < shape[a] for a in range(3))
@@ -98,6 +100,7 @@ coords = st.one_of(
 
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.tuples(coords, coords, coords, coords, coords, coords), min_size=1, max_size=12))
+@example([(0.0, 0.0, -0.4, 0.0, 6.0, 8.0)])  # y = 1 and z = 1 at once, apart by one rounding
 def test_traversal_equals_an_explicit_walk(rays):
     shape = (6, 5, 4)
     arr = np.array(rays)

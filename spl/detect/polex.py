@@ -52,6 +52,8 @@ from spl.config import DetectConfig
 
 #: Rays traced per block: bounds the crossing arrays (~100 crossings per ray in a 30 m map) to ~200 MB.
 RAY_BLOCK = 32768
+#: A crossing's coordinate this close to a plane (in voxels) is taken as on it (float rounding).
+SNAP = 1e-9
 
 
 def trace_rays(starts: np.ndarray, ends: np.ndarray, shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -120,6 +122,9 @@ def _trace_block(s: np.ndarray, e: np.ndarray, shape: tuple[int, int, int]) -> t
                 continue
             d_other = np.repeat(d[:, other], count)
             position = np.repeat(s[:, other], count) + t * d_other
+            # Within rounding of a plane is on it: two planes crossed at once stay one crossing.
+            snapped = np.round(position)
+            position = np.where(np.abs(position - snapped) < SNAP, snapped, position)
             voxel = np.where(d_other < 0, np.ceil(position) - 1, np.floor(position)).astype(np.int64)
             voxel = np.clip(voxel, np.repeat(low[:, other], count), np.repeat(high[:, other], count))
             flat += voxel * strides[other]
