@@ -166,9 +166,7 @@ def against_real_polex(detections: pd.DataFrame, n_maps: int, session: str, stat
         ax_range.hist(ranges, bins=bins, weights=weights, histtype="step", lw=2, color=colour, label=label)
     ax_range.set(xlabel="range from the robot (m)", ylabel="share of detections", title="Where poles are reported")
     ax_range.legend(fontsize=8, loc="lower right")
-    run_counts = np.concatenate(
-        [detections.groupby("utime").size().to_numpy(), np.zeros(n_maps - detections["utime"].nunique())]
-    )
+    run_counts = real_polex.poles_per_map(detections, n_maps)
     real_counts = np.bincount(real["map"].to_numpy(), minlength=real_maps)
     edges = np.arange(0, 21) - 0.5
     for counts, label, colour in (

@@ -81,6 +81,12 @@ def ground_truth_poles() -> np.ndarray:
         return np.asarray(data["poleparams"][:, :2], np.float64)
 
 
+def poles_per_map(detections: pd.DataFrame, n_maps: int) -> np.ndarray:
+    """Detections per local map (by the map's utime), the maps without any counted as 0."""
+    found = detections.groupby("utime").size().to_numpy()
+    return np.concatenate([found, np.zeros(n_maps - len(found), dtype=found.dtype)])
+
+
 def local_map_statistics(per_map: np.ndarray, ranges: np.ndarray) -> dict[str, float]:
     """Poles per local map and their range from the robot."""
     per_map, ranges = np.asarray(per_map), np.asarray(ranges, np.float64)

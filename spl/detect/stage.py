@@ -119,7 +119,7 @@ def held_against_real(
     """This run's detections of `date` against the real Polex output on it (spl/detect/real_polex.py):
     per local map (every map counted) and as a session map built as Polex builds its own."""
     p = config.detect
-    per_map = np.concatenate([found.groupby("utime").size().to_numpy(), np.zeros(n_maps - found["utime"].nunique())])
+    per_map = real_polex.poles_per_map(found, n_maps)
     local = real_polex.local_map_statistics(per_map, found["range"].to_numpy())
     merged = scoring.merge_detections(found, p.map_merge_radius, real_polex.MIN_SUPPORT, 0.0)
     route = session[["x", "y"]].to_numpy(np.float64)
