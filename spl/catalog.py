@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from spl.artifacts import Run
-from spl.stages import DECODE, DETECT, EVALUATE, POLE_IMAGE, RANGE_SWEEP, TRACK, TRAIN
+from spl.stages import DECODE, DETECT, EVALUATE, LOCALIZE, POLE_IMAGE, RANGE_SWEEP, TRACK, TRAIN
 
 
 def scans(run: Run) -> pd.DataFrame:
@@ -180,3 +180,20 @@ def sweep_tables(run: Run) -> dict[str, pd.DataFrame]:
     if run.path(RANGE_SWEEP, "paired_by_distance.csv").exists():
         names.append("paired_by_distance")
     return {name: read(name) for name in names}
+
+
+def localize_places(run: Run) -> pd.DataFrame:
+    """08_localize/places.parquet: one row per method, training seed, draw and place."""
+    return pd.read_parquet(run.input(LOCALIZE, "places.parquet"))
+
+
+def localize_tables(run: Run) -> dict[str, pd.DataFrame]:
+    """08_localize's tables by name: summary, breakdown, paired (empty frames where a table has no rows)."""
+
+    def read(name: str) -> pd.DataFrame:
+        try:
+            return pd.read_csv(run.input(LOCALIZE, f"localize_{name}.csv"))
+        except pd.errors.EmptyDataError:
+            return pd.DataFrame()
+
+    return {name: read(name) for name in ("summary", "breakdown", "paired")}

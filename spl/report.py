@@ -255,6 +255,36 @@ def _sweep_section(run: Run) -> list[str]:
     return parts + _figure(run.figure(stages.RANGE_SWEEP, "points_by_distance.png"), caption)
 
 
+def _localize_section(run: Run) -> list[str]:
+    """Global localization from the poles in view: success per method and view, paired, the recall it needs."""
+    if not run.path(stages.LOCALIZE, "localize_summary.csv").exists():
+        return []
+    from spl.localize.tables import paired_style, recall_needed, summary_style
+
+    tables = catalog.localize_tables(run)
+    if tables["summary"].empty:
+        return []
+    lc = run.config.localize
+    thresholds = list(lc.success_m)
+    middle = sorted(thresholds)[len(thresholds) // 2]
+    parts = [
+        "<h2>Localization: is the recall enough to find the robot?</h2><p>At places every "
+        f"{lc.stride_m:g} m along each test session's route, every pole the robot observes there (all, or only the "
+        f"SPL ones) gets its top {lc.top_k} landmarks by each method; RANSAC over pairs of these correspondences "
+        f"(inliers within {lc.inlier_m:g} m, at least {lc.min_inliers} for a fix) gives a 2-D pose. The geometry-only "
+        "baseline takes candidates from pole constellations alone. Success: a fix within the distance and 5 deg of "
+        "the scan's pose; % of places [95% interval over training seeds, database draws and places].</p>",
+    ]
+    for session in run.config.test_sessions:
+        parts += [f"<h3>{html.escape(session)}</h3>", _table(summary_style(tables["summary"], thresholds, session))]
+        if not tables["paired"].empty:
+            parts.append(_table(paired_style(tables["paired"], thresholds, session)))
+    sentences = recall_needed(tables["breakdown"], tables["summary"], middle, lc.top_k)
+    parts += [f"<p>{html.escape(s)}</p>" for s in sentences]
+    caption = "Paired differences of success on the same places (CL - SL, every method - geometry)."
+    return parts + _figure(run.figure(stages.LOCALIZE, "localize_paired.png"), caption)
+
+
 def _figure(path: Path, caption: str) -> list[str]:
     """An embedded figure with its caption, or nothing where the run has not written it."""
     if not path.exists():
@@ -302,6 +332,7 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
             "appear once every stage has run.</p>"
         )
     parts += _sweep_section(run)
+    parts += _localize_section(run)
     parts += _ablation_sections(out)
     detect_summary = run.path(stages.DETECT, "score_summary.parquet")
     if detect_summary.exists():

@@ -235,8 +235,30 @@ RANGE_SWEEP = Stage(
     seeded=True,
 )
 
+LOCALIZE = Stage(
+    name="08_localize",
+    verb="localize",
+    summary="global localization from the poles in view: each method's candidates, RANSAC poses, success rates",
+    module="spl.localize.stage",
+    figures_module="spl.localize.figures",
+    sections=("localize", "evaluate", "train"),
+    reads=(DECODE.name, TRACK.name, POLE_IMAGE.name, TRAIN.name, EVALUATE.name),
+    writes=("places.parquet", "localize_summary.csv", "localize_breakdown.csv", "localize_paired.csv"),
+    figures=(
+        Figure(
+            "success_by_poles.png",
+            "Localization: success (1 m, 5 deg) against the poles in view, every method and the geometry baseline",
+            key=True,
+        ),
+        Figure("success_breakdown.png", "Localization: success against SPL share, range and poles retrieved"),
+        Figure("localize_paired.png", "Localization: paired differences of success with their intervals"),
+        Figure("fix_errors.png", "Localization: position error of the fixes (cumulative)"),
+    ),
+    seeded=True,
+)
+
 #: In the order they run.
-STAGES: tuple[Stage, ...] = (DECODE, DETECT, TRACK, POLE_IMAGE, TRAIN, EVALUATE, RANGE_SWEEP)
+STAGES: tuple[Stage, ...] = (DECODE, DETECT, TRACK, POLE_IMAGE, TRAIN, EVALUATE, RANGE_SWEEP, LOCALIZE)
 BY_NAME = {s.name: s for s in STAGES}
 BY_VERB = {s.verb: s for s in STAGES}
 

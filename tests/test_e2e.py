@@ -8,6 +8,7 @@ checked.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -281,3 +282,89 @@ def test_a_failing_stage_stops_the_run_and_keeps_its_notebook(tmp_path, capsys):
     assert f"[{stages.DECODE.name}] FAILED in cell" in out and "MissingInputError" in out
     executed = sorted(p.name for p in (cfg.run_dir / "notebooks").iterdir())
     assert executed == [stages.DECODE.notebook]  # kept, and nothing after it ran
+
+
+def test_localization_places_fixes_and_tables(study):
+    cfg, _ = study
+    folder = cfg.run_dir / stages.LOCALIZE.name
+    places = pd.read_parquet(folder / "places.parquet")
+    methods = json.loads((cfg.run_dir / "manifest.json").read_text())["stages"][stages.LOCALIZE.name]["counts"]
+    assert set(places["method"]) == set(methods["methods"]) and "geometry" in set(places["method"])
+    runs = places.groupby(["method", "train_seed", "seed", "view"]).size()
+    assert runs.nunique() == 1  # every method, seed, draw and view localizes every place once
+    assert set(places["view"]) == set(cfg.localize.views)
+    assert (places.loc[places["method"] == "geometry", "correct_top_k"] == -1).all()
+    assert (places["success_0.5m"] <= places["success_1m"]).all() and (
+        places["success_1m"] <= places["success_2m"]
+    ).all()
+    fixes = places[places["found"]]
+    assert (fixes["inliers"] >= cfg.localize.min_inliers).all() and fixes["error_m"].notna().all()
+    summary = pd.read_csv(folder / "localize_summary.csv")
+    paired = pd.read_csv(folder / "localize_paired.csv")
+    assert {("cl", "sl"), ("sl", "geometry")} <= set(zip(paired["method_a"], paired["method_b"]))
+    assert len(summary) == len(cfg.localize.views) * len(methods["methods"])
+    page = (Path(cfg.output_root).parent / "reports" / cfg.resolved_run_id / "index.html").read_text()
+    assert "Localization: is the recall enough to find the robot?" in page
+
+
+def test_a_place_whose_poles_are_all_retrieved_at_rank_one_is_found_at_its_true_pose(study):
+    """The oracle descriptor: every mapped pole's own landmark first (an unmapped pole gets a far-off
+    one): the pose the twin's scan has, within the detector's centre errors."""
+    from spl import catalog
+    from spl.artifacts import Run
+    from spl.localize import stage
+    from spl.localize.places import observed_poles, places
+
+    cfg, _ = study
+    run = Run.open(cfg.run_dir)
+    scans, observations = catalog.scans(run), catalog.observations(run)
+    session = cfg.test_sessions[0]
+    where = places(scans, session, cfg.localize.stride_m)
+    seen = observed_poles(where, scans, observations, 1).assign(view="all")
+    database, _ = catalog.draws(run)
+    db = database[(database["seed"] == cfg.seed) & (database["database"] == 0)].sort_values("landmark_id")
+    positions = catalog.landmarks(run).set_index("landmark_id").loc[db["landmark_id"], ["x", "y"]].to_numpy()
+    column = {lm: j for j, lm in enumerate(db["landmark_id"])}
+    own = np.array([column.get(lm, -1) for lm in seen["landmark_id"]])
+    far = int(np.argmax(np.linalg.norm(positions - positions.mean(axis=0), axis=1)))
+    top = np.where(own >= 0, own, far)[:, None]
+    correct = np.where(own >= 0, 0, -1)
+    config = dataclasses.replace(cfg, localize=dataclasses.replace(cfg.localize, views=["all"]))
+    groups = stage._place_groups(seen)
+    out = stage._localize(config, groups, seen, where, top, correct, positions, db, "oracle", 0, cfg.seed)
+    able = out[out["n_mapped"] >= 3]
+    assert len(able) >= 10 and able["found"].all()
+    assert able["error_m"].max() < 0.3 and able["yaw_error_deg"].max() < 2.0
+    assert (able["correct_top1"] == able["n_mapped"]).all()
+
+
+def test_the_geometry_baseline_reads_no_descriptor(study, tmp_path, monkeypatch):
+    """With every descriptor, image and embedding read refused, the geometry baseline alone gives the
+    run's own geometry rows (draw 0)."""
+    from spl import catalog
+    from spl.artifacts import Run
+    from spl.evaluate.methods import RowDescriptors
+    from spl.localize import stage
+    from spl.pipeline import StageContext, compute
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the geometry baseline read a descriptor")
+
+    monkeypatch.setattr(stage, "available_methods", lambda *a, **k: [])
+    monkeypatch.setattr(RowDescriptors, "get", refuse)
+    monkeypatch.setattr(catalog, "images", refuse)
+    monkeypatch.setattr(catalog, "embeddings", refuse)
+
+    class Elsewhere(StageContext):
+        def output(self, name: str) -> Path:
+            return tmp_path / name
+
+    cfg, _ = study
+    run = Run.open(cfg.run_dir)
+    run = Run(dataclasses.replace(run.config, localize=dataclasses.replace(run.config.localize, draws=1)), run.dir)
+    compute(Elsewhere(stages.LOCALIZE, run, progress=False))
+    alone = pd.read_parquet(tmp_path / "places.parquet")
+    everything = pd.read_parquet(cfg.run_dir / stages.LOCALIZE.name / "places.parquet")
+    first = everything[(everything["method"] == "geometry") & (everything["seed"] == alone["seed"].iloc[0])]
+    assert set(alone["method"]) == {"geometry"}
+    pd.testing.assert_frame_equal(alone.reset_index(drop=True), first.reset_index(drop=True))

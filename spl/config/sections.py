@@ -447,6 +447,50 @@ class SweepConfig(Section):
             raise ConfigError(f"sweep.neighbourhood_m must be > 0, got {self.neighbourhood_m}")
 
 
+LOCALIZE_VIEWS = ("all", "spl")
+
+
+@dataclass
+class LocalizeConfig(Section):
+    """08_localize: global localization from the poles in view (spl/localize/)."""
+
+    NAME: ClassVar[str] = "localize"
+
+    stride_m: float = 20.0  # a place every this many metres of a test session's route
+    window: int = 1  # poles observed in this many scans up to the place (1: one scan's view)
+    top_k: int = 5  # candidate landmarks per observed pole
+    inlier_m: float = 1.0  # a pose's inlier: a pole within this of one of its candidates
+    min_inliers: int = 3  # fewer: no fix (two poles always agree with some pose)
+    max_hypotheses: int = 20000  # pair hypotheses scored per place (a seeded subset beyond)
+    success_m: list[float] = field(default_factory=lambda: [0.5, 1.0, 2.0])  # position thresholds (yaw <= 5 deg)
+    draws: int = 0  # 06's database draws used; 0 = every one
+    geometry: bool = True  # also the geometry-only baseline (pole constellations, no descriptor)
+    #: which observed poles a place uses: every one ("all") and, on their own, the SPL ones ("spl")
+    views: list[str] = field(default_factory=lambda: list(LOCALIZE_VIEWS))
+
+    def check(self) -> None:
+        if self.stride_m <= 0 or self.inlier_m <= 0:
+            raise ConfigError(
+                f"localize.stride_m and localize.inlier_m must be > 0, got {self.stride_m}, {self.inlier_m}"
+            )
+        for name in ("window", "top_k", "min_inliers", "max_hypotheses"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"localize.{name} must be >= 1, got {getattr(self, name)}")
+        if self.draws < 0:
+            raise ConfigError(f"localize.draws must be >= 0 (0 = every draw of 06), got {self.draws}")
+        d = self.success_m
+        if not d or sorted(d) != list(d) or len(set(d)) != len(d) or d[0] <= 0:
+            raise ConfigError(f"localize.success_m must be strictly increasing and > 0, got {d}")
+        if (
+            not self.views
+            or any(v not in LOCALIZE_VIEWS for v in self.views)
+            or len(set(self.views)) != len(self.views)
+        ):
+            raise ConfigError(
+                f"localize.views must be distinct names from {', '.join(LOCALIZE_VIEWS)}, got {self.views}"
+            )
+
+
 BACKENDS = ("local", "dask")
 
 

@@ -17,6 +17,7 @@ from spl.config.sections import (
     DecodeConfig,
     DetectConfig,
     EvaluateConfig,
+    LocalizeConfig,
     ParallelConfig,
     PoleImageConfig,
     RobotConfig,
@@ -50,6 +51,7 @@ class Config:
     train: TrainConfig = field(default_factory=TrainConfig)
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
     sweep: SweepConfig = field(default_factory=SweepConfig)
+    localize: LocalizeConfig = field(default_factory=LocalizeConfig)
     twin: TwinConfig = field(default_factory=TwinConfig)
 
     @property
@@ -129,6 +131,7 @@ SECTION_NAMES = (
     "train",
     "evaluate",
     "sweep",
+    "localize",
     "twin",
 )
 
@@ -137,9 +140,12 @@ def profile_defaults(name: str) -> Config:
     """The named profile's configuration before any override."""
     if name not in PROFILES:
         raise ConfigError(f"profile: unknown profile '{name}' (known: {', '.join(PROFILES)})")
-    if name == "quick":  # CI: a short budget (the quick stretch has ~40 training tracks), a small sweep
+    if name == "quick":  # CI: a short budget (the quick stretch has ~40 training tracks), a small sweep, dense places
         sweep = SweepConfig(distances_m=[3.0, 10.0, 20.0, 30.0], bearings=2, max_landmarks=12)
-        return Config(profile=name, twin=twin_profile(name), train=TrainConfig(epochs=30), sweep=sweep)
+        localize = LocalizeConfig(stride_m=5.0)  # the quick stretch is ~150 m of route: ~30 places
+        return Config(
+            profile=name, twin=twin_profile(name), train=TrainConfig(epochs=30), sweep=sweep, localize=localize
+        )
     # The study proper: three training seeds, and tables at the paper's database size too.
     study = dict(train=TrainConfig(seeds=3), evaluate=EvaluateConfig(extra_database_sizes=[PAPER_DATABASE_SIZE]))
     if name == "nclt":  # real data: every scan, no twin; data.root must be given

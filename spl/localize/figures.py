@@ -1,0 +1,153 @@
+"""Figures of 08_localize: success against the poles in view, breakdowns, paired differences, errors."""
+
+from __future__ import annotations
+
+import itertools
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from spl.evaluate.figures import METHOD_STYLE
+from spl.figures import placeholder, save_figure
+from spl.localize import summary
+from spl.localize.tables import VIEW_NAMES
+from spl.pipeline import StageContext
+
+STYLE = {**METHOD_STYLE, "fpfh": ("tab:olive", "fpfh"), summary.GEOMETRY: ("black", "geometry only")}
+LABELS = {
+    "observed_poles": "poles in view",
+    "spl_share": "share of SPL observations among them",
+    "median_range_m": "median range of the poles in view (m)",
+    "correct_in_top_k": "poles whose landmark is in the method's top K",
+}
+
+
+def write(ctx: StageContext) -> None:
+    run_dir, lc = ctx.out_dir, ctx.config.localize
+    places = pd.read_parquet(run_dir / "places.parquet")
+    names = ("success_by_poles.png", "success_breakdown.png", "localize_paired.png", "fix_errors.png")
+    if places.empty:
+        for name in names:
+            save_figure(placeholder("no place to localize (see the stage's warnings)"), ctx.figure(name))
+        return
+    breakdown = _read(run_dir / "localize_breakdown.csv")
+    paired = _read(run_dir / "localize_paired.csv")
+    session = places["session"].iloc[0]
+    middle = sorted(lc.success_m)[len(lc.success_m) // 2]
+    column = summary.success_column(middle)
+    mine = breakdown[breakdown["session"] == session] if len(breakdown) else breakdown
+    views = list(lc.views)
+    save_figure(by_bins(mine, ["observed_poles"], column, session, views), ctx.figure("success_by_poles.png"))
+    others = ["spl_share", "median_range_m", "correct_in_top_k"]
+    save_figure(by_bins(mine, others, column, session, views), ctx.figure("success_breakdown.png"))
+    save_figure(paired_intervals(paired, list(lc.success_m)), ctx.figure("localize_paired.png"))
+    here = places[places["session"] == session]
+    save_figure(fix_errors(here, lc.success_m, views), ctx.figure("fix_errors.png"))
+
+
+def _read(path) -> pd.DataFrame:
+    try:
+        return pd.read_csv(path)
+    except pd.errors.EmptyDataError:
+        return pd.DataFrame()
+
+
+def _bin_label(low: float, high: float, by: str) -> str:
+    if by == "spl_share":
+        return f"{low:.2g}-{min(high, 1):.2g}"
+    if np.isinf(high):
+        return f">= {low:g}"
+    if by != "median_range_m" and high - low == 1:
+        return f"{low:g}"
+    return f"{low:g}-{high:g}" if by == "median_range_m" else f"{low:g}-{high - 1:g}"
+
+
+def by_bins(breakdown: pd.DataFrame, bys: list[str], column: str, session: str, views: list[str]) -> plt.Figure:
+    """Success against each breakdown's bins per method (one row of panels per view), with
+    intervals; too-few bins left out."""
+    fig, axes = plt.subplots(len(views), len(bys), figsize=(5.4 * len(bys), 3.6 * len(views)), squeeze=False)
+    for (v, view), (b, by) in itertools.product(enumerate(views), enumerate(bys)):
+        ax = axes[v][b]
+        rows = breakdown[(breakdown["by"] == by) & (breakdown["view"] == view)] if len(breakdown) else breakdown
+        labels = []
+        for method, g in rows.groupby("method", sort=False):
+            colour, label = STYLE.get(method, ("k", method))
+            labels = [_bin_label(lo, hi, by) for lo, hi in zip(g["bin_low"], g["bin_high"])]
+            x = np.arange(len(g))
+            y = g[column].to_numpy(np.float64)
+            err = np.vstack([y - g[f"{column}_ci_low"], g[f"{column}_ci_high"] - y])
+            style = "--" if method == summary.GEOMETRY else "-"
+            ax.errorbar(x, y, yerr=err, fmt="o" + style, ms=3, capsize=2, color=colour, label=label)
+        if not np.isfinite(rows[column].to_numpy(np.float64)).any() if len(rows) else True:
+            why = "every pole in view is an SPL one" if by == "spl_share" and view == "spl" else "too few places"
+            ax.text(0.5, 0.5, f"{why} in every bin", transform=ax.transAxes, ha="center", color="gray")
+        ax.set_xticks(np.arange(len(labels)), labels, rotation=30 if by == "spl_share" else 0)
+        ax.set_xlabel(LABELS[by])
+        ax.set_ylabel(f"success ({column.removeprefix('success_')}, 5 deg), %")
+        ax.set_ylim(-2, 102)
+        ax.grid(alpha=0.3)
+        ax.set_title(VIEW_NAMES.get(view, view), fontsize=9)
+    axes[0][0].legend(fontsize=8, loc="upper left")
+    fig.suptitle(f"Localization in {session}: bins with too few places are left out", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def paired_intervals(paired: pd.DataFrame, thresholds: list[float]) -> plt.Figure:
+    """A - B of success at every threshold with the paired bootstrap intervals: one panel per view,
+    one row per pair (the first test session)."""
+    if paired.empty:
+        return placeholder("no pair of methods to compare")
+    session = paired["session"].iloc[0]
+    mine = paired[paired["session"] == session]
+    views = list(dict.fromkeys(mine["view"]))
+    n_pairs = mine.groupby("view").size().max()
+    fig, axes = plt.subplots(1, len(views), figsize=(5.2 * len(views), 0.42 * n_pairs + 1.4), squeeze=False)
+    offsets = np.linspace(-0.25, 0.25, len(thresholds)) if len(thresholds) > 1 else np.zeros(1)
+    for ax, view in zip(axes[0], views):
+        rows = mine[mine["view"] == view].reset_index(drop=True)
+        for i, d in enumerate(thresholds):
+            c = f"diff_{summary.success_column(d)}"
+            x = rows[c].to_numpy(np.float64)
+            err = np.vstack([x - rows[f"{c}_ci_low"], rows[f"{c}_ci_high"] - x])
+            colour = plt.cm.viridis(i / max(len(thresholds) - 1, 1))
+            ax.errorbar(x, np.arange(len(rows)) + offsets[i], xerr=err, fmt="o", ms=3, capsize=2, color=colour)
+            ax.plot([], [], "o", color=colour, label=f"{d:g} m")
+        names = [
+            " - ".join(STYLE.get(m, ("k", m))[1] for m in (a, b)) for a, b in zip(rows["method_a"], rows["method_b"])
+        ]
+        ax.set_yticks(np.arange(len(rows)), names, fontsize=8)
+        ax.invert_yaxis()
+        ax.axvline(0, color="k", lw=0.8)
+        ax.grid(alpha=0.3, axis="x")
+        ax.set_xlabel("difference of success, % points (same places)")
+        ax.set_title(VIEW_NAMES.get(view, view), fontsize=9)
+    axes[0][-1].legend(title="within", fontsize=8, loc="lower right")
+    fig.suptitle(f"Localization in {session}: paired differences with 95 % intervals", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def fix_errors(places: pd.DataFrame, thresholds, views: list[str]) -> plt.Figure:
+    """Cumulative share of places with a fix within each position error, per method and view."""
+    fig, axes = plt.subplots(1, len(views), figsize=(6.0 * len(views), 4.0), squeeze=False)
+    grid = np.logspace(-2, 2, 200)
+    for ax, view in zip(axes[0], views):
+        for method, g in places[places["view"] == view].groupby("method", sort=False):
+            colour, label = STYLE.get(method, ("k", method))
+            errors = np.sort(g.loc[g["found"], "error_m"].to_numpy(np.float64))
+            share = np.searchsorted(errors, grid, side="right") / max(len(g), 1) * 100.0
+            ax.plot(grid, share, "--" if method == summary.GEOMETRY else "-", color=colour, label=label)
+        for d in thresholds:
+            ax.axvline(d, color="gray", lw=0.6, ls=":")
+        ax.set_xscale("log")
+        ax.set_xlabel("position error of the fix (m)")
+        ax.set_ylabel("places with a fix within it, %")
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+        ax.set_title(f"{places['session'].iloc[0]}, {VIEW_NAMES.get(view, view)}", fontsize=9)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle("Fixes by position error (a place without a fix never counts)", fontsize=10)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,163 @@
+"""A robot's 2-D pose (x, y, yaw) from pole correspondences: closed-form least squares and RANSAC.
+
+The robot observes poles at positions `observed` (n, 2) in its own frame; each observed pole has
+candidate landmarks (their map positions, `candidates` (n, K, 2), NaN where a pole has fewer than
+K). A hypothesis is the rigid transform of two correspondences (pole i -> candidate a, pole j ->
+candidate b) whose separations agree within twice `inlier_m` (each end may be off by `inlier_m`);
+its consensus is the number of observed poles that land within `inlier_m` of one of their own
+candidates. Every such pair is a hypothesis, up to `max_hypotheses` (a seeded uniform subset
+beyond), so the answer does not depend on luck where the candidates are few. The pose with the
+most inliers (ties: the smaller summed residual, then the first) is refined by least squares on
+its inliers; below `min_inliers` there is no fix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Two poles closer than this (m) fix the yaw too loosely to form a hypothesis (a 1 m baseline
+#: with 0.2 m of centre error each is already ~16 degrees).
+MIN_BASELINE_M = 1.0
+
+
+@dataclass(frozen=True)
+class Fix:
+    """RANSAC's answer: the pose (robot frame -> map frame), its inliers and the correspondences."""
+
+    found: bool  # at least `min_inliers` inliers
+    x: float
+    y: float
+    yaw: float  # radians, in (-pi, pi]
+    inliers: int
+    hypotheses: int  # how many were scored
+    matches: np.ndarray  # (n,) candidate index of each observed pole under the pose, -1 if none
+
+
+NO_FIX = Fix(False, np.nan, np.nan, np.nan, 0, 0, np.zeros(0, np.int64))
+
+
+def fit_rigid(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray]:
+    """(yaw, t) minimising sum |R(yaw) source_i + t - target_i|^2 (closed form, 2-D Kabsch)."""
+    source, target = np.asarray(source, np.float64), np.asarray(target, np.float64)
+    if source.shape != target.shape or source.ndim != 2 or source.shape[1] != 2 or len(source) < 2:
+        raise ValueError(f"expected two (n >= 2, 2) arrays of the same shape, got {source.shape} and {target.shape}")
+    s0, t0 = source.mean(axis=0), target.mean(axis=0)
+    s, d = source - s0, target - t0
+    yaw = float(
+        np.arctan2(np.sum(s[:, 0] * d[:, 1] - s[:, 1] * d[:, 0]), np.sum(s[:, 0] * d[:, 0] + s[:, 1] * d[:, 1]))
+    )
+    return yaw, t0 - rotation(yaw) @ s0
+
+
+def rotation(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def transform(points: np.ndarray, yaw: float, t: np.ndarray) -> np.ndarray:
+    """Points of the robot frame in the map frame under pose (yaw, t)."""
+    return np.asarray(points, np.float64) @ rotation(yaw).T + np.asarray(t, np.float64)
+
+
+def wrap(angle):
+    """Angles in (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(angle, np.float64), 2 * np.pi)
+
+
+def pair_hypotheses(observed: np.ndarray, candidates: np.ndarray, inlier_m: float) -> np.ndarray:
+    """(H, 4) int (i, a, j, b) of every pair of correspondences i -> a, j -> b (i < j) whose
+    separations agree within 2 inlier_m, with poles i, j at least MIN_BASELINE_M apart."""
+    n, k = candidates.shape[:2]
+    i, j = np.triu_indices(n, 1)
+    baseline = np.linalg.norm(observed[j] - observed[i], axis=1)
+    keep = baseline >= MIN_BASELINE_M
+    i, j, baseline = i[keep], j[keep], baseline[keep]
+    # (pairs, K, K) separation of candidate a of pole i and candidate b of pole j
+    sep = np.linalg.norm(candidates[j][:, None, :, :] - candidates[i][:, :, None, :], axis=-1)
+    with np.errstate(invalid="ignore"):
+        agree = np.abs(sep - baseline[:, None, None]) <= 2 * inlier_m  # NaN (no candidate) never agrees
+    p, a, b = np.nonzero(agree)
+    return np.stack([i[p], a, j[p], b], axis=1).astype(np.int64)
+
+
+def hypothesis_poses(observed: np.ndarray, candidates: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(yaw (H,), t (H, 2)) of the transforms mapping poles i, j onto candidates a, b: the yaw of
+    the segment, the translation through the midpoints (the least-squares fit of the two)."""
+    i, a, j, b = pairs.T
+    v = observed[j] - observed[i]
+    w = candidates[j, b] - candidates[i, a]
+    yaw = wrap(np.arctan2(w[:, 1], w[:, 0]) - np.arctan2(v[:, 1], v[:, 0]))
+    c, s = np.cos(yaw), np.sin(yaw)
+    mid_o = (observed[i] + observed[j]) / 2
+    mid_c = (candidates[i, a] + candidates[j, b]) / 2
+    t = mid_c - np.stack([c * mid_o[:, 0] - s * mid_o[:, 1], s * mid_o[:, 0] + c * mid_o[:, 1]], axis=1)
+    return yaw, t
+
+
+def consensus(
+    observed: np.ndarray, candidates: np.ndarray, yaw: np.ndarray, t: np.ndarray, inlier_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(inliers (H,), residual sum (H,), matches (H, n)) of each pose: an observed pole is an inlier
+    when one of its candidates lies within inlier_m of where the pose puts it (the nearest one)."""
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    px = c * observed[None, :, 0] - s * observed[None, :, 1] + t[:, 0:1]  # (H, n)
+    py = s * observed[None, :, 0] + c * observed[None, :, 1] + t[:, 1:2]
+    dist = np.hypot(px[:, :, None] - candidates[None, :, :, 0], py[:, :, None] - candidates[None, :, :, 1])
+    dist = np.where(np.isnan(dist), np.inf, dist)  # (H, n, K)
+    nearest = dist.argmin(axis=2)
+    best = np.take_along_axis(dist, nearest[:, :, None], axis=2)[:, :, 0]
+    inlier = best <= inlier_m
+    matches = np.where(inlier, nearest, -1)
+    return inlier.sum(axis=1), np.where(inlier, best, 0.0).sum(axis=1), matches
+
+
+#: Hypotheses scored at once: (H, n, K) float64 distances of 4096 x 40 x 10 are 13 MB.
+HYPOTHESIS_BLOCK = 4096
+
+
+def ransac(
+    observed: np.ndarray,
+    candidates: np.ndarray,
+    inlier_m: float,
+    min_inliers: int,
+    max_hypotheses: int,
+    rng: np.random.Generator,
+) -> Fix:
+    """The best pose from every pair hypothesis (at most `max_hypotheses`, a uniform subset drawn
+    from `rng` beyond), refined by least squares on its inliers (see the module doc)."""
+    observed, candidates = np.asarray(observed, np.float64), np.asarray(candidates, np.float64)
+    if (
+        observed.ndim != 2
+        or observed.shape[1] != 2
+        or candidates.shape[:1] + candidates.shape[2:]
+        != (
+            len(observed),
+            2,
+        )
+    ):
+        raise ValueError(f"expected observed (n, 2) and candidates (n, K, 2), got {observed.shape}, {candidates.shape}")
+    if len(observed) < 2:
+        return NO_FIX
+    pairs = pair_hypotheses(observed, candidates, inlier_m)
+    if len(pairs) > max_hypotheses:
+        pairs = pairs[np.sort(rng.choice(len(pairs), max_hypotheses, replace=False))]
+    if not len(pairs):
+        return NO_FIX
+    best = (-1, np.inf, None, None)  # inliers, residual, yaw, t
+    for start in range(0, len(pairs), HYPOTHESIS_BLOCK):
+        yaw, t = hypothesis_poses(observed, candidates, pairs[start : start + HYPOTHESIS_BLOCK])
+        inliers, residual, _ = consensus(observed, candidates, yaw, t, inlier_m)
+        # most inliers, then the smallest residual, then the first: lexsort's last key is primary
+        h = np.lexsort((np.arange(len(yaw)), residual, -inliers))[0]
+        if (inliers[h], -residual[h]) > (best[0], -best[1]):
+            best = (int(inliers[h]), float(residual[h]), yaw[h : h + 1], t[h : h + 1])
+    inliers, _, yaw, t = best
+    _, _, matches = consensus(observed, candidates, yaw, t, inlier_m)
+    matches = matches[0]
+    if inliers < max(min_inliers, 2):
+        return Fix(False, np.nan, np.nan, np.nan, inliers, len(pairs), matches)
+    held = np.flatnonzero(matches >= 0)
+    yaw_ls, t_ls = fit_rigid(observed[held], candidates[held, matches[held]])
+    return Fix(True, float(t_ls[0]), float(t_ls[1]), float(wrap(yaw_ls)), inliers, len(pairs), matches)

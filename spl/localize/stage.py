@@ -1,0 +1,212 @@
+"""Stage 08_localize: global localization (the kidnapped robot) from the poles in view.
+
+For every test session, places along its route (spl/localize/places.py); at each, every observed
+pole's top `localize.top_k` database landmarks by each method's similarity (06_range_analysis's
+database draws at the headline size, every training seed; the same descriptors 06 ranks), then a
+2-D pose by RANSAC over the candidate pairs (spl/localize/pose.py). The geometry-only baseline
+(`localize.geometry`) takes its candidates from pole constellations instead
+(spl/localize/constellation.py). Landmarks sit where 03_track put their training-session tracks.
+Writes `places.parquet` (one row per method, training seed, draw and place: the poles observed,
+how many the method retrieved, the fix and its errors), `localize_summary.csv`,
+`localize_breakdown.csv`, `localize_paired.csv` (spl/localize/summary.py).
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+
+import numpy as np
+import pandas as pd
+
+from spl import catalog
+from spl.artifacts import write_csv, write_parquet
+from spl.baselines import POINT_BASED
+from spl.evaluate import protocol
+from spl.evaluate.methods import RowDescriptors, available_methods, training_seeds
+from spl.evaluate.points import PointDescriptors
+from spl.localize import summary
+from spl.localize.constellation import Constellation
+from spl.localize.places import observed_poles, places
+from spl.localize.pose import ransac, wrap
+from spl.pipeline import StageContext, StageOutput
+
+RANSAC_STREAM = 11  # a place's hypothesis subset: default_rng([seed, RANSAC_STREAM, draw, place index])
+
+
+def compute(ctx: StageContext) -> StageOutput:
+    config, lc = ctx.config, ctx.config.localize
+    scans, observations = catalog.scans(ctx.run), catalog.observations(ctx.run)
+    landmarks = catalog.landmarks(ctx.run).set_index("landmark_id")
+    database, _ = catalog.draws(ctx.run)
+    database = database[database["database"] == config.evaluate.database_size]
+    draws = np.unique(database["seed"].to_numpy())
+    draws = draws[: lc.draws] if lc.draws else draws
+    where = pd.concat([places(scans, s, lc.stride_m) for s in config.test_sessions], ignore_index=True)
+    seen = pd.concat(
+        [
+            observed_poles(where, scans, observations[_in_view(observations, view)], lc.window).assign(view=view)
+            for view in lc.views
+        ],
+        ignore_index=True,
+    )
+    methods = available_methods(config, ctx.run)
+    rows = np.concatenate([seen["row"].to_numpy(np.int64), database["row"].to_numpy(np.int64)])
+    points = PointDescriptors(ctx.run, ctx.progress, observations)
+    if any(m in POINT_BASED for m in methods):
+        points.start(rows)
+    describer = RowDescriptors(ctx.run, rows, points)
+    groups = _place_groups(seen)
+    outcomes, seconds = [], {}
+    for method in methods:
+        start = time.perf_counter()
+        for train_seed, k in training_seeds(config, method):
+            for draw in draws:
+                db = database[database["seed"] == draw].sort_values("landmark_id", kind="stable")
+                top, correct = _retrieve(describer, method, k, seen, db, lc.top_k)
+                positions = landmarks.loc[db["landmark_id"], ["x", "y"]].to_numpy(np.float64)
+                outcomes.append(
+                    _localize(config, groups, seen, where, top, correct, positions, db, method, train_seed, draw)
+                )
+        seconds[method] = time.perf_counter() - start
+    if lc.geometry and len(seen):
+        start = time.perf_counter()
+        for draw in draws:
+            db = database[database["seed"] == draw].sort_values("landmark_id", kind="stable")
+            positions = landmarks.loc[db["landmark_id"], ["x", "y"]].to_numpy(np.float64)
+            # two poles in view are at most twice the farthest observation apart
+            map_ = Constellation(positions, max_separation_m=2 * float(seen["range"].max()) + 2 * lc.inlier_m)
+            top = np.zeros((len(seen), min(lc.top_k, len(db))), np.int64)
+            for _, index in groups:
+                xy = seen[["rx", "ry"]].to_numpy(np.float64)[index]
+                top[index] = map_.candidates(xy, lc.top_k, 2 * lc.inlier_m)
+            correct = np.full(len(seen), -1, np.int64)  # it retrieves nothing: no correct count
+            outcomes.append(
+                _localize(config, groups, seen, where, top, correct, positions, db, summary.GEOMETRY, -1, draw)
+            )
+        seconds[summary.GEOMETRY] = time.perf_counter() - start
+        methods = [*methods, summary.GEOMETRY]
+    result = summary.outcome_columns(pd.concat(outcomes, ignore_index=True), list(lc.success_m))
+    write_parquet(ctx.output("places.parquet"), result)
+    ev = config.evaluate
+    stats = dict(n_resamples=ev.bootstrap, level=ev.ci, seed=config.seed)
+    table = summary.summary_table(result, methods, list(lc.success_m), **stats)
+    localized = result.groupby("method").size()  # every row is one place localized once
+    table["places_per_s"] = [localized[m] / max(seconds[m], 1e-9) for m in table["method"]]
+    write_csv(ctx.output("localize_summary.csv"), table)
+    middle = sorted(lc.success_m)[len(lc.success_m) // 2]
+    breakdown = summary.breakdown_table(result, methods, middle, min_places=ev.min_queries, **stats)
+    write_csv(ctx.output("localize_breakdown.csv"), breakdown)
+    write_csv(
+        ctx.output("localize_paired.csv"), summary.paired_table(result, _pairs(methods), list(lc.success_m), **stats)
+    )
+    out = StageOutput()
+    out.counts = {
+        "places": {s: int((where["session"] == s).sum()) for s in config.test_sessions},
+        "poles_in_view_per_place": {
+            view: round(float((seen["view"] == view).sum()) / max(len(where), 1), 2) for view in lc.views
+        },
+        "methods": methods,
+        "draws": len(draws),
+        "seconds_by_method": {m: round(s, 3) for m, s in seconds.items()},
+    }
+    if where.empty:
+        ctx.warn(out, "no test-session place to localize")
+    return out
+
+
+def _pairs(methods: list[str]) -> list[tuple[str, str]]:
+    """CL against SL (the study's question), then every method against the geometry baseline."""
+    pairs = [("cl", "sl")] if {"cl", "sl"} <= set(methods) else []
+    return pairs + [(m, summary.GEOMETRY) for m in methods if m != summary.GEOMETRY and summary.GEOMETRY in methods]
+
+
+def _in_view(observations: pd.DataFrame, view: str) -> np.ndarray:
+    """Which observations a view keeps: every one (`all`) or the SPL ones (`spl`: few points, far)."""
+    if view == "spl":
+        return observations["is_spl"].to_numpy(bool)
+    return np.ones(len(observations), bool)
+
+
+def _place_groups(seen: pd.DataFrame) -> list[tuple[tuple[str, str, int], np.ndarray]]:
+    """((session, view, place), row indices into `seen`) of every place that observed a pole."""
+    keys = zip(seen["session"].astype(str), seen["view"].astype(str), seen["place"].astype(int))
+    out: dict[tuple[str, str, int], list[int]] = {}
+    for i, key in enumerate(keys):
+        out.setdefault(key, []).append(i)
+    return [(key, np.asarray(index, np.int64)) for key, index in out.items()]
+
+
+def _retrieve(describer: RowDescriptors, method: str, k: int, seen: pd.DataFrame, db: pd.DataFrame, top_k: int):
+    """(top (n, K) database indices by similarity, stable: ties keep the database's landmark order;
+    correct (n,) the 0-based rank of each pole's own landmark, ties against it, -1 if unmapped)."""
+    query = describer.get(method, seen["row"].to_numpy(np.int64), k)
+    entries = describer.get(method, db["row"].to_numpy(np.int64), k)
+    sim = protocol.similarities(query, entries, RowDescriptors.similarity(method))
+    kk = min(top_k, sim.shape[1])
+    top = np.argsort(-sim, axis=1, kind="stable")[:, :kk]
+    column = {int(lm): j for j, lm in enumerate(db["landmark_id"])}
+    own = np.array([column.get(int(lm), -1) for lm in seen["landmark_id"]], np.int64)
+    mapped = own >= 0
+    correct = np.full(len(seen), -1, np.int64)
+    if mapped.any():
+        correct_sim = sim[np.flatnonzero(mapped), own[mapped]]
+        correct[mapped] = (sim[mapped] >= correct_sim[:, None]).sum(axis=1) - 1
+    return top, correct
+
+
+def _localize(config, groups, seen, where, top, correct, positions, db, method, train_seed, draw) -> pd.DataFrame:
+    """One row per place: what it observed, how much of it the method retrieved, and the fix."""
+    lc = config.localize
+    truth = where.set_index(["session", "place"])
+    xy = seen[["rx", "ry"]].to_numpy(np.float64)
+    landmark = seen["landmark_id"].to_numpy(np.int64)
+    in_db = np.isin(landmark, db["landmark_id"].to_numpy())
+    spl = seen["is_spl"].to_numpy(bool)
+    ranges = seen["range"].to_numpy(np.float64)
+    rows, done = [], set()
+    for (session, view, place), index in groups:
+        done.add((session, view, place))
+        rng = np.random.default_rng(
+            [config.seed, RANSAC_STREAM, int(draw), int(place), _session_index(config, session)]
+        )
+        fix = ransac(xy[index], positions[top[index]], lc.inlier_m, lc.min_inliers, lc.max_hypotheses, rng)
+        t = truth.loc[(session, place)]
+        rows.append(
+            {
+                "session": session,
+                "view": view,
+                "place": place,
+                "n_poles": len(index),
+                "n_mapped": int(in_db[index].sum()),
+                "spl_share": float(spl[index].mean()),
+                "median_range": float(np.median(ranges[index])),
+                "correct_top1": int(((correct[index] >= 0) & (correct[index] < 1)).sum()),
+                "correct_top_k": int(((correct[index] >= 0) & (correct[index] < lc.top_k)).sum()),
+                "found": fix.found,
+                "inliers": fix.inliers,
+                "hypotheses": fix.hypotheses,
+                "x": fix.x,
+                "y": fix.y,
+                "yaw": fix.yaw,
+                "error_m": float(np.hypot(fix.x - t["x"], fix.y - t["y"])) if fix.found else np.nan,
+                "yaw_error_deg": float(abs(np.degrees(wrap(fix.yaw - t["yaw"])))) if fix.found else np.nan,
+            }
+        )
+    empty = {"n_poles": 0, "n_mapped": 0, "spl_share": np.nan, "median_range": np.nan, "correct_top1": 0}
+    empty.update(correct_top_k=0, found=False, inliers=0, hypotheses=0, x=np.nan, y=np.nan, yaw=np.nan)
+    empty.update(error_m=np.nan, yaw_error_deg=np.nan)
+    for view, (session, place) in itertools.product(lc.views, zip(where["session"], where["place"])):
+        if (session, view, int(place)) not in done:  # no pole in view there: no fix
+            rows.append({"session": session, "view": view, "place": int(place), **empty})
+    frame = pd.DataFrame(rows)
+    frame.insert(0, "seed", int(draw))
+    frame.insert(0, "train_seed", int(train_seed))
+    frame.insert(0, "method", method)
+    if method == summary.GEOMETRY:
+        frame[["correct_top1", "correct_top_k"]] = -1
+    return frame.sort_values(["session", "view", "place"], kind="stable").reset_index(drop=True)
+
+
+def _session_index(config, session: str) -> int:
+    return config.test_sessions.index(session)

@@ -1,0 +1,276 @@
+"""08_localize: the pose from correspondences, RANSAC, pole constellations, places, the tables."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from spl.config import LocalizeConfig, load_config
+from spl.errors import ConfigError
+from spl.localize import summary
+from spl.localize.constellation import Constellation
+from spl.localize.places import observed_poles, places
+from spl.localize.pose import (
+    MIN_BASELINE_M,
+    consensus,
+    fit_rigid,
+    hypothesis_poses,
+    pair_hypotheses,
+    ransac,
+    rotation,
+    transform,
+    wrap,
+)
+
+poses = st.tuples(
+    st.floats(-100, 100), st.floats(-100, 100), st.floats(-np.pi + 1e-6, np.pi)
+)  # x, y, yaw of the robot in the map
+
+
+def to_robot(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
+    """Map points in the frame of a robot at (x, y, yaw): the inverse of `transform`."""
+    return (np.asarray(points) - [x, y]) @ rotation(yaw)
+
+
+@settings(max_examples=60, deadline=None)
+@given(pose=poses, n=st.integers(2, 30), seed=st.integers(0, 2**31 - 1))
+def test_fit_rigid_recovers_an_exact_transform(pose, n, seed):
+    x, y, yaw = pose
+    target = np.random.default_rng(seed).uniform(-40, 40, (n, 2))
+    if np.ptp(target, axis=0).max() < 1.0:
+        return  # all points in one spot: the yaw is not determined
+    got_yaw, got_t = fit_rigid(to_robot(target, x, y, yaw), target)
+    assert abs(wrap(got_yaw - yaw)) < 1e-9
+    np.testing.assert_allclose(got_t, [x, y], atol=1e-7)
+
+
+def test_fit_rigid_is_the_least_squares_optimum():
+    rng = np.random.default_rng(3)
+    source = rng.uniform(-20, 20, (12, 2))
+    target = transform(source, 0.4, np.array([2.0, -1.0])) + rng.normal(0, 0.3, (12, 2))
+    yaw, t = fit_rigid(source, target)
+    best = np.sum((transform(source, yaw, t) - target) ** 2)
+    for d_yaw, dx, dy in rng.normal(0, 0.01, (200, 3)):  # any nearby pose fits worse
+        assert np.sum((transform(source, yaw + d_yaw, t + [dx, dy]) - target) ** 2) >= best - 1e-12
+
+
+def test_fit_rigid_names_what_it_expected():
+    with pytest.raises(ValueError, match=r"\(n >= 2, 2\)"):
+        fit_rigid(np.zeros((1, 2)), np.zeros((1, 2)))
+
+
+def test_pair_hypotheses_and_consensus_equal_explicit_loops():
+    rng = np.random.default_rng(5)
+    observed = rng.uniform(-15, 15, (7, 2))
+    candidates = rng.uniform(-30, 30, (7, 3, 2))
+    candidates[2, 1] = np.nan  # pole 2 has only two candidates
+    inlier_m = 4.0  # loose, so that many pairs agree
+    pairs = pair_hypotheses(observed, candidates, inlier_m)
+    expected = []
+    for i in range(7):
+        for j in range(i + 1, 7):
+            baseline = np.linalg.norm(observed[j] - observed[i])
+            for a in range(3):
+                for b in range(3):
+                    sep = np.linalg.norm(candidates[j, b] - candidates[i, a])
+                    if baseline >= MIN_BASELINE_M and np.isfinite(sep) and abs(sep - baseline) <= 2 * inlier_m:
+                        expected.append((i, a, j, b))
+    assert sorted(map(tuple, pairs)) == sorted(expected) and len(expected) > 10
+    yaw, t = hypothesis_poses(observed, candidates, pairs)
+    inliers, residual, matches = consensus(observed, candidates, yaw, t, inlier_m)
+    for h in range(len(pairs)):
+        placed = transform(observed, yaw[h], t[h])
+        count, total = 0, 0.0
+        for p in range(7):
+            dist = [np.linalg.norm(placed[p] - c) if np.isfinite(c).all() else np.inf for c in candidates[p]]
+            if min(dist) <= inlier_m:
+                count += 1
+                total += min(dist)
+                assert matches[h, p] == int(np.argmin(dist))
+            else:
+                assert matches[h, p] == -1
+        assert inliers[h] == count and residual[h] == pytest.approx(total)
+    # each hypothesis maps its own two poles onto its two candidates (up to the separations' mismatch)
+    i, a, j, b = pairs[0]
+    placed = transform(observed[[i, j]], yaw[0], t[0])
+    mid = (candidates[i, a] + candidates[j, b]) / 2
+    np.testing.assert_allclose(placed.mean(axis=0), mid, atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    pose=poses,
+    n_true=st.integers(3, 12),
+    n_false=st.integers(0, 10),
+    k=st.integers(1, 6),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_ransac_recovers_a_known_pose_among_outliers(pose, n_true, n_false, k, seed):
+    rng = np.random.default_rng(seed)
+    x, y, yaw = pose
+    landmarks = rng.uniform(-60, 60, (n_true, 2)) + [x, y]
+    if min(np.linalg.norm(landmarks[1:] - landmarks[0], axis=1)) < 2:  # keep a baseline
+        landmarks[1:] += 3
+    observed = np.vstack([to_robot(landmarks, x, y, yaw), rng.uniform(-30, 30, (n_false, 2))])
+    observed[:n_true] += rng.normal(0, 0.05, (n_true, 2))  # centre errors
+    candidates = rng.uniform(-300, 300, (len(observed), k, 2)) + [x, y]  # wrong candidates, far apart
+    slot = rng.integers(0, k, n_true)
+    candidates[np.arange(n_true), slot] = landmarks  # the true landmark somewhere in each top K
+    fix = ransac(observed, candidates, 0.5, 3, 20000, np.random.default_rng(0))
+    assert fix.found and fix.inliers >= n_true
+    assert np.hypot(fix.x - x, fix.y - y) < 0.3
+    assert abs(np.degrees(wrap(fix.yaw - yaw))) < 2.0
+    # the refined pose is the closed-form least-squares fit on the inliers
+    held = np.flatnonzero(fix.matches >= 0)
+    yaw_ls, t_ls = fit_rigid(observed[held], candidates[held, fix.matches[held]])
+    assert (fix.x, fix.y, fix.yaw) == (float(t_ls[0]), float(t_ls[1]), float(wrap(yaw_ls)))
+
+
+def test_ransac_gives_no_fix_for_pure_noise():
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        observed = rng.uniform(-25, 25, (12, 2))
+        candidates = rng.uniform(-2000, 2000, (12, 5, 2))  # no two candidates of a hypothesis agree by chance
+        fix = ransac(observed, candidates, 0.5, 3, 20000, np.random.default_rng(seed))
+        assert not fix.found and np.isnan(fix.x)
+
+
+def test_ransac_gives_no_fix_below_min_inliers_and_from_one_pole():
+    rng = np.random.default_rng(1)
+    landmarks = rng.uniform(-20, 20, (2, 2)) * 3
+    observed = to_robot(landmarks, 1.0, 2.0, 0.3)
+    fix = ransac(observed, landmarks[:, None, :], 0.5, 3, 100, rng)
+    assert not fix.found and fix.inliers == 2  # two poles always agree with some pose
+    assert ransac(observed, landmarks[:, None, :], 0.5, 2, 100, rng).found
+    assert not ransac(observed[:1], landmarks[:1, None, :], 0.5, 1, 100, rng).found
+
+
+def test_ransac_caps_the_hypotheses_it_scores():
+    rng = np.random.default_rng(2)
+    observed = rng.uniform(-10, 10, (10, 2))
+    candidates = np.repeat(transform(observed, 0.0, np.zeros(2))[:, None, :], 4, axis=1)  # every pair agrees
+    fix = ransac(observed, candidates, 1.0, 3, 50, np.random.default_rng(0))
+    assert fix.hypotheses == 50 and fix.found
+
+
+def test_constellation_votes_equal_an_explicit_loop():
+    rng = np.random.default_rng(7)
+    positions = rng.uniform(-40, 40, (60, 2))
+    observed = rng.uniform(-20, 20, (6, 2))
+    observed[:4] = to_robot(positions[[3, 17, 25, 40]], 1.0, -2.0, 0.8)  # four of them are mapped poles
+    tol = 1.0
+    stars = Constellation(positions, max_separation_m=80.0)
+    votes = stars.votes(observed, tol)
+    for i in range(6):
+        for a in range(60):
+            expected = 0
+            for j in range(6):
+                if j == i:
+                    continue
+                d_ij = np.linalg.norm(observed[i] - observed[j])
+                seps = [np.linalg.norm(positions[a] - positions[b]) for b in range(60) if b != a]
+                expected += any(abs(s - d_ij) <= tol for s in seps)
+            assert votes[i, a] == expected
+    for i, a in enumerate([3, 17, 25, 40]):
+        assert votes[i, a] >= 3  # the three other mapped poles vote for a mapped pole's own landmark
+    top = stars.candidates(observed, 3, tol)
+    for i in range(6):  # most votes first, ties by the smaller landmark index
+        assert top[i].tolist() == sorted(range(60), key=lambda a: (-votes[i, a], a))[:3]
+
+
+def test_places_are_a_stride_apart_along_the_route():
+    n = 50
+    scans = pd.DataFrame(
+        {"session": "s", "utime": np.arange(n) * 10, "x": np.cumsum(np.full(n, 3.0)), "y": 0.0, "yaw": 0.0}
+    )
+    where = places(scans, "s", stride_m=10.0)
+    assert list(where["utime"]) == [0, 40, 80, 120, 160, 200, 240, 280, 320, 360, 400, 440, 480]
+    assert np.all(np.diff(where["route_m"]) >= 10.0) and where["place"].tolist() == list(range(len(where)))
+    assert places(scans, "other", 10.0).empty
+
+
+def test_observed_poles_are_in_the_robot_frame_one_per_track_over_the_window():
+    scans = pd.DataFrame({"session": "s", "utime": [0, 1, 2], "x": [0.0, 1.0, 2.0], "y": 0.0, "yaw": np.pi / 2})
+    obs = pd.DataFrame(
+        {
+            "obs_id": [0, 1, 2, 3],
+            "session": "s",
+            "utime": [0, 1, 2, 2],
+            "track_id": [7, 7, 7, 8],
+            "landmark_id": [3, 3, 3, -1],
+            "x": [2.0, 2.0, 2.0, 5.0],
+            "y": [10.0, 10.0, 10.0, 0.0],
+            "range": [10.2, 10.05, 10.0, 3.0],
+            "is_spl": [True, True, False, False],
+        }
+    )
+    where = places(scans, "s", stride_m=100.0).iloc[:0]
+    where = pd.DataFrame({"place": [0], "session": "s", "utime": [2], "x": [2.0], "y": [0.0], "yaw": [np.pi / 2]})
+    one = observed_poles(where, scans, obs, window=1)
+    assert one["obs_id"].tolist() == [2, 3]
+    np.testing.assert_allclose(one[["rx", "ry"]].to_numpy(), [[10.0, 0.0], [0.0, -3.0]], atol=1e-12)
+    three = observed_poles(where, scans, obs, window=3)
+    assert three["obs_id"].tolist() == [2, 3]  # track 7's nearest observation of the window
+    obs.loc[0, "range"] = 9.0
+    assert observed_poles(where, scans, obs, window=3)["obs_id"].tolist() == [0, 3]
+    assert observed_poles(where, scans, obs, window=2)["obs_id"].tolist() == [2, 3]  # scan 0 is outside
+
+
+def test_summary_paired_and_breakdown_tables():
+    rng = np.random.default_rng(0)
+    rows = []
+    for method, seeds, p_success in (("cl", [0, 1], 0.8), ("raw", [-1], 0.3), ("geometry", [-1], 0.1)):
+        for s in seeds:
+            for draw in (0, 1):
+                for place in range(60):
+                    hit = rng.random() < p_success
+                    rows.append(
+                        dict(
+                            method=method,
+                            train_seed=s,
+                            seed=draw,
+                            session="t",
+                            view="all",
+                            place=place,
+                            n_poles=place % 12,
+                            n_mapped=place % 12,
+                            spl_share=0.5,
+                            median_range=12.0,
+                            correct_top1=place % 5,
+                            correct_top_k=place % 7,
+                            found=hit or place % 3 == 0,
+                            error_m=0.2 if hit else 30.0,
+                            yaw_error_deg=1.0 if hit else 40.0,
+                        )
+                    )
+    frame = summary.outcome_columns(pd.DataFrame(rows), [0.5, 1.0, 2.0])
+    assert (frame["success_0.5m"] <= frame["success_1m"]).all() and (frame["success_1m"] <= frame["success_2m"]).all()
+    assert not (frame["wrong_fix"] & frame["success_2m"]).any() and not (frame["no_fix"] & frame["found"]).any()
+    stats = dict(n_resamples=200, level=0.95, seed=0)
+    table = summary.summary_table(frame, ["cl", "raw", "geometry"], [0.5, 1.0, 2.0], **stats)
+    cl = table.set_index("method").loc["cl"]
+    expected = frame.loc[frame["method"] == "cl", "success_1m"].mean() * 100
+    assert cl["success_1m"] == pytest.approx(expected) and cl["places"] == 60 and cl["train_seeds"] == 2
+    assert cl["success_1m_ci_low"] <= cl["success_1m"] <= cl["success_1m_ci_high"]
+    paired = summary.paired_table(frame, [("cl", "raw"), ("raw", "raw")], [0.5, 1.0, 2.0], **stats)
+    same = paired[paired["method_b"] == paired["method_a"]].iloc[0]
+    assert same["diff_success_1m"] == 0 and same["diff_success_1m_ci_low"] == 0 and same["mcnemar_p"] == 1.0
+    diff = paired[paired["method_a"] == "cl"].iloc[0]
+    mean_raw = frame.loc[frame["method"] == "raw", "success_1m"].mean() * 100
+    assert diff["diff_success_1m"] == pytest.approx(expected - mean_raw)  # raw paired with every cl seed
+    breakdown = summary.breakdown_table(frame, ["cl", "geometry"], 1.0, min_places=6, **stats)
+    assert "correct_in_top_k" not in set(breakdown.loc[breakdown["method"] == "geometry", "by"])
+    poles = breakdown[(breakdown["method"] == "cl") & (breakdown["by"] == "observed_poles")]
+    assert poles["places_per_draw"].sum() == 60  # every place in exactly one bin
+    few = poles[poles["places_per_draw"] < 6]
+    assert few["too_few"].all() and few["success_1m"].isna().all()
+
+
+def test_localize_configuration_is_checked():
+    assert load_config("paper").localize == LocalizeConfig()
+    for key, value in (("stride_m", 0.0), ("top_k", 0), ("success_m", [2.0, 1.0]), ("draws", -1), ("views", ["x"])):
+        with pytest.raises(ConfigError, match=f"localize.{key}"):
+            load_config("quick", overrides={f"localize.{key}": value})
