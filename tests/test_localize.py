@@ -257,7 +257,7 @@ def test_summary_paired_and_breakdown_tables():
     assert cl["success_1m_ci_low"] <= cl["success_1m"] <= cl["success_1m_ci_high"]
     paired = summary.paired_table(frame, [("cl", "raw"), ("raw", "raw")], [0.5, 1.0, 2.0], **stats)
     same = paired[paired["method_b"] == paired["method_a"]].iloc[0]
-    assert same["diff_success_1m"] == 0 and same["diff_success_1m_ci_low"] == 0 and same["mcnemar_p"] == 1.0
+    assert same["diff_success_1m"] == 0 and same["diff_success_1m_ci_low"] == 0 and same["mcnemar_p_max"] == 1.0
     diff = paired[paired["method_a"] == "cl"].iloc[0]
     mean_raw = frame.loc[frame["method"] == "raw", "success_1m"].mean() * 100
     assert diff["diff_success_1m"] == pytest.approx(expected - mean_raw)  # raw paired with every cl seed

@@ -149,3 +149,16 @@ def test_weights_drawn_again_are_kept_and_leave_the_generator_where_drawing_woul
     assert first.random() == second.random() == fresh.random()  # each generator advanced past the draws
     other = paired.bootstrap_weights((2, 3, 17), 40, np.random.default_rng([5, 2]))
     assert not np.array_equal(other[2], a[2])
+
+
+@settings(max_examples=200, deadline=None)
+@given(n=st.integers(0, 1023), share=st.floats(0, 0.5))
+def test_binomial_tail_is_the_float_quotient_bit_for_bit(n, share):
+    k = int(share * n)
+    assert paired.binomial_two_sided(k, n) == min(1.0, 2.0 * sum(comb(n, i) for i in range(k + 1)) / 2.0**n)
+
+
+def test_binomial_tail_past_the_float_range_of_two_to_the_n():
+    assert paired.binomial_two_sided(1000, 2000) == pytest.approx(1.0, abs=0.1)  # balanced: p near 1
+    assert paired.binomial_two_sided(0, 3000) == 0.0  # 2**-2999 underflows to zero, not an error
+    assert 0 < paired.binomial_two_sided(950, 2000) < 0.05

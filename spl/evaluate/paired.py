@@ -131,5 +131,7 @@ def binomial_two_sided(k: int, n: int) -> float:
     """Two-sided exact binomial p-value of k successes (k <= n / 2) in n trials at p = 1/2."""
     if n == 0:
         return 1.0
-    tail = sum(comb(n, i) for i in range(0, k + 1)) / 2.0**n
+    # integers divided exactly (2.0**n overflows past n = 1023); dividing by a power of two only
+    # shifts the exponent, so below that this is the float quotient bit for bit
+    tail = sum(comb(n, i) for i in range(0, k + 1)) / (1 << n)
     return float(min(1.0, 2.0 * tail))

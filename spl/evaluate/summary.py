@@ -203,12 +203,13 @@ def paired_cell(
             }
         )
         if mcnemar and k == 1:
-            out.update(_mcnemar(ca, cb))
+            out.update(mcnemar_per_run(ca, cb))
     return out
 
 
-def _mcnemar(ca: np.ndarray, cb: np.ndarray) -> dict:
-    """McNemar on hit@1 for each (training seed, draw): discordant counts summed, p median and max."""
+def mcnemar_per_run(ca: np.ndarray, cb: np.ndarray) -> dict:
+    """McNemar on paired 0/1 cubes (hit@1) for each (training seed, draw): discordant counts summed,
+    p median and max (each run's pairs are one test; runs share queries, so they are not pooled)."""
     tests = []
     for s, d in itertools.product(range(ca.shape[0]), range(ca.shape[1])):
         held = np.isfinite(ca[s, d])

@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from spl.evaluate import paired
+from spl.evaluate.summary import mcnemar_per_run
 
 YAW_DEG = 5.0
 GEOMETRY = "geometry"
@@ -138,7 +139,7 @@ def paired_table(
 ) -> pd.DataFrame:
     """A - B of success at each threshold on the same places (a method with one training seed is
     paired with every seed of the other), with McNemar's exact test at the middle threshold on
-    each (seed, draw)'s places, discordant counts summed."""
+    each (seed, draw)'s places: discordant counts summed, p median and max."""
     rows = []
     for (session, view), mine in places.groupby(["session", "view"], sort=False):
         for a, b in pairs:
@@ -154,8 +155,8 @@ def paired_table(
                 row.update({f"diff_{success_column(d)}_ci_high": stats["ci_high"]})
             ca, cb = _paired_cubes(ga, gb, success_column(thresholds[len(thresholds) // 2]))
             held = np.isfinite(ca) & np.isfinite(cb)
-            test = paired.mcnemar_exact(ca[held] > 0.5, cb[held] > 0.5)
-            row.update(places=int(held[0, 0].sum()), mcnemar_b=test["b"], mcnemar_c=test["c"], mcnemar_p=test["p"])
+            row["places"] = int(held[0, 0].sum())
+            row.update(mcnemar_per_run(np.where(held, ca, np.nan), np.where(held, cb, np.nan)))
             rows.append(row)
     return pd.DataFrame(rows)
 

@@ -56,7 +56,9 @@ def paired_style(paired: pd.DataFrame, thresholds: list[float], session: str | N
             c = f"diff_{summary.success_column(d)}"
             out[f"{d:g} m"] = f"{row[c]:+.1f} [{row[f'{c}_ci_low']:+.1f}, {row[f'{c}_ci_high']:+.1f}]"
         middle = sorted(thresholds)[len(thresholds) // 2]
-        out[f"McNemar p ({middle:g} m)"] = f"{row['mcnemar_p']:.3g} (b={row['mcnemar_b']}, c={row['mcnemar_c']})"
+        out[f"McNemar p median, max ({middle:g} m)"] = (
+            f"{row['mcnemar_p_median']:.3g}, {row['mcnemar_p_max']:.3g} (b={row['mcnemar_b']}, c={row['mcnemar_c']})"
+        )
         rows.append(out)
     return pd.DataFrame(rows)
 

@@ -1,0 +1,68 @@
+"""RANSAC of 08_localize: places per second, vectorised against one hypothesis at a time.
+
+    python benchmarks/bench_localize.py [--places 200] [--poles 18] [--k 5]
+
+Synthetic places like the paper profile's (18 poles in view, 5 candidates each, a third of the
+poles' true landmark among them, the rest wrong): `spl.localize.pose.ransac` (every pair
+hypothesis's consensus in blocks of arrays) against the same search written per hypothesis, in
+this process, on the same places. Prints places per second of each and their ratio, and checks
+that both give the same inlier counts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from spl.localize.pose import hypothesis_poses, pair_hypotheses, ransac, rotation
+
+
+def place(rng: np.random.Generator, poles: int, k: int):
+    x, y, yaw = rng.uniform(-200, 200), rng.uniform(-200, 200), rng.uniform(-np.pi, np.pi)
+    landmarks = rng.uniform(-30, 30, (poles, 2)) + [x, y]
+    observed = (landmarks - [x, y]) @ rotation(yaw) + rng.normal(0, 0.1, (poles, 2))
+    candidates = rng.uniform(-400, 400, (poles, k, 2))
+    right = rng.random(poles) < 1 / 3
+    candidates[np.flatnonzero(right), rng.integers(0, k, right.sum())] = landmarks[right]
+    return observed, candidates
+
+
+def ransac_one_at_a_time(observed, candidates, inlier_m):
+    """The consensus of every pair hypothesis, one hypothesis per Python iteration."""
+    pairs = pair_hypotheses(observed, candidates, inlier_m)
+    best = 0
+    for pair in pairs:
+        yaw, t = hypothesis_poses(observed, candidates, pair[None, :])
+        c, s = np.cos(yaw[0]), np.sin(yaw[0])
+        placed = observed @ np.array([[c, -s], [s, c]]).T + t[0]
+        dist = np.linalg.norm(placed[:, None, :] - candidates, axis=-1)
+        best = max(best, int((np.nanmin(dist, axis=1) <= inlier_m).sum()))
+    return best
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--places", type=int, default=200)
+    parser.add_argument("--poles", type=int, default=18)
+    parser.add_argument("--k", type=int, default=5)
+    args = parser.parse_args()
+    rng = np.random.default_rng(0)
+    places = [place(rng, args.poles, args.k) for _ in range(args.places)]
+    start = time.perf_counter()
+    fixes = [ransac(o, c, 1.0, 3, 20000, np.random.default_rng(i)) for i, (o, c) in enumerate(places)]
+    vectorised = time.perf_counter() - start
+    start = time.perf_counter()
+    loops = [ransac_one_at_a_time(o, c, 1.0) for o, c in places]
+    looped = time.perf_counter() - start
+    assert [f.inliers for f in fixes] == loops, "the two searches disagree"
+    found = np.mean([f.found for f in fixes]) * 100
+    print(f"{args.places} places, {args.poles} poles in view, {args.k} candidates each ({found:.0f} % fixed)")
+    print(f"  vectorised ransac:      {args.places / vectorised:8.1f} places/s")
+    print(f"  one hypothesis at once: {args.places / looped:8.1f} places/s")
+    print(f"  ratio: {looped / vectorised:.1f} x")
+
+
+if __name__ == "__main__":
+    main()
