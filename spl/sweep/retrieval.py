@@ -24,10 +24,11 @@ from spl.config import Config
 from spl.evaluate import protocol
 from spl.evaluate.methods import (
     UNTRAINED,
+    RowDescriptors,
     available_methods,
     describe_images,
     method_embeddings,
-    method_similarity,
+    raw_sparse,
     training_seeds,
 )
 from spl.evaluate.stage import landmark_groups
@@ -132,10 +133,18 @@ def rank_task(task: RankTask) -> list[pd.DataFrame]:
     answered = observations["detected"].to_numpy() | (observations["variant"] == "true").to_numpy()
     landmark = observations["landmark_id"].to_numpy()
     rows = np.arange(task.start, task.stop)
-    query = query_embedder(run, config, method, k)(NpyRows(task.inputs.images)[rows])
+    images = NpyRows(task.inputs.images)[rows]
+    if method == "raw":  # as 06 ranks it: ~1 % of a Pole-Image's cells hold a return (dense: 3.8 GB a chunk)
+        query = raw_sparse(images)
+    else:
+        query = query_embedder(run, config, method, k)(images)
+    del images
     out = []
     for seed, entries in draws:
-        db = method_embeddings(run, method, entries["row"].to_numpy(), k)
+        if method == "raw":
+            db = RowDescriptors(run, entries["row"].to_numpy()).get("raw", entries["row"].to_numpy())
+        else:
+            db = method_embeddings(run, method, entries["row"].to_numpy(), k)
         frame = _rank_chunk(observations, rows, query, (db, method), entries, answered, landmark)
         out.append(frame.assign(method=method, train_seed=task.train_seed, seed=seed))
     return out
@@ -146,12 +155,14 @@ def _rank_chunk(observations, rows, query, db_of_method, entries, answered, land
     (queries of landmarks outside it left out; unanswered `detected` queries last)."""
     db, method = db_of_method
     landmarks = entries["landmark_id"].to_numpy()
-    held = np.isin(landmark[rows], landmarks)
+    held = np.flatnonzero(np.isin(landmark[rows], landmarks))  # indices: `raw`'s queries are a sparse matrix
     rows, query = rows[held], query[held]
     rank = np.full(len(rows), len(entries), dtype=np.int64)
     ok = answered[rows]
     if ok.any():
-        rank[ok] = protocol.correct_ranks(query[ok], db, landmark[rows[ok]], landmarks, method_similarity(method))
+        similarity = RowDescriptors.similarity(method)
+        picked = np.flatnonzero(ok)
+        rank[ok] = protocol.correct_ranks(query[picked], db, landmark[rows[ok]], landmarks, similarity)
     meta = observations.iloc[rows]
     return pd.DataFrame(
         {
