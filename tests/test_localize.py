@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from spl.config import LocalizeConfig, load_config
 from spl.errors import ConfigError
-from spl.localize import summary
+from spl.localize import constellation, summary
 from spl.localize.constellation import Constellation
 from spl.localize.places import observed_poles, places
 from spl.localize.pose import (
@@ -156,29 +156,60 @@ def test_ransac_caps_the_hypotheses_it_scores():
     assert fix.hypotheses == 50 and fix.found
 
 
-def test_constellation_votes_equal_an_explicit_loop():
+def test_constellation_hypotheses_and_consensus_equal_explicit_loops():
     rng = np.random.default_rng(7)
     positions = rng.uniform(-40, 40, (60, 2))
     observed = rng.uniform(-20, 20, (6, 2))
-    observed[:4] = to_robot(positions[[3, 17, 25, 40]], 1.0, -2.0, 0.8)  # four of them are mapped poles
     tol = 1.0
-    stars = Constellation(positions, max_separation_m=80.0)
-    votes = stars.votes(observed, tol)
-    for i in range(6):
-        for a in range(60):
-            expected = 0
-            for j in range(6):
-                if j == i:
-                    continue
-                d_ij = np.linalg.norm(observed[i] - observed[j])
-                seps = [np.linalg.norm(positions[a] - positions[b]) for b in range(60) if b != a]
-                expected += any(abs(s - d_ij) <= tol for s in seps)
-            assert votes[i, a] == expected
-    for i, a in enumerate([3, 17, 25, 40]):
-        assert votes[i, a] >= 3  # the three other mapped poles vote for a mapped pole's own landmark
-    top = stars.candidates(observed, 3, tol)
-    for i in range(6):  # most votes first, ties by the smaller landmark index
-        assert top[i].tolist() == sorted(range(60), key=lambda a: (-votes[i, a], a))[:3]
+    stars = Constellation(positions, max_separation_m=50.0)
+    made = stars.hypotheses(observed, tol, budget=10**6)
+    expected = []
+    pairs = [(i, j) for i in range(6) for j in range(i + 1, 6)]
+    pairs.sort(key=lambda p: np.linalg.norm(observed[p[1]] - observed[p[0]]))  # nearest first
+    for i, j in pairs:
+        d = np.linalg.norm(observed[j] - observed[i])
+        if d < MIN_BASELINE_M or d > 50.0 - tol:
+            continue
+        block = [
+            (np.linalg.norm(positions[a] - positions[b]), a, b)
+            for a in range(60)
+            for b in range(60)
+            if a != b
+            and np.linalg.norm(positions[a] - positions[b]) <= 50.0
+            and abs(np.linalg.norm(positions[a] - positions[b]) - d) <= tol
+        ]
+        expected += [(i, a, j, b) for _, a, b in sorted(block)]
+    assert [tuple(h) for h in made] == expected and len(expected) > 20
+    cut = stars.hypotheses(observed, tol, budget=17)
+    assert [tuple(h) for h in cut] == expected[:17]
+    yaw, t = rng.uniform(-np.pi, np.pi, 5), rng.uniform(-10, 10, (5, 2))
+    inliers, residual, matches = stars.consensus(observed, yaw, t, 3.0)
+    for h in range(5):
+        placed = transform(observed, yaw[h], t[h])
+        dist = np.linalg.norm(placed[:, None, :] - positions[None], axis=-1)
+        near = dist.min(axis=1) <= 3.0
+        assert inliers[h] == near.sum() and residual[h] == pytest.approx(dist.min(axis=1)[near].sum())
+        assert (matches[h] == np.where(near, dist.argmin(axis=1), -1)).all()
+
+
+@settings(max_examples=25, deadline=None)
+@given(pose=poses, seed=st.integers(0, 2**31 - 1))
+def test_geometry_alone_finds_a_pose_from_enough_mapped_poles(pose, seed):
+    """Ten mapped poles in view among a map of 400 (a dense campus), two unmapped ones: the
+    constellation alone gives the pose (no descriptor, no identity)."""
+    rng = np.random.default_rng(seed)
+    x, y, yaw = pose
+    positions = rng.uniform(-150, 150, (400, 2)) + [x, y]
+    near = np.flatnonzero(np.linalg.norm(positions - [x, y], axis=1) < 30)
+    if len(near) < 10:
+        return
+    seen = rng.choice(near, 10, replace=False)
+    observed = np.vstack([to_robot(positions[seen], x, y, yaw), rng.uniform(-25, 25, (2, 2))])
+    observed[:10] += rng.normal(0, 0.05, (10, 2))
+    stars = Constellation(positions, max_separation_m=62.0)
+    fix = constellation.localize(observed, stars, 0.5, 3, 20000)
+    assert fix.found and np.hypot(fix.x - x, fix.y - y) < 0.3 and abs(np.degrees(wrap(fix.yaw - yaw))) < 2
+    assert set(fix.matches[:10]) == set(seen)
 
 
 def test_places_are_a_stride_apart_along_the_route():

@@ -86,12 +86,15 @@ def hypothesis_poses(observed: np.ndarray, candidates: np.ndarray, pairs: np.nda
     """(yaw (H,), t (H, 2)) of the transforms mapping poles i, j onto candidates a, b: the yaw of
     the segment, the translation through the midpoints (the least-squares fit of the two)."""
     i, a, j, b = pairs.T
-    v = observed[j] - observed[i]
-    w = candidates[j, b] - candidates[i, a]
+    return segment_poses(observed[i], observed[j], candidates[i, a], candidates[j, b])
+
+
+def segment_poses(oi: np.ndarray, oj: np.ndarray, ca: np.ndarray, cb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(yaw (H,), t (H, 2)) mapping each segment oi -> oj onto ca -> cb (midpoint onto midpoint)."""
+    v, w = oj - oi, cb - ca
     yaw = wrap(np.arctan2(w[:, 1], w[:, 0]) - np.arctan2(v[:, 1], v[:, 0]))
     c, s = np.cos(yaw), np.sin(yaw)
-    mid_o = (observed[i] + observed[j]) / 2
-    mid_c = (candidates[i, a] + candidates[j, b]) / 2
+    mid_o, mid_c = (oi + oj) / 2, (ca + cb) / 2
     t = mid_c - np.stack([c * mid_o[:, 0] - s * mid_o[:, 1], s * mid_o[:, 0] + c * mid_o[:, 1]], axis=1)
     return yaw, t
 
@@ -128,36 +131,42 @@ def ransac(
     """The best pose from every pair hypothesis (at most `max_hypotheses`, a uniform subset drawn
     from `rng` beyond), refined by least squares on its inliers (see the module doc)."""
     observed, candidates = np.asarray(observed, np.float64), np.asarray(candidates, np.float64)
-    if (
-        observed.ndim != 2
-        or observed.shape[1] != 2
-        or candidates.shape[:1] + candidates.shape[2:]
-        != (
-            len(observed),
-            2,
-        )
-    ):
+    shape_ok = observed.ndim == 2 and observed.shape[1] == 2 and candidates.ndim == 3
+    if not shape_ok or candidates.shape[0] != len(observed) or candidates.shape[2] != 2:
         raise ValueError(f"expected observed (n, 2) and candidates (n, K, 2), got {observed.shape}, {candidates.shape}")
     if len(observed) < 2:
         return NO_FIX
     pairs = pair_hypotheses(observed, candidates, inlier_m)
     if len(pairs) > max_hypotheses:
         pairs = pairs[np.sort(rng.choice(len(pairs), max_hypotheses, replace=False))]
+    return best_fix(
+        observed,
+        pairs,
+        lambda block: hypothesis_poses(observed, candidates, block),
+        lambda yaw, t: consensus(observed, candidates, yaw, t, inlier_m),
+        lambda held, matches: candidates[held, matches[held]],
+        min_inliers,
+    )
+
+
+def best_fix(observed: np.ndarray, pairs: np.ndarray, poses, score, targets, min_inliers: int) -> Fix:
+    """The pose of the hypothesis with most inliers (then the smallest residual, then the first),
+    refined by least squares on its inliers. `poses(pairs) -> (yaw, t)`, `score(yaw, t) -> (inliers,
+    residual, matches)` and `targets(held, matches)`: the map positions the held poles matched."""
     if not len(pairs):
         return NO_FIX
     best = (-1, np.inf, None, None)  # inliers, residual, yaw, t
     for start in range(0, len(pairs), HYPOTHESIS_BLOCK):
-        yaw, t = hypothesis_poses(observed, candidates, pairs[start : start + HYPOTHESIS_BLOCK])
-        inliers, residual, _ = consensus(observed, candidates, yaw, t, inlier_m)
+        yaw, t = poses(pairs[start : start + HYPOTHESIS_BLOCK])
+        inliers, residual, _ = score(yaw, t)
         # most inliers, then the smallest residual, then the first: lexsort's last key is primary
         h = np.lexsort((np.arange(len(yaw)), residual, -inliers))[0]
         if (inliers[h], -residual[h]) > (best[0], -best[1]):
             best = (int(inliers[h]), float(residual[h]), yaw[h : h + 1], t[h : h + 1])
     inliers, _, yaw, t = best
-    _, _, matches = consensus(observed, candidates, yaw, t, inlier_m)
-    matches = matches[0]
+    matches = score(yaw, t)[2][0]
     if inliers < max(min_inliers, 2):
         return Fix(False, np.nan, np.nan, np.nan, inliers, len(pairs), matches)
     held = np.flatnonzero(matches >= 0)
-    yaw_ls, t_ls = fit_rigid(observed[held], candidates[held, matches[held]])
+    yaw_ls, t_ls = fit_rigid(observed[held], targets(held, matches))
     return Fix(True, float(t_ls[0]), float(t_ls[1]), float(wrap(yaw_ls)), inliers, len(pairs), matches)

@@ -25,7 +25,7 @@ from spl.baselines import POINT_BASED
 from spl.evaluate import protocol
 from spl.evaluate.methods import RowDescriptors, available_methods, training_seeds
 from spl.evaluate.points import PointDescriptors
-from spl.localize import summary
+from spl.localize import constellation, summary
 from spl.localize.constellation import Constellation
 from spl.localize.places import observed_poles, places
 from spl.localize.pose import ransac, wrap
@@ -71,19 +71,7 @@ def compute(ctx: StageContext) -> StageOutput:
         seconds[method] = time.perf_counter() - start
     if lc.geometry and len(seen):
         start = time.perf_counter()
-        for draw in draws:
-            db = database[database["seed"] == draw].sort_values("landmark_id", kind="stable")
-            positions = landmarks.loc[db["landmark_id"], ["x", "y"]].to_numpy(np.float64)
-            # two poles in view are at most twice the farthest observation apart
-            map_ = Constellation(positions, max_separation_m=2 * float(seen["range"].max()) + 2 * lc.inlier_m)
-            top = np.zeros((len(seen), min(lc.top_k, len(db))), np.int64)
-            for _, index in groups:
-                xy = seen[["rx", "ry"]].to_numpy(np.float64)[index]
-                top[index] = map_.candidates(xy, lc.top_k, 2 * lc.inlier_m)
-            correct = np.full(len(seen), -1, np.int64)  # it retrieves nothing: no correct count
-            outcomes.append(
-                _localize(config, groups, seen, where, top, correct, positions, db, summary.GEOMETRY, -1, draw)
-            )
+        outcomes += _geometry(config, groups, seen, where, landmarks, database, draws)
         seconds[summary.GEOMETRY] = time.perf_counter() - start
         methods = [*methods, summary.GEOMETRY]
     result = summary.outcome_columns(pd.concat(outcomes, ignore_index=True), list(lc.success_m))
@@ -121,6 +109,30 @@ def _pairs(methods: list[str]) -> list[tuple[str, str]]:
     return pairs + [(m, summary.GEOMETRY) for m in methods if m != summary.GEOMETRY and summary.GEOMETRY in methods]
 
 
+def _geometry(config, groups, seen, where, landmarks, database, draws) -> list[pd.DataFrame]:
+    """The geometry-only baseline's places for every draw: computed once per distinct database (at
+    the headline size 0 every draw holds every landmark, so one map serves them all)."""
+    lc = config.localize
+    xy = seen[["rx", "ry"]].to_numpy(np.float64)
+    # two poles in view are at most twice the farthest observation apart
+    reach = 2 * float(seen["range"].max()) + 2 * lc.inlier_m
+    done: dict[tuple, pd.DataFrame] = {}
+    out = []
+    for draw in draws:
+        db = database[database["seed"] == draw].sort_values("landmark_id", kind="stable")
+        key = tuple(db["landmark_id"])
+        if key not in done:
+            positions = landmarks.loc[db["landmark_id"], ["x", "y"]].to_numpy(np.float64)
+            stars = Constellation(positions, max_separation_m=reach)
+            fixes = {
+                place: constellation.localize(xy[index], stars, lc.inlier_m, lc.min_inliers, lc.max_hypotheses)
+                for place, index in groups
+            }
+            done[key] = _outcomes(config, groups, seen, where, fixes, np.full(len(seen), -1), db)
+        out.append(_labelled(done[key], summary.GEOMETRY, -1, draw))
+    return out
+
+
 def _in_view(observations: pd.DataFrame, view: str) -> np.ndarray:
     """Which observations a view keeps: every one (`all`) or the SPL ones (`spl`: few points, far)."""
     if view == "spl":
@@ -140,38 +152,55 @@ def _place_groups(seen: pd.DataFrame) -> list[tuple[tuple[str, str, int], np.nda
 def _retrieve(describer: RowDescriptors, method: str, k: int, seen: pd.DataFrame, db: pd.DataFrame, top_k: int):
     """(top (n, K) database indices by similarity, stable: ties keep the database's landmark order;
     correct (n,) the 0-based rank of each pole's own landmark, ties against it, -1 if unmapped)."""
-    query = describer.get(method, seen["row"].to_numpy(np.int64), k)
+    # an observation in view at several places (or in both views) is ranked once
+    rows, back = np.unique(seen["row"].to_numpy(np.int64), return_inverse=True)
+    query = describer.get(method, rows, k)
     entries = describer.get(method, db["row"].to_numpy(np.int64), k)
     sim = protocol.similarities(query, entries, RowDescriptors.similarity(method))
     kk = min(top_k, sim.shape[1])
     top = np.argsort(-sim, axis=1, kind="stable")[:, :kk]
     column = {int(lm): j for j, lm in enumerate(db["landmark_id"])}
-    own = np.array([column.get(int(lm), -1) for lm in seen["landmark_id"]], np.int64)
+    landmark_of_row = np.zeros(len(rows), np.int64)
+    landmark_of_row[back] = seen["landmark_id"].to_numpy(np.int64)
+    own = np.array([column.get(int(lm), -1) for lm in landmark_of_row], np.int64)
     mapped = own >= 0
-    correct = np.full(len(seen), -1, np.int64)
+    correct = np.full(len(rows), -1, np.int64)
     if mapped.any():
         correct_sim = sim[np.flatnonzero(mapped), own[mapped]]
         correct[mapped] = (sim[mapped] >= correct_sim[:, None]).sum(axis=1) - 1
-    return top, correct
+    return top[back], correct[back]
 
 
 def _localize(config, groups, seen, where, top, correct, positions, db, method, train_seed, draw) -> pd.DataFrame:
     """One row per place: what it observed, how much of it the method retrieved, and the fix."""
     lc = config.localize
-    truth = where.set_index(["session", "place"])
     xy = seen[["rx", "ry"]].to_numpy(np.float64)
-    landmark = seen["landmark_id"].to_numpy(np.int64)
-    in_db = np.isin(landmark, db["landmark_id"].to_numpy())
+    fixes = {}
+    for (session, view, place), index in groups:
+        stream = [config.seed, RANSAC_STREAM, int(draw), int(place), _session_index(config, session)]
+        fixes[session, view, place] = ransac(
+            xy[index],
+            positions[top[index]],
+            lc.inlier_m,
+            lc.min_inliers,
+            lc.max_hypotheses,
+            np.random.default_rng(stream),
+        )
+    return _labelled(_outcomes(config, groups, seen, where, fixes, correct, db), method, train_seed, draw)
+
+
+def _outcomes(config, groups, seen, where, fixes, correct, db) -> pd.DataFrame:
+    """One row per (session, view, place) of `where`: the poles in view, those the method retrieved
+    (`correct`: each pole's rank of its own landmark, -1 unmapped), the fix and its errors."""
+    lc = config.localize
+    truth = where.set_index(["session", "place"])
+    in_db = np.isin(seen["landmark_id"].to_numpy(np.int64), db["landmark_id"].to_numpy())
     spl = seen["is_spl"].to_numpy(bool)
     ranges = seen["range"].to_numpy(np.float64)
-    rows, done = [], set()
-    for (session, view, place), index in groups:
-        done.add((session, view, place))
-        rng = np.random.default_rng(
-            [config.seed, RANSAC_STREAM, int(draw), int(place), _session_index(config, session)]
-        )
-        fix = ransac(xy[index], positions[top[index]], lc.inlier_m, lc.min_inliers, lc.max_hypotheses, rng)
-        t = truth.loc[(session, place)]
+    rows = []
+    for key, index in groups:
+        session, view, place = key
+        fix, t = fixes[key], truth.loc[(session, place)]
         rows.append(
             {
                 "session": session,
@@ -197,15 +226,19 @@ def _localize(config, groups, seen, where, top, correct, positions, db, method, 
     empty.update(correct_top_k=0, found=False, inliers=0, hypotheses=0, x=np.nan, y=np.nan, yaw=np.nan)
     empty.update(error_m=np.nan, yaw_error_deg=np.nan)
     for view, (session, place) in itertools.product(lc.views, zip(where["session"], where["place"])):
-        if (session, view, int(place)) not in done:  # no pole in view there: no fix
+        if (session, view, int(place)) not in fixes:  # no pole in view there: no fix
             rows.append({"session": session, "view": view, "place": int(place), **empty})
-    frame = pd.DataFrame(rows)
+    return pd.DataFrame(rows).sort_values(["session", "view", "place"], kind="stable").reset_index(drop=True)
+
+
+def _labelled(frame: pd.DataFrame, method: str, train_seed: int, draw: int) -> pd.DataFrame:
+    frame = frame.copy()
     frame.insert(0, "seed", int(draw))
     frame.insert(0, "train_seed", int(train_seed))
     frame.insert(0, "method", method)
     if method == summary.GEOMETRY:
-        frame[["correct_top1", "correct_top_k"]] = -1
-    return frame.sort_values(["session", "view", "place"], kind="stable").reset_index(drop=True)
+        frame[["correct_top1", "correct_top_k"]] = -1  # it retrieves nothing
+    return frame
 
 
 def _session_index(config, session: str) -> int:
