@@ -7,8 +7,10 @@ The base run is the configuration's own run (`runs/<run id>`); each value gets a
 the base run's record of that stage is not computed: the base's folder is linked into the variant
 (hard links, so a later write in the variant replaces its own entry and never the base's) and its
 record is copied into the variant's manifest with `linked_from`. The first stage whose key differs
-and every stage after it are computed in the variant. Stages run up to `--through` (default
-06_range_analysis: 07 is the twin's sweep, long on the paper profile).
+and every stage after it are computed in the variant, without figures (what an ablation compares
+is the table; a variant's notebook or `spl <verb> --run-id <variant>` draws them, reusing its
+outputs). Stages run up to `--through` (default 06_range_analysis: 07 is the twin's sweep, long
+on the paper profile).
 
 Several keys that change together are one ablation: `--vary train.augment_dropout+train.augment_shift_deg=0.1+3,0+0`
 sets both keys per value.
@@ -149,7 +151,7 @@ def run_variant(base: Run, config: Config, value, through: stages.Stage, progres
             _link_stage(base, run, stage)
             linked.append(stage.name)
             continue
-        run_stage(stage, run, progress=progress)
+        run_stage(stage, run, progress=progress, figures=False)  # drawn when the variant is opened
         computed.append(stage.name)
     return Variant(value, run, linked, computed)
 

@@ -193,7 +193,7 @@ def stage_digests(folder: Path, profile: str = "quick", overrides: dict[str, Any
     out = twin_digests(config.data_root, config.data.sessions) if config.data.source == "twin" else {}
     run = Run.create(config)
     for stage in stages.STAGES:
-        run_stage(stage, run, progress=False)
+        run_stage(stage, run, progress=False, figures=False)  # digests only
         for name, file in KEY_OUTPUTS:
             if name == stage.name and (run.dir / name / file).exists():
                 out[f"{name}/{file}"] = digest(run.dir / name / file)

@@ -150,8 +150,12 @@ def compute(ctx: StageContext, module=None) -> StageOutput:
         return module.compute(ctx)
 
 
-def run_stage(stage: Stage | str, run: Run, force: bool = False, progress: bool | None = None) -> StageResult:
-    """Compute `stage` in `run` (or reuse it), record it, write its figures.
+def run_stage(
+    stage: Stage | str, run: Run, force: bool = False, progress: bool | None = None, figures: bool = True
+) -> StageResult:
+    """Compute `stage` in `run` (or reuse it), record it, write its figures (`figures`: False leaves
+    them to a later call that asks for them, e.g. the notebook; what only digests or compares outputs,
+    `spl doctor` and `spl ablate`'s variants, needs none).
 
     First every upstream output it reads must be what its stage recorded (`Run.check_inputs`
     raises a `ChangedInputError` naming the file and the command that rewrites it), whether the
@@ -175,8 +179,9 @@ def run_stage(stage: Stage | str, run: Run, force: bool = False, progress: bool 
         result.platform_key = machine.current_key()
         result.input_fingerprint = fingerprint(parts["inputs"])
     run.record(stage, result)
-    _write_figures(ctx, result)
-    run.record(stage, result)
+    if figures:
+        _write_figures(ctx, result)
+        run.record(stage, result)
     return result
 
 

@@ -254,7 +254,7 @@ def test_fpfh_describes_the_pole_images_cut(small_twin, tmp_path):
     )
     run = Run.create(config)
     for stage in (stages.DECODE, stages.DETECT, stages.TRACK, stages.POLE_IMAGE):
-        run_stage(stage, run, progress=False)
+        run_stage(stage, run, progress=False, figures=False)
     obs, image_stats = catalog.observations(run), catalog.image_stats(run)
     rows = np.random.default_rng(0).choice(len(obs), 60, replace=False)
     store = PointDescriptors(run)

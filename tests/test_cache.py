@@ -237,6 +237,16 @@ def test_an_edited_figures_module_redraws_without_recomputing(studied, tmp_path,
     assert json.loads(figures.read_text())["key"] != before
 
 
+def test_a_stage_run_without_figures_draws_them_when_next_asked(tmp_path, nclt_root):
+    run = Run.create(_config(tmp_path, nclt_root))
+    bare = run_stage(stages.DECODE, run, progress=False, figures=False)
+    folder = run.dir / stages.DECODE.name / "figures"
+    assert not folder.exists() and bare.figures == []
+    drawn = run_stage(stages.DECODE, run, progress=False)
+    assert drawn.reused and drawn.figures and all((run.dir / stages.DECODE.name / f).exists() for f in drawn.figures)
+    assert json.loads((run.dir / "manifest.json").read_text())["stages"][stages.DECODE.name]["figures"] == drawn.figures
+
+
 # --------------------------------------------------------------------------- outputs checked
 
 

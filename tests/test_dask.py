@@ -50,7 +50,7 @@ def _config(root: Path, tmp: Path, name: str, **parallel):
 def _run(root: Path, tmp: Path, name: str, **parallel) -> Path:
     run = Run.create(_config(root, tmp, name, **parallel))
     for stage in PER_SCAN:
-        run_stage(stage, run, progress=False)
+        run_stage(stage, run, progress=False, figures=False)
     return run.dir
 
 
@@ -67,7 +67,7 @@ def test_a_worker_killed_during_detection_changes_nothing(small_twin, tmp_path):
     local = _run(small_twin, tmp_path, "undisturbed")
     cfg = _config(small_twin, tmp_path, "killed", backend="dask", max_in_flight=2)
     run = Run.create(cfg)
-    run_stage(stages.DECODE, run, progress=False)
+    run_stage(stages.DECODE, run, progress=False, figures=False)
     client = dask_backend.client(cfg.parallel, cfg.workers)
     killed = threading.Event()
 
@@ -158,12 +158,12 @@ def test_a_scan_that_fails_in_its_task_is_counted_like_on_the_local_pool(small_t
     for backend in ("local", "dask"):
         cfg = _config(root, tmp_path, backend, backend=backend)
         run = Run.create(cfg)
-        run_stage(stages.DECODE, run, progress=False)
+        run_stage(stages.DECODE, run, progress=False, figures=False)
         victim = sorted((root / cfg.data.sessions[0] / "velodyne_sync").iterdir())[40]
         kept = victim.read_bytes()
         victim.write_bytes(kept[:13])  # truncated after 01_decode read it
         try:
-            run_stage(stages.DETECT, run, progress=False)
+            run_stage(stages.DETECT, run, progress=False, figures=False)
         finally:
             victim.write_bytes(kept)
         skipped[backend] = run.recorded(stages.DETECT)["skipped"]

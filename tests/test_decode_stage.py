@@ -32,7 +32,7 @@ def _config(tmp_path, nclt_root, **extra):
 
 def test_writes_the_design_schema_for_every_session(tmp_path, nclt_root):
     cfg = _config(tmp_path, nclt_root)
-    result = run_stage(stages.DECODE, Run.create(cfg), progress=False)
+    result = run_stage(stages.DECODE, Run.create(cfg), progress=False, figures=False)
     scans = pd.read_parquet(cfg.run_dir / stages.DECODE.name / "scans.parquet")
     assert list(scans.columns) == SCAN_COLUMNS
     assert scans["utime"].dtype == np.int64
@@ -54,7 +54,7 @@ def test_writes_the_design_schema_for_every_session(tmp_path, nclt_root):
 def test_stride_and_max_scans(tmp_path, nclt_root):
     cfg = _config(tmp_path, nclt_root, **{"decode.scan_stride": 2, "decode.max_scans": 2})
     run = Run.create(cfg)
-    run_stage(stages.DECODE, run, progress=False)
+    run_stage(stages.DECODE, run, progress=False, figures=False)
     scans = catalog.scans(run)
     assert scans.groupby("session").size().to_dict() == {"2012-05-26": 2, "2012-08-04": 2}
     np.testing.assert_array_equal(np.diff(scans[scans.session == "2012-05-26"].utime), [200_000])
@@ -66,26 +66,26 @@ def test_bad_scans_are_skipped_counted_and_named(tmp_path, nclt_root):
     files[1].write_bytes(files[1].read_bytes()[:-3])  # truncated
     files[2].write_bytes(b"")  # empty
     cfg = _config(tmp_path, nclt_root)
-    result = run_stage(stages.DECODE, Run.create(cfg), progress=False)
+    result = run_stage(stages.DECODE, Run.create(cfg), progress=False, figures=False)
     assert result.counts["2012-05-26"] == 4
     assert result.skipped["counts"]["2012-05-26"] == {"unreadable scan file": 2}
     examples = " ".join(result.skipped["examples"]["2012-05-26"]["unreadable scan file"])
     assert files[1].name in examples and "not a multiple of 8" in examples and "empty" in examples
     strict = _config(tmp_path, nclt_root, **{"decode.on_bad_scan": "raise", "run_id": "strict"})
     with pytest.raises(InputFormatError, match="2 unreadable scan"):
-        run_stage(stages.DECODE, Run.create(strict), progress=False)
+        run_stage(stages.DECODE, Run.create(strict), progress=False, figures=False)
     assert not (strict.run_dir / stages.DECODE.name / "scans.parquet").exists()
 
 
 def test_unchanged_inputs_reuse_the_stage_and_changes_recompute(tmp_path, nclt_root):
     cfg = _config(tmp_path, nclt_root)
-    assert not run_stage(stages.DECODE, Run.create(cfg), progress=False).reused
-    assert run_stage(stages.DECODE, Run.create(cfg), progress=False).reused
-    assert not run_stage(stages.DECODE, Run.create(cfg), force=True, progress=False).reused
+    assert not run_stage(stages.DECODE, Run.create(cfg), progress=False, figures=False).reused
+    assert run_stage(stages.DECODE, Run.create(cfg), progress=False, figures=False).reused
+    assert not run_stage(stages.DECODE, Run.create(cfg), force=True, progress=False, figures=False).reused
     changed = _config(tmp_path, nclt_root, **{"decode.max_scans": 3})
-    assert not run_stage(stages.DECODE, Run.create(changed), progress=False).reused
+    assert not run_stage(stages.DECODE, Run.create(changed), progress=False, figures=False).reused
     (nclt_root / "2012-05-26" / "velodyne_sync" / f"{T0 + 100_000}.bin").unlink()
-    result = run_stage(stages.DECODE, Run.create(changed), progress=False)
+    result = run_stage(stages.DECODE, Run.create(changed), progress=False, figures=False)
     assert not result.reused and result.counts["2012-05-26"] == 3
 
 
@@ -99,19 +99,21 @@ def test_a_crash_leaves_no_half_written_artifact(tmp_path, nclt_root, monkeypatc
 
     monkeypatch.setattr(pd.DataFrame, "to_parquet", crash)
     with pytest.raises(KeyboardInterrupt):
-        run_stage(stages.DECODE, Run.create(cfg), progress=False)
+        run_stage(stages.DECODE, Run.create(cfg), progress=False, figures=False)
     stage = cfg.run_dir / stages.DECODE.name
     assert list(stage.iterdir()) == []  # neither the artifact nor its temporary file
     monkeypatch.undo()
-    assert not run_stage(stages.DECODE, Run.create(cfg), progress=False).reused  # no stale record to reuse
+    assert not run_stage(
+        stages.DECODE, Run.create(cfg), progress=False, figures=False
+    ).reused  # no stale record to reuse
 
 
 def test_process_pool_gives_the_same_table(tmp_path, nclt_root):
     one = _config(tmp_path, nclt_root, run_id="one")
     two = _config(tmp_path, nclt_root, run_id="two", workers=2)
     run_one, run_two = Run.create(one), Run.create(two)
-    run_stage(stages.DECODE, run_one, progress=False)
-    run_stage(stages.DECODE, run_two, progress=False)
+    run_stage(stages.DECODE, run_one, progress=False, figures=False)
+    run_stage(stages.DECODE, run_two, progress=False, figures=False)
     a, b = catalog.scans(run_one), catalog.scans(run_two)
     pd.testing.assert_frame_equal(a, b)
 

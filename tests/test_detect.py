@@ -202,13 +202,13 @@ def test_stage_on_sessions_without_poles_writes_an_empty_table(tmp_path, nclt_ro
         "nclt", overrides={"data.root": str(nclt_root), "output_root": str(tmp_path / "runs"), "workers": 1}
     )
     run = Run.create(cfg)
-    run_stage(stages.DECODE, run, progress=False)
-    result = run_stage(stages.DETECT, run, progress=False)
+    run_stage(stages.DECODE, run, progress=False, figures=False)
+    result = run_stage(stages.DETECT, run, progress=False, figures=False)
     found = catalog.detections(run)
     assert list(found.columns) == COLUMNS
     assert found["utime"].dtype == np.int64
     assert result.counts["2012-05-26"]["local_maps"] >= 1
-    assert run_stage(stages.DETECT, run, progress=False).reused
+    assert run_stage(stages.DETECT, run, progress=False, figures=False).reused
 
 
 def test_poles_canopied_in_most_of_their_maps_are_rejected_as_trees():

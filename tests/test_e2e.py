@@ -178,8 +178,16 @@ def test_second_run_reuses_every_stage(study):
 
 
 def test_a_cli_only_run_reports_every_key_figure(study, capsys):
-    """`spl decode` ... `spl evaluate`, then `spl report`, without a notebook: the same figures."""
+    """`spl decode` ... `spl localize`, then `spl report`, without a notebook: the same figures.
+
+    The run is the study's outputs hard-linked into another run folder with every figure, figure
+    record and notebook removed (what the notebooks computed is the stages' same function): every
+    stage command reuses its outputs and draws its figures itself."""
     cfg, _ = study
+    run_dir = Path(cfg.output_root) / "cli"
+    shutil.copytree(cfg.run_dir, run_dir, copy_function=os.link)
+    for folder in [*run_dir.glob("*/figures"), run_dir / "notebooks"]:
+        shutil.rmtree(folder)
     flags = [
         "--profile",
         "quick",
@@ -189,12 +197,11 @@ def test_a_cli_only_run_reports_every_key_figure(study, capsys):
         f"output_root={cfg.output_root}",
         "--set",
         f"data.root={cfg.data.root}",
-        "--set",
-        "train.epochs=2",
     ]
     for stage in stages.STAGES:
         assert main([stage.verb, *flags]) == 0, capsys.readouterr().err
-    run_dir = Path(cfg.output_root) / "cli"
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    assert all(manifest["stages"][s.name]["reused"] for s in stages.STAGES)
     reports = Path(cfg.output_root).parent / "cli-reports"
     assert main(["report", str(run_dir), "--out", str(reports)]) == 0
     page = (reports / "cli" / "index.html").read_text()

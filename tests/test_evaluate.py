@@ -182,7 +182,7 @@ def _small_study(tmp_path, patterns=None, **overrides) -> Run:
 
 def test_stage_writes_tables_for_every_method(tmp_path):
     run = _small_study(tmp_path)
-    result = run_stage(stages.EVALUATE, run, progress=False)
+    result = run_stage(stages.EVALUATE, run, progress=False, figures=False)
     assert result.counts["methods"] == ["cl", "raw", "fourier", "ringkey"] and result.counts["landmarks"] == 30
     tables = catalog.recall_tables(run)
     overall = tables["recall_overall"].set_index(["database", "landmarks", "method"])
@@ -230,7 +230,7 @@ def test_ranks_and_tables_do_not_depend_on_the_workers(tmp_path, monkeypatch):
     outputs = {}
     for workers in (1, 2):
         run = _small_study(tmp_path / str(workers), _sparse_patterns(3), workers=workers)
-        run_stage(stages.EVALUATE, run, progress=False)
+        run_stage(stages.EVALUATE, run, progress=False, figures=False)
         folder = run.dir / stages.EVALUATE.name
         outputs[workers] = {p.name: p.read_bytes() for p in folder.iterdir() if p.suffix in (".csv", ".parquet")}
     assert outputs[1] == outputs[2] and "ranks.parquet" in outputs[1]
@@ -386,7 +386,7 @@ def test_the_stage_evaluates_every_test_session_on_the_same_database(tmp_path):
     np.save(run.path(stages.TRAIN, "cl/seed0/embeddings.npy"), np.eye(30, dtype=np.float32)[label])
     write_parquet(run.path(stages.TRAIN, "split.parquet"), pd.DataFrame({"track_id": np.arange(30), "role": "train"}))
     write_json(run.path(stages.TRAIN, "raw/method.json"), {"method": "raw"})
-    result = run_stage(stages.EVALUATE, run, progress=False)
+    result = run_stage(stages.EVALUATE, run, progress=False, figures=False)
     assert set(result.counts["queries_first_draw_by_session"]) == {JANUARY, AUGUST}
     ranks = catalog.ranks(run)
     sessions = obs.set_index("obs_id").loc[ranks["obs_id"], "session"].to_numpy()

@@ -226,7 +226,7 @@ def _decoded_run(tmp_path, nclt_root, **extra) -> tuple:
     }
     cfg = load_config("nclt", overrides=overrides)
     run = Run.create(cfg)
-    run_stage(stages.DECODE, run, progress=False)
+    run_stage(stages.DECODE, run, progress=False, figures=False)
     return run.config, run
 
 
@@ -280,7 +280,7 @@ def test_stage_images_every_observation_from_its_scan(tmp_path, nclt_root, extra
     cfg, run = _decoded_run(tmp_path, nclt_root, **{"robot.min_return_range": 1.0, "image.radius": 4.0, **extra})
     scans = catalog.scans(run)
     obs = _write_observations(run, scans)
-    result = run_stage(stages.POLE_IMAGE, run, progress=False)
+    result = run_stage(stages.POLE_IMAGE, run, progress=False, figures=False)
     images, stats = catalog.images(run), catalog.image_stats(run)
     assert isinstance(images, np.memmap) and images.dtype == np.uint8 and images.shape == (len(obs), 80, 360)
     assert list(stats.columns) == ["obs_id", "occupied_cells", "points_used", "ground_z"]
@@ -297,8 +297,8 @@ def test_stage_images_every_observation_from_its_scan(tmp_path, nclt_root, extra
         assert (stats.groupby([obs.session, obs.track_id]).ground_z.nunique() == 1).all()
     manifest = json.loads((run.dir / "manifest.json").read_text())
     assert manifest["stages"][stages.POLE_IMAGE.name]["counts"]["2012-08-04"]["images"] == 16
-    assert run_stage(stages.POLE_IMAGE, run, progress=False).reused  # unchanged inputs: reused
-    assert not run_stage(stages.POLE_IMAGE, run, force=True, progress=False).reused
+    assert run_stage(stages.POLE_IMAGE, run, progress=False, figures=False).reused  # unchanged inputs: reused
+    assert not run_stage(stages.POLE_IMAGE, run, force=True, progress=False, figures=False).reused
 
 
 def test_stage_on_the_pool_matches_in_process_and_follows_row_order(tmp_path, nclt_root):
@@ -306,14 +306,14 @@ def test_stage_on_the_pool_matches_in_process_and_follows_row_order(tmp_path, nc
     scans = catalog.scans(run)
     obs = _write_observations(run, scans, per_scan=2).sample(frac=1.0, random_state=1)  # rows not in scan order
     obs.to_parquet(run.path(stages.TRACK, "observations.parquet"), index=False)
-    run_stage(stages.POLE_IMAGE, run, progress=False)
+    run_stage(stages.POLE_IMAGE, run, progress=False, figures=False)
     one = np.array(catalog.images(run))
     cfg2 = load_config(
         "nclt",
         overrides={"data.source": "nclt", "data.root": cfg.data.root, "output_root": cfg.output_root, "workers": 2},
     )
     run2 = Run.create(cfg2)
-    run_stage(stages.POLE_IMAGE, run2, force=True, progress=False)
+    run_stage(stages.POLE_IMAGE, run2, force=True, progress=False, figures=False)
     two = catalog.images(run2)
     np.testing.assert_array_equal(one, two)
     stats = catalog.image_stats(run)
@@ -326,7 +326,7 @@ def test_stage_on_the_pool_matches_in_process_and_follows_row_order(tmp_path, nc
 def test_parameters_change_the_cache_key(tmp_path, nclt_root):
     cfg, run = _decoded_run(tmp_path, nclt_root)
     _write_observations(run, catalog.scans(run))
-    run_stage(stages.POLE_IMAGE, run, progress=False)
+    run_stage(stages.POLE_IMAGE, run, progress=False, figures=False)
     cfg2 = load_config(
         "nclt",
         overrides={
@@ -337,14 +337,14 @@ def test_parameters_change_the_cache_key(tmp_path, nclt_root):
             "image.encoding": "count",
         },
     )
-    assert not run_stage(stages.POLE_IMAGE, Run.create(cfg2), progress=False).reused
+    assert not run_stage(stages.POLE_IMAGE, Run.create(cfg2), progress=False, figures=False).reused
 
 
 def test_empty_observations_give_an_empty_array_and_schema_correct_stats(tmp_path, nclt_root):
     cfg, run = _decoded_run(tmp_path, nclt_root)
     obs = _write_observations(run, catalog.scans(run)).iloc[:0]
     obs.to_parquet(run.path(stages.TRACK, "observations.parquet"), index=False)
-    result = run_stage(stages.POLE_IMAGE, run, progress=False)
+    result = run_stage(stages.POLE_IMAGE, run, progress=False, figures=False)
     images, stats = catalog.images(run), catalog.image_stats(run)
     assert images.shape == (0, 80, 360) and images.dtype == np.uint8
     assert list(stats.columns) == ["obs_id", "occupied_cells", "points_used", "ground_z"] and len(stats) == 0
@@ -355,33 +355,33 @@ def test_empty_observations_give_an_empty_array_and_schema_correct_stats(tmp_pat
 def test_bad_observation_tables_are_named(tmp_path, nclt_root):
     cfg, run = _decoded_run(tmp_path, nclt_root)
     with pytest.raises(MissingInputError, match="observations.parquet does not exist"):
-        run_stage(stages.POLE_IMAGE, run, progress=False)
+        run_stage(stages.POLE_IMAGE, run, progress=False, figures=False)
     obs = _write_observations(run, catalog.scans(run))
     path = run.path(stages.TRACK, "observations.parquet")
     obs.loc[5, "x"] = np.nan
     obs.to_parquet(path, index=False)
     with pytest.raises(InputFormatError, match=r"row 5 \(obs_id 5\): column 'x'"):
-        run_stage(stages.POLE_IMAGE, run, progress=False)
+        run_stage(stages.POLE_IMAGE, run, progress=False, figures=False)
     obs.loc[5, "x"] = 1.0
     obs.loc[7, "utime"] = 123
     obs.to_parquet(path, index=False)
     with pytest.raises(InputFormatError, match="row 7: no scan"):
-        run_stage(stages.POLE_IMAGE, run, progress=False)
+        run_stage(stages.POLE_IMAGE, run, progress=False, figures=False)
     obs.drop(columns=["bearing"]).to_parquet(path, index=False)
     with pytest.raises(InputFormatError, match="missing column.*bearing"):
-        run_stage(stages.POLE_IMAGE, run, progress=False)
+        run_stage(stages.POLE_IMAGE, run, progress=False, figures=False)
 
 
 def test_an_unreadable_scan_leaves_its_images_empty_and_is_counted(tmp_path, nclt_root):
     cfg, run = _decoded_run(tmp_path, nclt_root, **{"image.ground": "sensor"})
     scans = catalog.scans(run)
     obs = _write_observations(run, scans)
-    run_stage(stages.POLE_IMAGE, run, progress=False)
+    run_stage(stages.POLE_IMAGE, run, progress=False, figures=False)
     before = np.array(catalog.images(run))
     bad = scans.iloc[1]
     with open(bad.path, "r+b") as fh:
         fh.truncate(13)
-    result = run_stage(stages.POLE_IMAGE, run, force=True, progress=False)
+    result = run_stage(stages.POLE_IMAGE, run, force=True, progress=False, figures=False)
     after = catalog.images(run)
     lost = ((obs.session == bad.session) & (obs.utime == bad.utime)).to_numpy()
     assert before[lost].any() and not after[lost].any()

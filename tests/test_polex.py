@@ -282,7 +282,7 @@ def test_the_stage_detects_with_polex_in_the_square_and_03_observes_only_inside_
     }
     run = Run.create(load_config("quick", overrides=overrides))
     for stage in (stages.DECODE, stages.DETECT, stages.TRACK):
-        run_stage(stage, run, progress=False)
+        run_stage(stage, run, progress=False, figures=False)
     detections, scans = catalog.detections(run), catalog.scans(run)
     assert len(detections) > 0
     ref = scans.set_index(["session", "utime"]).loc[list(zip(detections["session"], detections["utime"]))]

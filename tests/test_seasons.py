@@ -131,7 +131,7 @@ def three_session_run(winter_and_may, tmp_path_factory):
     )
     run = Run.create(cfg)
     for stage in (stages.DECODE, stages.DETECT, stages.TRACK):
-        result = run_stage(stage, run, progress=False)
+        result = run_stage(stage, run, progress=False, figures=False)
     return run, result
 
 

@@ -352,8 +352,8 @@ def decoded(tmp_path, nclt_root):
         "nclt", overrides={"data.root": str(nclt_root), "output_root": str(tmp_path / "runs"), "workers": 1}
     )
     run = Run.create(cfg)
-    run_stage(stages.DECODE, run, progress=False)
-    run_stage(stages.DETECT, run, progress=False)
+    run_stage(stages.DECODE, run, progress=False, figures=False)
+    run_stage(stages.DETECT, run, progress=False, figures=False)
     return run.config, run
 
 
@@ -373,7 +373,7 @@ def test_sessions_without_detections_give_a_warning_and_empty_tables(decoded):
     write_parquet(run.path(stages.DETECT, "detections.parquet"), empty_detections())
     run.invalidate(stages.DETECT)  # detections written by hand: a folder without a record, not 02's outputs
     with pytest.warns(StageWarning) as record:
-        result = run_stage(stages.TRACK, run, progress=False)
+        result = run_stage(stages.TRACK, run, progress=False, figures=False)
     text = " ".join(str(w.message) for w in record)
     assert "session 2012-05-26 has no detections" in text and "no common landmark" in text
     assert result.counts["landmarks"] == 0 and result.counts["warnings"]
@@ -381,7 +381,7 @@ def test_sessions_without_detections_give_a_warning_and_empty_tables(decoded):
     assert len(catalog.observations(run)) == 0
     # Reusing the stage repeats its warnings (a notebook re-run still says why it is empty).
     with pytest.warns(StageWarning) as again:
-        assert run_stage(stages.TRACK, run, progress=False).reused
+        assert run_stage(stages.TRACK, run, progress=False, figures=False).reused
     assert [str(w.message) for w in again] == [str(w.message) for w in record]
 
 
@@ -410,7 +410,7 @@ def test_sessions_without_a_common_landmark_give_observations_with_landmark_minu
     write_parquet(run.path(stages.DETECT, "detections.parquet"), det)
     run.invalidate(stages.DETECT)  # detections written by hand: a folder without a record, not 02's outputs
     with pytest.warns(StageWarning, match="no common landmark"):
-        result = run_stage(stages.TRACK, run, force=True, progress=False)
+        result = run_stage(stages.TRACK, run, force=True, progress=False, figures=False)
     _assert_schema(run)
     tracks, obs = catalog.tracks(run), catalog.observations(run)
     assert tracks["session"].tolist() == cfg.data.sessions and tracks["track_id"].tolist() == [0, 1]
@@ -426,4 +426,4 @@ def test_sessions_without_a_common_landmark_give_observations_with_landmark_minu
 def test_missing_upstream_stage_names_the_file_and_the_command(tmp_path):
     cfg = load_config("quick", overrides={"output_root": str(tmp_path / "runs")})
     with pytest.raises(MissingInputError, match=r"scans.parquet does not exist: run `spl decode`"):
-        run_stage(stages.TRACK, Run.create(cfg), progress=False)
+        run_stage(stages.TRACK, Run.create(cfg), progress=False, figures=False)

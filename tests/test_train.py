@@ -207,7 +207,7 @@ def test_stage_trains_only_on_the_training_session(tmp_path):
     test_obs = test_obs.assign(session="test", obs_id=test_obs["obs_id"] + len(obs))
     cfg = _two_epoch_stage_config(tmp_path)
     run = _run_with_inputs(cfg, pd.concat([obs, test_obs], ignore_index=True), np.concatenate([images, test_images]))
-    result = run_stage(stages.TRAIN, run, progress=False)
+    result = run_stage(stages.TRAIN, run, progress=False, figures=False)
     assert result.counts["training_tracks"] == 4
     for method in ("sl", "cl", "random"):
         z = catalog.embeddings(run, method)
@@ -216,7 +216,7 @@ def test_stage_trains_only_on_the_training_session(tmp_path):
         history = catalog.history(run, method)
         assert len(history) == (1 if method == "random" else 2)  # random: its one (untrained) state
     assert run.path(stages.TRAIN, "raw/method.json").exists()
-    assert run_stage(stages.TRAIN, run, progress=False).reused
+    assert run_stage(stages.TRAIN, run, progress=False, figures=False).reused
 
 
 def _two_epoch_stage_config(root, extra: dict | None = None):
@@ -331,11 +331,11 @@ def test_two_training_seeds_give_different_encoders_and_both_are_evaluated(tmp_p
             }
         ),
     )
-    run_stage(stages.TRAIN, run, progress=False)
+    run_stage(stages.TRAIN, run, progress=False, figures=False)
     a, b = (torch.load(run.path(stages.TRAIN, f"cl/seed{k}/model.pt"), weights_only=False) for k in (0, 1))
     assert (a["seed"], b["seed"]) == (0, 1)
     assert any(not torch.equal(a["encoder"][k], b["encoder"][k]) for k in a["encoder"])
-    run_stage(stages.EVALUATE, run, progress=False)
+    run_stage(stages.EVALUATE, run, progress=False, figures=False)
     ranks = catalog.ranks(run)
     assert sorted(ranks.loc[ranks.method == "cl", "train_seed"].unique()) == [0, 1]
     assert ranks.loc[ranks.method == "raw", "train_seed"].unique().tolist() == [-1]
@@ -371,7 +371,7 @@ def test_pooled_encoders_are_the_bytes_of_in_process_ones(tmp_path):
     for workers in (1, 2):
         cfg = _two_epoch_stage_config(tmp_path / f"w{workers}", {"workers": workers, "train.threads": 2})
         run = _run_with_inputs(cfg, obs, images)
-        run_stage(stages.TRAIN, run, progress=False)
+        run_stage(stages.TRAIN, run, progress=False, figures=False)
         outputs[workers] = {m: catalog.embeddings(run, m).tobytes() for m in ("sl", "cl", "random")}
     assert outputs[1] == outputs[2]
 
