@@ -16,7 +16,8 @@ from spl.pipeline import stage_sources
 
 SPL = Path(spl.__file__).resolve().parent
 HEAVY = ("torch", "open3d", "matplotlib", "sklearn", "papermill")
-STAGE_PACKAGES = ("spl.scans", "spl.detect", "spl.track", "spl.pole_image", "spl.train", "spl.evaluate", "spl.twin")
+#: every stage's package, from the registry (a new stage is covered without an edit here), and the twin
+STAGE_PACKAGES = (*dict.fromkeys(s.module.rsplit(".", 1)[0] for s in stages.STAGES), "spl.twin")
 
 
 def _imported_after(code: str) -> set[str]:
