@@ -70,28 +70,38 @@ def by_bins(breakdown: pd.DataFrame, bys: list[str], column: str, session: str, 
     for (v, view), (b, by) in itertools.product(enumerate(views), enumerate(bys)):
         ax = axes[v][b]
         rows = breakdown[(breakdown["by"] == by) & (breakdown["view"] == view)] if len(breakdown) else breakdown
-        labels = []
+        if by == "spl_share" and view == "spl":
+            rows = rows.iloc[:0]  # every pole in this view is an SPL one: nothing to break down
+        labels = [_bin_label(lo, hi, by) for lo, hi in zip(*breakdown_bins(by))]
         for method, g in rows.groupby("method", sort=False):
             colour, label = STYLE.get(method, ("k", method))
-            labels = [_bin_label(lo, hi, by) for lo, hi in zip(g["bin_low"], g["bin_high"])]
             x = np.arange(len(g))
             y = g[column].to_numpy(np.float64)
             err = np.vstack([y - g[f"{column}_ci_low"], g[f"{column}_ci_high"] - y])
             style = "--" if method == summary.GEOMETRY else "-"
             ax.errorbar(x, y, yerr=err, fmt="o" + style, ms=3, capsize=2, color=colour, label=label)
         if not np.isfinite(rows[column].to_numpy(np.float64)).any() if len(rows) else True:
-            why = "every pole in view is an SPL one" if by == "spl_share" and view == "spl" else "too few places"
-            ax.text(0.5, 0.5, f"{why} in every bin", transform=ax.transAxes, ha="center", color="gray")
+            spl_only = by == "spl_share" and view == "spl"
+            why = "every pole in this view is an SPL one" if spl_only else "too few places in every bin"
+            ax.text(0.5, 0.5, why, transform=ax.transAxes, ha="center", color="gray")
         ax.set_xticks(np.arange(len(labels)), labels, rotation=30 if by == "spl_share" else 0)
         ax.set_xlabel(LABELS[by])
         ax.set_ylabel(f"success ({column.removeprefix('success_')}, 5 deg), %")
         ax.set_ylim(-2, 102)
         ax.grid(alpha=0.3)
         ax.set_title(VIEW_NAMES.get(view, view), fontsize=9)
-    axes[0][0].legend(fontsize=8, loc="upper left")
+    handles, names = axes[0][0].get_legend_handles_labels()
+    if handles:  # above the panels: inside one it hides points
+        fig.legend(handles, names, loc="upper center", ncol=len(handles), fontsize=8, bbox_to_anchor=(0.5, 0.965))
     fig.suptitle(f"Localization in {session}: bins with too few places are left out", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.93 if len(views) == 1 else 0.95))
     return fig
+
+
+def breakdown_bins(by: str) -> tuple[list[float], list[float]]:
+    """(lows, highs) of a breakdown's bins (summary.BREAKDOWNS)."""
+    edges = summary.BREAKDOWNS[by][1]
+    return edges[:-1], edges[1:]
 
 
 def paired_intervals(paired: pd.DataFrame, thresholds: list[float]) -> plt.Figure:
