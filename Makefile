@@ -11,8 +11,12 @@ env:
 study: env
 	SPL_PROGRESS=$${SPL_PROGRESS:-1} $(PY) -m spl reproduce --profile $(PROFILE)
 
+# Test files run on TEST_WORKERS processes (pytest-xdist; a file stays on one, so a module's fixtures
+# are made once); TEST_WORKERS=0 runs them in this process.
+TEST_WORKERS ?= 2
+
 test: env
-	@$(PY) -m pytest; rc=$$?; \
+	@$(PY) -m pytest $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; fi; exit $$rc
 
 lint: env

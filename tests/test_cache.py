@@ -139,8 +139,8 @@ def test_a_shared_module_changes_the_code_of_exactly_the_stages_that_import_it(t
     assert changed == importers
     if shared == "frames.py":  # the hand list had frames.py in 01's code only
         assert {stages.DECODE.name, stages.DETECT.name, stages.POLE_IMAGE.name} <= changed
-    if shared == "pole_image/imaging.py":
-        assert changed == {stages.POLE_IMAGE.name, stages.EVALUATE.name, stages.RANGE_SWEEP.name}
+    if shared == "pole_image/imaging.py":  # 06, 07 and 08 describe fpfh's cut with it
+        assert changed == {stages.POLE_IMAGE.name, stages.EVALUATE.name, stages.RANGE_SWEEP.name, stages.LOCALIZE.name}
 
 
 # --------------------------------------------------------------------------- runs: 01 and 04

@@ -170,19 +170,13 @@ def test_detection_on_the_quick_twin(study):
     assert matches["centre_error"].median() <= 0.08
 
 
-def test_second_run_reuses_every_stage(study):
-    cfg, _ = study
-    assert reproduce.reproduce(cfg, report_root=Path(cfg.output_root).parent / "reports") == 0
-    manifest = json.loads((cfg.run_dir / "manifest.json").read_text())
-    assert all(stage["reused"] for stage in manifest["stages"].values())
-
-
 def test_a_cli_only_run_reports_every_key_figure(study, capsys):
     """`spl decode` ... `spl localize`, then `spl report`, without a notebook: the same figures.
 
     The run is the study's outputs hard-linked into another run folder with every figure, figure
     record and notebook removed (what the notebooks computed is the stages' same function): every
-    stage command reuses its outputs and draws its figures itself."""
+    stage command reuses what the notebooks' kernels computed (its key is the same in this process:
+    a second run recomputes nothing) and draws its figures itself."""
     cfg, _ = study
     run_dir = Path(cfg.output_root) / "cli"
     shutil.copytree(cfg.run_dir, run_dir, copy_function=os.link)
