@@ -305,3 +305,19 @@ def test_localize_configuration_is_checked():
     for key, value in (("stride_m", 0.0), ("top_k", 0), ("success_m", [2.0, 1.0]), ("draws", -1), ("views", ["x"])):
         with pytest.raises(ConfigError, match=f"localize.{key}"):
             load_config("quick", overrides={f"localize.{key}": value})
+
+
+def test_the_recall_a_reliable_fix_needs_is_the_first_bin_from_which_every_method_succeeds():
+    rows = []
+    for method, success in (("sl", [0, 10, 95, 99, 80, 100]), ("cl", [0, 5, 92, 100, 100, 100])):
+        for low, value in zip([0, 1, 2, 3, 4, 6], success):
+            rows.append(
+                {"session": "t", "view": "all", "method": method, "by": "correct_in_top_k", "bin_low": low}
+                | {"bin_high": low + 1, "places_per_draw": 30, "too_few": False, "success_1m": float(value)}
+            )
+    frame = pd.DataFrame(rows)
+    assert summary.reliable_fix(frame, 1.0)["correct_needed"].tolist() == [6.0]  # sl's 80 at 4 breaks 2 and 3
+    frame.loc[(frame["method"] == "sl") & (frame["bin_low"] == 4), "too_few"] = True  # a bin without a number
+    assert summary.reliable_fix(frame, 1.0)["correct_needed"].tolist() == [2.0]
+    frame["success_1m"] = 50.0
+    assert np.isnan(summary.reliable_fix(frame, 1.0)["correct_needed"].iloc[0])
