@@ -4,7 +4,8 @@ For every test session, places along its route (spl/localize/places.py); at each
 pole's top `localize.top_k` database landmarks by each method's similarity (06_range_analysis's
 database draws at the headline size, every training seed; the same descriptors 06 ranks), then a
 2-D pose by RANSAC over the candidate pairs (spl/localize/pose.py). The geometry-only baseline
-(`localize.geometry`) takes its candidates from pole constellations instead
+(`localize.geometry`) reads no descriptor: every landmark is a candidate, hypotheses come from
+landmark pairs at the observed separations and consensus from the whole map
 (spl/localize/constellation.py). Landmarks sit where 03_track put their training-session tracks.
 Writes `places.parquet` (one row per method, training seed, draw and place: the poles observed,
 how many the method retrieved, the fix and its errors), `localize_summary.csv`,
@@ -26,7 +27,6 @@ from spl.evaluate import protocol
 from spl.evaluate.methods import RowDescriptors, available_methods, training_seeds
 from spl.evaluate.points import PointDescriptors
 from spl.localize import constellation, summary
-from spl.localize.constellation import Constellation
 from spl.localize.places import observed_poles, places
 from spl.localize.pose import ransac, wrap
 from spl.pipeline import StageContext, StageOutput
@@ -123,7 +123,7 @@ def _geometry(config, groups, seen, where, landmarks, database, draws) -> list[p
         key = tuple(db["landmark_id"])
         if key not in done:
             positions = landmarks.loc[db["landmark_id"], ["x", "y"]].to_numpy(np.float64)
-            stars = Constellation(positions, max_separation_m=reach)
+            stars = constellation.Constellation(positions, max_separation_m=reach)
             fixes = {
                 place: constellation.localize(xy[index], stars, lc.inlier_m, lc.min_inliers, lc.max_hypotheses)
                 for place, index in groups
