@@ -33,12 +33,14 @@ from threadpoolctl import threadpool_limits
 
 from spl import catalog, parallel
 from spl.artifacts import Run
-from spl.baselines import IMAGE_BASED, ringkey
 from spl.config import load_config
-from spl.evaluate.methods import describe_images, method_similarity, raw_sparse, sparse_cosine
-from spl.evaluate.points import FpfhTask, PointDescriptors, pole_frame_clouds
-from spl.pole_image.stage import scan_groups, scan_points_world
-from spl.train.embedding import raw_embeddings
+from spl.descriptors import ringkey
+from spl.descriptors.fourier import Fourier
+from spl.descriptors.fpfh import Fpfh
+from spl.descriptors.points import PointDescriptors, PointTask, pole_frame_clouds
+from spl.descriptors.raw import raw_embeddings, raw_sparse, sparse_cosine
+from spl.descriptors.ringkey import Ringkey
+from spl.scan_images import scan_groups, scan_points_world
 
 MATCH_REPEATS = 4  # best of: a shared machine's other work moves a single run by 30 %
 
@@ -79,12 +81,13 @@ def main() -> None:
     query_rows = rng.choice(len(block), min(args.queries, len(block)), replace=False)
     db_rows = rng.choice(len(block), min(args.database, len(block)), replace=False)
     with threadpool_limits(1, user_api="blas"):  # as in a stage (spl.parallel.fixed_threads)
-        for name in IMAGE_BASED:
-            described = rate(lambda name=name: describe_images(config, name, block), len(block))
+        for kind in (Fourier, Ringkey):
+            name, descriptor = kind.name, kind.from_config(config)
+            described = rate(lambda d=descriptor: d.describe(block), len(block))
             old = rate(lambda name=name: REFERENCE_DESCRIBE[name](block), len(block))
-            same = np.array_equal(describe_images(config, name, block[:500]), REFERENCE_DESCRIBE[name](block[:500]))
-            q, d = describe_images(config, name, block[query_rows]), describe_images(config, name, block[db_rows])
-            matched = rate(lambda name=name, q=q, d=d: method_similarity(name)(q, d), len(q), MATCH_REPEATS)
+            same = np.array_equal(descriptor.describe(block[:500]), REFERENCE_DESCRIBE[name](block[:500]))
+            q, d = descriptor.describe(block[query_rows]), descriptor.describe(block[db_rows])
+            matched = rate(lambda s=descriptor.similarity, q=q, d=d: s(q, d), len(q), MATCH_REPEATS)
             print(
                 f"{name:<8} describe        : {described:10.0f} images/s  ratio to raw {described / raw_rate:6.2f}  "
                 f"ratio to 04 {described / (n_images / record['seconds']):6.2f}  "
@@ -93,7 +96,7 @@ def main() -> None:
             line = f"{name:<8} match           : {matched:10.0f} queries/s against {len(d)} entries"
             if name == "ringkey":
                 old = rate(lambda q=q, d=d: _reference_ringkey_similarity(q, d), len(q), MATCH_REPEATS)
-                same = np.array_equal(method_similarity(name)(q, d), _reference_ringkey_similarity(q, d))
+                same = np.array_equal(descriptor.similarity(q, d), _reference_ringkey_similarity(q, d))
                 line += f"  ratio to the old path ({old:.0f}/s) {matched / old:5.2f} ({_verdict(same)})"
             print(line)
         bench_raw_matching(block[query_rows], block[db_rows])
@@ -172,7 +175,7 @@ def _reference_fourier_describe(images: np.ndarray) -> np.ndarray:
 REFERENCE_DESCRIBE = {"fourier": _reference_fourier_describe, "ringkey": _reference_ringkey_describe}
 
 
-def _cut_only(task: FpfhTask) -> int:
+def _cut_only(task: PointTask) -> int:
     """Read a scan and cut its observations' neighbourhoods, describe nothing (the decode-only floor)."""
     points = scan_points_world(task.path, task.pose, task.min_return_range)
     return len(pole_frame_clouds(points, task)[0])
@@ -182,16 +185,16 @@ def bench_fpfh(run: Run, n: int) -> None:
     config = run.config
     obs = catalog.observations(run)
     rows = np.sort(np.random.default_rng(1).choice(len(obs), min(n, len(obs)), replace=False))
-    store = PointDescriptors(run)
+    store = PointDescriptors(run, [Fpfh.from_config(config)])
     start = time.perf_counter()
-    store.get(rows)
+    store.get("fpfh", rows)
     described = len(rows) / (time.perf_counter() - start)
     scans, groups = scan_groups(obs.iloc[rows], catalog.scans(run), Path("observations"))
     ground = catalog.image_stats(run)["ground_z"].to_numpy()
     poses = scans[["x", "y", "z", "roll", "pitch", "yaw"]].to_numpy(np.float64)
     image = config.image
     tasks = [
-        FpfhTask(
+        PointTask(
             path,
             pose,
             obs[["x", "y"]].to_numpy()[rows[idx]],
@@ -199,7 +202,7 @@ def bench_fpfh(run: Run, n: int) -> None:
             image.radius,
             image.below_ground,
             config.robot.min_return_range,
-            (image.radius, 100, 0.5, 30),
+            (),
         )
         for path, pose, idx in zip(scans["path"], poses, groups)
     ]

@@ -21,8 +21,8 @@ from _profile import print_shares, step_shares
 from spl import parallel
 from spl.config import load_config
 from spl.datasets.nclt import NCLTSession, read_scan
-from spl.detect.maps import local_maps
 from spl.detect.stage import LocalMapTask, detect_local_map
+from spl.local_maps import local_maps
 
 #: The steps of one local map, as (label, function name in the profile).
 STEPS = [

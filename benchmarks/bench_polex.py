@@ -26,9 +26,10 @@ from _profile import print_shares, step_shares
 from spl.config import load_config
 from spl.datasets.nclt import NCLTSession
 from spl.detect import scoring
-from spl.detect.maps import local_maps, reference_scan
 from spl.detect.stage import LocalMapTask, detect_local_map
 from spl.extent import Extent
+from spl.local_maps import local_maps, reference_scan
+from spl.pole_map import load_pole_map
 
 POLEX_STEPS = [
     ("read scans, to W (load_local_map)", "load_local_map"),
@@ -52,7 +53,7 @@ def main() -> None:
     if 0 < args.maps < len(maps):
         start = (len(maps) - args.maps) // 2
         maps = maps[start : start + args.maps]
-    poles = scoring.load_pole_map(Path(args.root) / "poles_gt.csv", args.session)
+    poles = load_pole_map(Path(args.root) / "poles_gt.csv", args.session)
     refs = pd.DataFrame([reference_scan(scans.iloc[m]) for m in maps])
     settings = {
         "spl, disc 30 m": cfg.detect,

@@ -17,7 +17,7 @@ import numpy as np
 from spl import catalog, parallel
 from spl.artifacts import Run
 from spl.datasets.nclt import read_scan
-from spl.track.observations import cut_scan, scan_tasks, sensor_positions
+from spl.observations import cut_scan, scan_tasks, sensor_positions
 from spl.track.stage import session_windows
 from spl.track.tracker import track_detections
 

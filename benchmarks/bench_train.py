@@ -22,10 +22,10 @@ import numpy as np
 import torch
 
 from spl.config import TrainConfig
+from spl.encoders.model import PoleEncoder, images_to_tensor
 from spl.parallel import PASSIVE_OPENMP, fixed_worker_threads, imap_spawned
 from spl.train.augment import augment
 from spl.train.losses import classification, nt_xent
-from spl.train.model import PoleEncoder, images_to_tensor
 from spl.train.objectives import SupervisedObjective
 
 

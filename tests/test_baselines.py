@@ -1,4 +1,4 @@
-"""Hand-made baselines (spl/baselines/): ringkey against Scan Context's reference loop and the
+"""Hand-made baselines (spl/descriptors/): ringkey against Scan Context's reference loop and the
 points it bins, its shift search; fourier's invariance to a column roll; fpfh against Open3D's
 own call and the Pole-Image's cut; their wiring into 06."""
 
@@ -12,12 +12,12 @@ import scipy.fft
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl.baselines import HANDMADE, fourier, fpfh, ringkey
+from spl import protocol
 from spl.config import PoleImageConfig, load_config
 from spl.config.sections import BASELINES
+from spl.descriptors import fourier, fpfh, registry, ringkey
 from spl.errors import ConfigError
-from spl.evaluate import protocol
-from spl.pole_image.imaging import pole_images
+from spl.imaging import pole_images
 
 
 def _scan_context_distance(a: np.ndarray, b: np.ndarray) -> float:
@@ -181,7 +181,7 @@ def test_ranks_use_the_methods_own_similarity():
 
 
 def test_the_baselines_listed_in_the_configuration_are_the_registered_ones():
-    assert tuple(HANDMADE) == BASELINES
+    assert tuple(registry.BUILT_IN) == ("raw", *BASELINES)
     assert load_config("quick").evaluate.baselines == list(BASELINES)
     with pytest.raises(ConfigError, match="evaluate.baselines must be distinct names from fourier, ringkey, fpfh"):
         load_config("quick", overrides={"evaluate.baselines": ["sift"]}).validate()
@@ -245,9 +245,9 @@ def test_fpfh_describes_the_pole_images_cut(small_twin, tmp_path):
     """The points fpfh describes are exactly those the Pole-Image was made of (04's points_used)."""
     from spl import catalog, stages
     from spl.artifacts import Run
-    from spl.evaluate.points import FpfhTask, PointDescriptors, pole_frame_clouds
+    from spl.descriptors.points import PointDescriptors, PointTask, pole_frame_clouds
     from spl.pipeline import run_stage
-    from spl.pole_image.stage import scan_groups, scan_points_world
+    from spl.scan_images import scan_groups, scan_points_world
 
     config = load_config(
         "quick", overrides={"data.root": str(small_twin), "output_root": str(tmp_path), "twin.max_scans": 80}
@@ -257,14 +257,16 @@ def test_fpfh_describes_the_pole_images_cut(small_twin, tmp_path):
         run_stage(stage, run, progress=False, figures=False)
     obs, image_stats = catalog.observations(run), catalog.image_stats(run)
     rows = np.random.default_rng(0).choice(len(obs), 60, replace=False)
-    store = PointDescriptors(run)
-    got = store.get(rows)
+    described_by = [fpfh.Fpfh.from_config(config)]
+    assert described_by[0].feature == (3.0, 100, 0.5, 30)  # the defaults: the image radius, Open3D's tutorial
+    store = PointDescriptors(run, described_by)
+    got = store.get("fpfh", rows)
     assert got.shape == (60, fpfh.BINS) and store.done[rows].all() and store.done.sum() == 60
     scans, groups = scan_groups(obs.iloc[rows], catalog.scans(run), tmp_path / "obs")
     ground = image_stats["ground_z"].to_numpy()
     for (_, scan), idx in zip(scans.iterrows(), groups):
         pose = scan[["x", "y", "z", "roll", "pitch", "yaw"]].to_numpy(np.float64)
-        task = FpfhTask(
+        task = PointTask(
             scan["path"],
             pose,
             obs[["x", "y"]].to_numpy()[rows[idx]],
@@ -272,7 +274,7 @@ def test_fpfh_describes_the_pole_images_cut(small_twin, tmp_path):
             config.image.radius,
             config.image.below_ground,
             config.robot.min_return_range,
-            (3.0, 100, 0.5, 30),
+            tuple(described_by),
         )
         points = scan_points_world(task.path, pose, task.min_return_range)
         clouds, robots = pole_frame_clouds(points, task)
@@ -282,16 +284,18 @@ def test_fpfh_describes_the_pole_images_cut(small_twin, tmp_path):
             np.testing.assert_array_equal(pole_frame_clouds(points, alone)[0][0], clouds[k])
         for c, r, row in zip(clouds, robots, rows[idx]):
             assert np.hypot(c[:, 0], c[:, 1]).max(initial=0) < config.image.radius
-            np.testing.assert_array_equal(store.get(np.array([row]))[0], fpfh.describe_cloud(c, r, 3.0, 100, 0.5, 30))
+            np.testing.assert_array_equal(
+                store.get("fpfh", np.array([row]))[0], fpfh.describe_cloud(c, r, 3.0, 100, 0.5, 30)
+            )
     assert store.done.sum() == 60  # asked again: nothing recomputed
     # the same descriptors, to the bit, whichever rows a pass reads together
-    halves = PointDescriptors(run)
-    halves.get(rows[::2])
-    np.testing.assert_array_equal(halves.get(rows), got)
+    halves = PointDescriptors(run, described_by)
+    halves.get("fpfh", rows[::2])
+    np.testing.assert_array_equal(halves.get("fpfh", rows), got)
     # set going in the background (the stage ranks other methods meanwhile), collected when asked
-    started = PointDescriptors(run)
+    started = PointDescriptors(run, described_by)
     started.start(rows)
     assert not started.done.any()
-    np.testing.assert_array_equal(started.get(rows[::3]), got[::3])
+    np.testing.assert_array_equal(started.get("fpfh", rows[::3]), got[::3])
     assert started.done.sum() == 60
     assert (np.abs(got).sum(axis=1) > 0).sum() == (image_stats["points_used"].to_numpy()[rows] > 0).sum()

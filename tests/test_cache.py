@@ -63,14 +63,13 @@ def test_each_stage_code_is_the_modules_it_imports():
         assert not [s for s in mine if s.endswith("figures.py")], stage.name  # redrawing never recomputes
         assert "stages.py" not in mine  # the registry is declarations
     assert {"scans/stage.py", "datasets/nclt.py", "frames.py", "sensor.py", "parallel.py"} <= code[stages.DECODE.name]
-    assert {"frames.py", "sensor.py", "datasets/nclt.py", "detect/maps.py"} <= code[stages.DETECT.name]
-    assert {"frames.py", "pole_image/imaging.py", "pole_image/stage.py", "datasets/nclt.py", "catalog.py"} <= code[
-        stages.POLE_IMAGE.name
-    ]
-    assert {"train/model.py", "train/stage.py"} <= code[stages.TRAIN.name]
-    assert {"evaluate/protocol.py", "baselines/fpfh.py", "pole_image/stage.py"} <= code[stages.EVALUATE.name]
+    assert {"frames.py", "sensor.py", "datasets/nclt.py", "local_maps.py"} <= code[stages.DETECT.name]
+    four = {"frames.py", "imaging.py", "scan_images.py", "pole_image/stage.py", "datasets/nclt.py", "catalog.py"}
+    assert four <= code[stages.POLE_IMAGE.name]
+    assert {"encoders/model.py", "train/stage.py", "descriptors/raw.py"} <= code[stages.TRAIN.name]
+    assert {"protocol.py", "descriptors/fpfh.py", "scan_images.py"} <= code[stages.EVALUATE.name]
     # 07 imports the twin's writer inside a function, and the modules the hand list used to name
-    assert {"twin/writer.py", "twin/sensor_model.py", "detect/extractor.py", "evaluate/methods.py"} <= code[
+    assert {"twin/writer.py", "twin/sensor_model.py", "extractors/extractor.py", "descriptors/methods.py"} <= code[
         stages.RANGE_SWEEP.name
     ]
     assert not {s for s in code[stages.DECODE.name] if s.startswith(("detect/", "pole_image/", "train/", "twin/"))}
@@ -128,7 +127,7 @@ def test_the_code_fingerprint_is_the_same_in_a_fresh_clone(tmp_path):
         assert code_fingerprint(reversed(sources)) == stage_code(stage)
 
 
-@pytest.mark.parametrize("shared", ["frames.py", "pole_image/imaging.py", "config/sections.py"])
+@pytest.mark.parametrize("shared", ["frames.py", "imaging.py", "config/sections.py"])
 def test_a_shared_module_changes_the_code_of_exactly_the_stages_that_import_it(tmp_path, shared, monkeypatch):
     before = {stage.name: stage_code(stage) for stage in stages.STAGES}
     importers = {stage.name for stage in stages.STAGES if shared in stage_sources(stage)}
@@ -139,7 +138,7 @@ def test_a_shared_module_changes_the_code_of_exactly_the_stages_that_import_it(t
     assert changed == importers
     if shared == "frames.py":  # the hand list had frames.py in 01's code only
         assert {stages.DECODE.name, stages.DETECT.name, stages.POLE_IMAGE.name} <= changed
-    if shared == "pole_image/imaging.py":  # 06, 07 and 08 describe fpfh's cut with it
+    if shared == "imaging.py":  # 06, 07 and 08 describe fpfh's cut with it
         assert changed == {stages.POLE_IMAGE.name, stages.EVALUATE.name, stages.RANGE_SWEEP.name, stages.LOCALIZE.name}
 
 
@@ -223,7 +222,7 @@ def test_a_code_change_that_keeps_the_outputs_recomputes_that_stage_only(studied
 
 
 def test_a_shared_module_recomputes_the_stages_that_import_it(studied, tmp_path, nclt_root):
-    _append_comment(artifacts.SPL_ROOT, "pole_image/imaging.py")  # 04's, not 01's
+    _append_comment(artifacts.SPL_ROOT, "imaging.py")  # 04's, not 01's
     assert _run_01_and_04(tmp_path, nclt_root)[1] == {stages.DECODE.name: True, stages.POLE_IMAGE.name: False}
     _append_comment(artifacts.SPL_ROOT, "frames.py")  # both import it
     assert _run_01_and_04(tmp_path, nclt_root)[1] == {stages.DECODE.name: False, stages.POLE_IMAGE.name: False}

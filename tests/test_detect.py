@@ -11,13 +11,14 @@ from hypothesis import strategies as st
 from spl import DATA_DIR, catalog, stages
 from spl.artifacts import Run
 from spl.config import DetectConfig, load_config
-from spl.detect.canopy import reject_canopied
-from spl.detect.extractor import extract_poles, fit_centre_radius
-from spl.detect.maps import local_maps
-from spl.detect.scoring import load_pole_map, match, merge_detections, score_merged
+from spl.detect.scoring import merge_detections, score_merged
 from spl.detect.stage import COLUMNS
 from spl.errors import ConfigError, InputFormatError
+from spl.extractors.canopy import reject_canopied
+from spl.extractors.extractor import extract_poles, fit_centre_radius
+from spl.local_maps import local_maps
 from spl.pipeline import run_stage
+from spl.pole_map import load_pole_map, match
 
 SENSOR = np.array([0.0, 0.0])
 AZ_STEP = np.radians(0.122)  # the real scan's azimuth step

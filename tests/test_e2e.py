@@ -344,7 +344,7 @@ def test_the_geometry_baseline_reads_no_descriptor(study, tmp_path, monkeypatch)
     run's own geometry rows (draw 0)."""
     from spl import catalog
     from spl.artifacts import Run
-    from spl.evaluate.methods import RowDescriptors
+    from spl.descriptors.methods import RowDescriptors
     from spl.localize import stage
     from spl.pipeline import StageContext, compute
 

@@ -8,10 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import catalog, stages
+from spl import catalog, protocol, stages
 from spl.artifacts import Run, write_json, write_parquet
 from spl.config import load_config
-from spl.evaluate import protocol, summary
+from spl.evaluate import summary
 from spl.evaluate.tables import paper_style
 from spl.pipeline import run_stage
 
@@ -237,20 +237,28 @@ def test_ranks_and_tables_do_not_depend_on_the_workers(tmp_path, monkeypatch):
 
 
 def test_row_descriptors_are_each_methods_descriptors_of_the_rows_asked(tmp_path):
-    from spl.evaluate.methods import RowDescriptors, method_embeddings
+    from spl import catalog
+    from spl.descriptors import fourier, ringkey
+    from spl.descriptors.methods import RowDescriptors
+    from spl.descriptors.raw import raw_embeddings
 
     run = _small_study(tmp_path, _sparse_patterns(4))
     rows = np.array([40, 3, 17, 3, 90, 41, 0])  # a row twice: kept once, in first-seen order
     described = RowDescriptors(run, rows)
     assert described.rows.tolist() == [40, 3, 17, 90, 41, 0]
+    images = np.asarray(catalog.images(run))
     for asked in (described.rows, np.array([0, 90, 3]), np.array([17])):
-        for method in ("cl", "fourier", "ringkey"):
-            expected = method_embeddings(run, method, asked)
+        expected = {
+            "cl": np.asarray(catalog.embeddings(run, "cl", 0))[asked],
+            "fourier": fourier.describe(images[asked]).astype(np.float64),  # kept as it is compared
+            "ringkey": ringkey.describe(images[asked], run.config.image.z_max),
+        }
+        for method, values in expected.items():
             got = described.get(method, asked)
-            np.testing.assert_array_equal(got, expected.astype(got.dtype))
-            assert got.dtype in (expected.dtype, np.float64)
+            assert got.dtype == values.dtype
+            np.testing.assert_array_equal(got, values)
         raw = described.get("raw", asked).toarray()
-        np.testing.assert_array_equal(raw, method_embeddings(run, "raw", asked).astype(np.float64))
+        np.testing.assert_array_equal(raw, raw_embeddings(images, asked).astype(np.float64))
     # all the rows in their order: the descriptors held, not a copy
     assert described.get("ringkey", described.rows) is described.get("ringkey", described.rows.copy())
 
@@ -258,8 +266,8 @@ def test_row_descriptors_are_each_methods_descriptors_of_the_rows_asked(tmp_path
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10_000), n=st.integers(1, 9), batch=st.integers(1, 4))
 def test_raw_sparse_holds_raw_embeddings_bits_and_compares_as_their_cosines(seed, n, batch):
-    from spl.evaluate import methods
-    from spl.train.embedding import raw_embeddings
+    from spl.descriptors import raw as methods
+    from spl.descriptors.raw import raw_embeddings
 
     images = _sparse_patterns(seed, n)
     if n > 1:

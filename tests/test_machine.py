@@ -18,10 +18,9 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from spl import doctor, machine, parallel
-from spl.baselines import ringkey
+from spl import doctor, machine, parallel, protocol
 from spl.cli import main
-from spl.evaluate import protocol
+from spl.descriptors import ringkey
 
 
 def _blas_threads() -> set[int]:

@@ -16,8 +16,8 @@ from spl.config import PoleImageConfig, load_config
 from spl.datasets.nclt import read_scan
 from spl.errors import ConfigError, InputFormatError, MissingInputError
 from spl.frames import body_to_world
+from spl.imaging import neighbours, pole_images
 from spl.pipeline import run_stage
-from spl.pole_image.imaging import neighbours, pole_images
 
 DR = 3.0 / 80  # row height (m) with the defaults
 CENTRE = np.array([[12.5, -7.25]])

@@ -1,4 +1,4 @@
-"""Polex (spl/detect/polex.py): ray traversal, the beta occupancy, the poleness and the detector."""
+"""Polex (spl/extractors/polex.py): ray traversal, the beta occupancy, the poleness and the detector."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 from scipy import special
 
 from spl.config import DetectConfig
-from spl.detect import methods, polex
 from spl.errors import ConfigError
 from spl.extent import Extent
+from spl.extractors import methods, polex
 
 
 def walk_ray(start, end, shape):

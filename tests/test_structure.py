@@ -103,3 +103,63 @@ def test_figure_code_is_not_part_of_a_stage_key():
         assert not [s for s in stage_sources(stage) if s.endswith("figures.py")], stage.name
         figure_code = module_sources(stage.figures_module, figures=True)
         assert {_source(stage.figures_module), "figures.py"} <= set(figure_code), stage.name
+
+
+# --------------------------------------------------------------------------- the import graph
+
+#: The packages of the stages 01-08 (the twin is a data source the sweep also renders, not a stage).
+STAGE_ONLY = tuple(dict.fromkeys(s.module.rsplit(".", 1)[0] for s in stages.STAGES))
+#: What runs the stages: the command line, the report, `spl reproduce`, `spl ablate`, `spl doctor`.
+APPLICATION = ("spl.cli", "spl.report", "spl.reproduce", "spl.ablate", "spl.doctor")
+
+
+def _package_of(module: str) -> str | None:
+    return next((p for p in STAGE_ONLY if module == p or module.startswith(p + ".")), None)
+
+
+def _spl_imports(path: Path) -> set[str]:
+    """Every `spl` module a file imports, at its top or inside a function."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module == "spl":
+            out |= {f"spl.{a.name}" for a in node.names}  # from spl import detect
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module)
+        elif isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+    return {m for m in out if m == "spl" or m.startswith("spl.")}
+
+
+def import_violations(root: Path) -> list[str]:
+    """'a -> b' for every module of a stage package importing another stage's package, and every
+    library module (neither a stage's nor the application's) importing any stage's package."""
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        module = ".".join(("spl", *path.relative_to(root).with_suffix("").parts)).removesuffix(".__init__")
+        mine = _package_of(module)
+        if mine is None and module.startswith(APPLICATION):
+            continue
+        for imported in sorted(_spl_imports(path)):
+            theirs = _package_of(imported)
+            if theirs is not None and theirs != mine:
+                found.append(f"{module} -> {imported}")
+    return found
+
+
+def test_no_stage_package_imports_another_and_no_library_module_imports_a_stage():
+    assert len(STAGE_ONLY) == len(stages.STAGES) == 8
+    assert import_violations(SPL) == []
+
+
+def test_the_import_graph_check_finds_a_sibling_import_even_inside_a_function(tmp_path):
+    (tmp_path / "sweep").mkdir()
+    (tmp_path / "sweep" / "late.py").write_text("def f():\n    from spl.track.stage import compute\n")
+    (tmp_path / "helpers.py").write_text("from spl import catalog\nfrom spl.detect import scoring\n")
+    (tmp_path / "report.py").write_text("from spl.evaluate import tables\n")  # the application may
+    (tmp_path / "more.py").write_text("import spl.localize.stage\nfrom spl import evaluate, frames\n")
+    assert import_violations(tmp_path) == [
+        "spl.helpers -> spl.detect",
+        "spl.more -> spl.evaluate",
+        "spl.more -> spl.localize.stage",
+        "spl.sweep.late -> spl.track.stage",
+    ]

@@ -14,7 +14,7 @@ from spl import frames
 from spl.config import SweepConfig, load_config
 from spl.config.twin import twin_profile
 from spl.datasets.nclt import decode_scan, encode_scan
-from spl.evaluate.paired import resample_weights
+from spl.paired import resample_weights
 from spl.sweep import summary
 from spl.sweep.positions import Probe, Surroundings, free_ground, pick_bearings, place_sensors
 from spl.sweep.render import SweepTarget, cast, observe, sector_rays

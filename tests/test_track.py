@@ -18,9 +18,9 @@ from spl.detect.stage import COLUMNS as DETECTION_COLUMNS
 from spl.detect.stage import empty_detections
 from spl.errors import ConfigError, MissingInputError
 from spl.frames import FLIP_B_U
+from spl.landmarks import landmark_of_track, match_landmarks, mutual_nearest
+from spl.observations import OBS_COLUMNS, CutTask, cut_scan
 from spl.pipeline import StageWarning, run_stage
-from spl.track.landmarks import landmark_of_track, match_landmarks, mutual_nearest
-from spl.track.observations import OBS_COLUMNS, CutTask, cut_scan
 from spl.track.scoring import score_tracks, true_pole_of
 from spl.track.tracker import TRACK_COLUMNS, merge_fragments, summarise_tracks, track_detections
 

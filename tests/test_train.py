@@ -10,13 +10,14 @@ import torch
 from spl import catalog, stages
 from spl.artifacts import Run, write_parquet
 from spl.config import TrainConfig, load_config
+from spl.descriptors.raw import raw_embeddings
+from spl.encoders.checkpoint import load_encoder
+from spl.encoders.embedding import embed
+from spl.encoders.model import PoleEncoder, RingConv, images_to_tensor
 from spl.errors import ConfigError
 from spl.pipeline import run_stage
-from spl.train.checkpoint import load_encoder
-from spl.train.embedding import embed, raw_embeddings
 from spl.train.loop import replay, train_encoder
 from spl.train.losses import nt_xent, supcon
-from spl.train.model import PoleEncoder, RingConv, images_to_tensor
 from spl.train.objectives import SupervisedObjective
 from spl.train.sampler import epoch_batches, training_set
 from spl.train.split import split_tracks, validation_set
@@ -389,7 +390,7 @@ def test_mixed_precision_is_ignored_on_the_cpu(tmp_path):
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device here")
 def test_the_cuda_path_is_chosen_and_trains_in_mixed_precision(tmp_path):
-    from spl.train.loop import pick_device
+    from spl.encoders.embedding import pick_device
 
     assert pick_device("auto").type == "cuda"
     images, obs = synthetic_tracks()
@@ -405,7 +406,7 @@ def test_the_cuda_path_is_chosen_and_trains_in_mixed_precision(tmp_path):
 
 
 def test_auto_picks_cuda_when_torch_sees_a_device(monkeypatch):
-    from spl.train.loop import pick_device
+    from spl.encoders.embedding import pick_device
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     assert pick_device("auto").type == "cuda"

@@ -8,6 +8,7 @@ the paper gives one; the comments say where a value comes from.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -19,7 +20,7 @@ ENCODINGS = ("max_height", "iris", "count")
 THETA_REFS = ("world", "sensor")
 GROUND_MODES = ("track", "scan", "sensor")
 METHODS = ("sl", "cl", "supcon", "random", "raw")
-BASELINES = ("fourier", "ringkey", "fpfh")  # hand-made descriptors (spl/baselines/), scored beside METHODS
+BASELINES = ("fourier", "ringkey", "fpfh")  # hand-made descriptors (spl/descriptors/), scored beside METHODS
 SL_HEADS = ("linear", "cosine", "learnable")
 QUERY_SETS = ("spl", "all", "bands")
 
@@ -75,7 +76,7 @@ DETECT_EXTENTS = ("disc", "square")
 
 @dataclass
 class DetectConfig(Section):
-    """02_detect: local maps and the pole extractor's geometry (m); see spl/detect/extractor.py."""
+    """02_detect: local maps and the pole extractor's geometry (m); see spl/extractors/extractor.py."""
 
     NAME: ClassVar[str] = "detect"
 
@@ -89,7 +90,7 @@ class DetectConfig(Section):
     extent: str = "disc"
     max_range: float = 30.0  # the disc's radius (m)
     square_m: float = 30.0  # the square's side (m)
-    # polex: its NCLT configuration (acschaefer/polex, ncltpoles.py), see spl/detect/polex.py
+    # polex: its NCLT configuration (acschaefer/polex, ncltpoles.py), see spl/extractors/polex.py
     polex_voxel: float = 0.2  # cubic voxels (m)
     polex_height: float = 5.0  # the map's height (m) ...
     polex_floor: float = -0.5  # ... from this far below the robot's ground-level origin
@@ -352,6 +353,9 @@ class EvaluateConfig(Section):
 
     methods: list[str] = field(default_factory=list)  # empty = every method 05_train produced
     baselines: list[str] = field(default_factory=lambda: list(BASELINES))  # hand-made descriptors scored too
+    # more descriptors scored after them: names registered under the `spl.descriptors` entry-point
+    # group, or `module:Class` import paths (docs/descriptors.md)
+    extra_descriptors: list[str] = field(default_factory=list)
     range_edges: list[float] = field(default_factory=lambda: [5.0, 10.0])  # bins <=5, (5,10], >10 m
     ks: list[int] = field(default_factory=lambda: [1, 5, 10])  # the tables' Recall@K
     curve_k: int = 25  # the Recall@K curve runs K = 1..curve_k
@@ -376,6 +380,13 @@ class EvaluateConfig(Section):
                 "evaluate.fpfh_radius must be >= 0 (0 = image.radius), fpfh_normal_radius > 0 and "
                 f"fpfh_max_nn, fpfh_normal_max_nn >= 1; got {self.fpfh_radius}, {self.fpfh_normal_radius}, "
                 f"{self.fpfh_max_nn}, {self.fpfh_normal_max_nn}"
+            )
+        spec = re.compile(r"^[A-Za-z_][\w.]*(:[A-Za-z_][\w.]*)?$")
+        bad = [d for d in self.extra_descriptors if not isinstance(d, str) or not spec.match(d)]
+        if bad or len(set(self.extra_descriptors)) != len(self.extra_descriptors):
+            raise ConfigError(
+                "evaluate.extra_descriptors must be distinct registered names or module:Class paths, "
+                f"got {bad or self.extra_descriptors}"
             )
         if any(b not in BASELINES for b in self.baselines) or len(set(self.baselines)) != len(self.baselines):
             raise ConfigError(

@@ -1,6 +1,7 @@
 """Stage 02_detect: poles in local maps of each session, scored against a reference pole map.
 
-`maps.py` builds local maps, `extractor.py` finds poles in one, `canopy.py` takes the
-session-wide tree vote, `scoring.py` scores against the reference map, `stage.py` runs it
-all on the process pool and `figures.py` draws the stage's figures.
+The local maps are spl/local_maps.py, the extractors spl/extractors/, the pole map reader and
+matcher spl/pole_map.py; here `scoring.py` scores per local map and merged, `real_polex.py` holds
+the shipped real Polex output a run is held against, `stage.py` runs it all on the process pool
+and `figures.py` draws the stage's figures.
 """

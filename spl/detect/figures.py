@@ -9,8 +9,8 @@ import pandas as pd
 from spl import catalog
 from spl.config import DetectConfig
 from spl.detect import real_polex
-from spl.detect.maps import load_local_map, local_maps
 from spl.figures import placeholder, save_figure
+from spl.local_maps import load_local_map, local_maps
 from spl.pipeline import StageContext
 
 

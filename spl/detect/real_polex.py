@@ -9,7 +9,7 @@ route's local-map centres). The same statistics are computed from a run's 02 det
 - poles per local map (every map counted, empty ones too), and their range from the robot:
   quantiles and the shares within 5, 5-10, 10-15 and beyond 15 m;
 - the session map (clusters seen in >= MIN_SUPPORT local maps) against the PRBonn ground-truth
-  pole map, one matcher for both (1:1 within 1 m, `spl.detect.scoring.match`): the share of
+  pole map, one matcher for both (1:1 within 1 m, `spl.pole_map.match`): the share of
   its poles on a ground-truth pole (precision, against the whole map) and the share of the
   ground-truth poles within NEAR_ROUTE of the route that it holds (coverage).
 """
@@ -22,8 +22,8 @@ from scipy.spatial import cKDTree
 
 from spl import DATA_DIR
 from spl.artifacts import file_sha256
-from spl.detect.scoring import match
 from spl.errors import InputFormatError
+from spl.pole_map import match
 
 REAL_DIR = DATA_DIR / "nclt_polex"
 GROUND_TRUTH = DATA_DIR / "nclt_polemap" / "globalmap_gt_cluster.npz"

@@ -17,12 +17,13 @@ from spl import DATA_DIR, catalog, frames, parallel
 from spl.artifacts import write_csv, write_parquet
 from spl.config import Config, DetectConfig
 from spl.detect import real_polex, scoring
-from spl.detect.canopy import reject_canopied
-from spl.detect.extractor import DETECTION_COLUMNS
-from spl.detect.maps import load_local_map, local_maps, reference_scan
-from spl.detect.methods import extract
 from spl.extent import Extent
+from spl.extractors.canopy import reject_canopied
+from spl.extractors.extractor import DETECTION_COLUMNS
+from spl.extractors.methods import extract
+from spl.local_maps import load_local_map, local_maps, reference_scan
 from spl.pipeline import StageContext, StageOutput
+from spl.pole_map import load_pole_map
 
 COLUMNS = ["session", "utime", "det_id", "x", "y", "z_min", "z_max", "radius", "n_points", "range", "score"]
 
@@ -159,7 +160,7 @@ def score_sessions(
     p, extent = config.detect, Extent.of(config.detect)
     tables: dict[str, list[pd.DataFrame]] = {}
     for date in config.data.sessions:
-        poles = scoring.load_pole_map(reference, date)
+        poles = load_pole_map(reference, date)
         det = detections[detections["session"] == date]
         route = scans.loc[scans["session"] == date, ["x", "y"]].to_numpy()
         merged = scoring.score_merged(

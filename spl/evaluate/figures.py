@@ -6,24 +6,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from spl import catalog
+from spl import catalog, protocol
 from spl.artifacts import Run
-from spl.evaluate import grid, protocol, summary
-from spl.evaluate.methods import method_embeddings, method_similarity
-from spl.figures import placeholder, save_figure
+from spl.descriptors.methods import RowDescriptors
+from spl.evaluate import grid, summary
+from spl.figures import draw_pole_image, method_style, placeholder, save_figure
 from spl.pipeline import StageContext
-from spl.pole_image.figures import draw_pole_image
 from spl.stages import EVALUATE
-
-METHOD_STYLE = {
-    "cl": ("tab:blue", "CL"),
-    "sl": ("tab:orange", "SL"),
-    "supcon": ("tab:red", "SupCon"),
-    "raw": ("tab:gray", "raw"),
-    "random": ("tab:green", "random"),
-    "fourier": ("tab:purple", "fourier"),
-    "ringkey": ("tab:brown", "ringkey"),
-}
 
 
 def write(ctx: StageContext) -> None:
@@ -150,7 +139,7 @@ def recall_curves(curve: pd.DataFrame, n_db: int | None = None) -> plt.Figure:
     """Recall@K for K = 1..25, one line per method (all seeds' queries pooled)."""
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for method, g in curve.groupby("method", sort=False):
-        colour, label = METHOD_STYLE.get(method, ("k", method))
+        colour, label = method_style(method)
         ax.plot(g["k"], g["recall"], "-o", ms=3, color=colour, label=label)
     if n_db:
         k = np.arange(1, curve["k"].max() + 1)
@@ -174,7 +163,7 @@ def recall_by_range(by_range: pd.DataFrame, k: int = 1, min_queries: int = 20) -
         x = np.arange(len(bins)) + (i - (len(methods) - 1) / 2) * width
         y = g[f"R@{k}"].to_numpy()
         err = np.vstack([y - g[f"R@{k}_ci_low"].to_numpy(), g[f"R@{k}_ci_high"].to_numpy() - y])
-        colour, label = METHOD_STYLE.get(method, ("k", method))
+        colour, label = method_style(method)
         ax.bar(x, y, width, color=colour, alpha=0.8, label=label)
         ax.errorbar(x, y, yerr=err, fmt="none", ecolor="k", capsize=3, lw=1)
     counts = by_range.drop_duplicates("range_bin").set_index("range_bin").reindex(bins)["n_query"]
@@ -212,8 +201,9 @@ def retrieval_examples(
         database[database["seed"] == seed].reset_index(drop=True),
     )
     images = catalog.images(run)
-    qe, de = method_embeddings(run, method, q["row"].to_numpy()), method_embeddings(run, method, d["row"].to_numpy())
-    top = np.argsort(-protocol.similarities(qe, de, method_similarity(method)), axis=1, kind="stable")[:, :5]
+    described = RowDescriptors(run, np.concatenate([q["row"].to_numpy(), d["row"].to_numpy()]))
+    qe, de = described.get(method, q["row"].to_numpy()), described.get(method, d["row"].to_numpy())
+    top = np.argsort(-protocol.similarities(qe, de, described.similarity(method)), axis=1, kind="stable")[:, :5]
     hit = (d["landmark_id"].to_numpy()[top] == q["landmark_id"].to_numpy()[:, None]).any(axis=1)
     rng = np.random.default_rng(0)
     good, bad = np.flatnonzero(hit), np.flatnonzero(~hit)
@@ -313,7 +303,7 @@ def breakdown_curves(grid_rows: pd.DataFrame, k: int = 1) -> plt.Figure:
             x = np.arange(len(order))[ok]
             y = g[f"R@{k}"].to_numpy()[ok]
             err = np.vstack([y - g[f"R@{k}_ci_low"].to_numpy()[ok], g[f"R@{k}_ci_high"].to_numpy()[ok] - y])
-            colour, label = METHOD_STYLE.get(method, ("k", method))
+            colour, label = method_style(method)
             ax.errorbar(x, y, yerr=err, fmt="-o", ms=4, capsize=3, color=colour, label=label)
         ax.set_xticks(range(len(order)), order, rotation=20, fontsize=8)
         ax.set(

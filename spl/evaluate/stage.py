@@ -20,13 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from spl import catalog, parallel
+from spl import catalog, parallel, protocol
 from spl.artifacts import Run, write_csv, write_parquet
-from spl.baselines import POINT_BASED
 from spl.config import Config
-from spl.evaluate import grid, protocol, summary
-from spl.evaluate.methods import RowDescriptors, available_methods, training_seeds
-from spl.evaluate.points import PointDescriptors
+from spl.descriptors import registry
+from spl.descriptors.methods import RowDescriptors, available_methods, descriptor, point_methods, training_seeds
+from spl.descriptors.points import PointDescriptors
+from spl.evaluate import grid, summary
 from spl.pipeline import StageContext, StageOutput
 
 RANK_COLUMNS = [
@@ -49,7 +49,11 @@ RANK_COLUMNS = [
 #: Fewer (query, database entry) pairs are ranked in the stage's process: a spawned worker takes
 #: seconds to start (torch), ~2 M pairs' ranking (the paper profile: 37 M).
 POOL_MIN_PAIRS = 2_000_000
-GROUP_OF_ROLE = {"train": "seen", "unseen": "unseen", "validation": "validation", "too_few_views": "too_few_views"}
+
+
+def input_fingerprint(config: Config) -> dict:
+    """The user's descriptors' code (`evaluate.extra_descriptors` outside this package)."""
+    return registry.fingerprint(config)
 
 
 def compute(ctx: StageContext) -> StageOutput:
@@ -57,7 +61,7 @@ def compute(ctx: StageContext) -> StageOutput:
     config, ev = ctx.config, ctx.config.evaluate
     observations = catalog.observations(ctx.run)
     methods = available_methods(config, ctx.run)
-    groups = landmark_groups(catalog.landmarks(ctx.run), catalog.split(ctx.run))
+    groups = protocol.landmark_groups(catalog.landmarks(ctx.run), catalog.split(ctx.run))
     masks = grid.query_set_masks(observations, config.track.spl_max_points, ev.point_edges)
     sets = {name: masks[name] for name in query_sets(config)}
     databases, queries, jobs = [], [], []
@@ -66,8 +70,9 @@ def compute(ctx: StageContext) -> StageOutput:
         databases += d
         queries += q
         jobs += j
-    points = PointDescriptors(ctx.run, ctx.progress, observations)  # the table already read
-    if any(m in POINT_BASED for m in methods):  # one pass over the scans for every row any draw uses
+    by_points = [descriptor(ctx.run, m) for m in point_methods(config, methods)]
+    points = PointDescriptors(ctx.run, by_points, ctx.progress, observations)  # the table already read
+    if by_points:  # one pass over the scans for every row any draw uses
         points.start(np.concatenate([np.concatenate([d["row"], q["row"]]) for d, q, _ in jobs]).astype(np.int64))
     ranks = _rank_jobs(ctx, methods, jobs, points)
     ranks = pd.concat(ranks, ignore_index=True) if ranks else pd.DataFrame(columns=RANK_COLUMNS)
@@ -108,7 +113,8 @@ def compute(ctx: StageContext) -> StageOutput:
     if points.done.any():
         out.counts["point_descriptors"] = int(points.done.sum())
     if points.unreadable_scans:
-        out.skipped = {"counts": {"fpfh": {"unreadable scan (point descriptors left zero)": points.unreadable_scans}}}
+        reason = "unreadable scan (described as one without points)"
+        out.skipped = {"counts": {d.name: {reason: points.unreadable_scans} for d in by_points}}
     return out
 
 
@@ -199,15 +205,6 @@ def _breakdown(ctx: StageContext, ranks: pd.DataFrame, methods: list[str], sets:
     return []
 
 
-def landmark_groups(landmarks: pd.DataFrame, split: pd.DataFrame) -> dict[int, str]:
-    """landmark_id -> seen | unseen | validation | too_few_views, from its training-session track."""
-    role = dict(zip(split["track_id"].to_numpy(np.int64), split["role"]))
-    return {
-        int(lm): GROUP_OF_ROLE[role.get(int(t), "too_few_views")]
-        for lm, t in zip(landmarks["landmark_id"], landmarks["train_track_id"])
-    }
-
-
 def _draw_every_seed(
     config: Config,
     observations: pd.DataFrame,
@@ -266,8 +263,8 @@ def _rank_jobs(ctx: StageContext, methods: list[str], jobs: list, points: PointD
     database entries: described once per method), on `workers` spawned local processes beside the
     pool that reads the point-based methods' scans (`PointDescriptors.start`); those methods rank
     last, here."""
-    late = [m for m in methods if m in POINT_BASED]
-    early = [m for m in methods if m not in POINT_BASED]
+    late = point_methods(ctx.config, methods)
+    early = [m for m in methods if m not in late]
     keys = [(meta["seed"].iloc[0], meta["database"].iloc[0]) for _, _, meta in jobs]
     tasks = [
         RankTask(ctx.run, early, [(i, *jobs[i][:2]) for i in range(len(jobs)) if keys[i] == key])
@@ -323,7 +320,7 @@ def rank_task(task: RankTask) -> dict[tuple[int, str, int], np.ndarray]:
                     entries.get(method, d_rows, k_seed),
                     query["landmark_id"].to_numpy(),
                     database["landmark_id"].to_numpy(),
-                    RowDescriptors.similarity(method),
+                    entries.similarity(method, k_seed),
                 )
     return out
 

@@ -3,7 +3,7 @@
 `ranks.parquet` holds one row per (method, training seed, database size, draw, query). For a
 group of rows (a method, a database size, a landmark subset, a range bin) the hits at K form
 a cube over (training seeds, draws, landmarks) with NaN where a landmark has no query in
-that draw or bin (spl/evaluate/paired.py). Every table reports:
+that draw or bin (spl/paired.py). Every table reports:
 
 - `n_query`: queries per (training seed, draw), averaged;
 - `R@K`: the mean over every (seed, draw, query); `R@K_seed_std` the spread of the per-seed
@@ -23,7 +23,7 @@ import itertools
 import numpy as np
 import pandas as pd
 
-from spl.evaluate import paired
+from spl import paired
 
 ALL = "all"
 
@@ -203,27 +203,8 @@ def paired_cell(
             }
         )
         if mcnemar and k == 1:
-            out.update(mcnemar_per_run(ca, cb))
+            out.update(paired.mcnemar_per_run(ca, cb))
     return out
-
-
-def mcnemar_per_run(ca: np.ndarray, cb: np.ndarray) -> dict:
-    """McNemar on paired 0/1 cubes (hit@1) for each (training seed, draw): discordant counts summed,
-    p median and max (each run's pairs are one test; runs share queries, so they are not pooled)."""
-    tests = []
-    for s, d in itertools.product(range(ca.shape[0]), range(ca.shape[1])):
-        held = np.isfinite(ca[s, d])
-        if held.any():
-            tests.append(paired.mcnemar_exact(ca[s, d, held] > 0, cb[s, d, held] > 0))
-    if not tests:
-        return {"mcnemar_b": 0, "mcnemar_c": 0, "mcnemar_p_median": np.nan, "mcnemar_p_max": np.nan}
-    p = np.array([t["p"] for t in tests])
-    return {
-        "mcnemar_b": sum(t["b"] for t in tests),
-        "mcnemar_c": sum(t["c"] for t in tests),
-        "mcnemar_p_median": float(np.median(p)),
-        "mcnemar_p_max": float(p.max()),
-    }
 
 
 def headline(table: pd.DataFrame, database_size: int) -> pd.DataFrame:

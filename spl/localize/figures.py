@@ -8,13 +8,16 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from spl.evaluate.figures import METHOD_STYLE
-from spl.figures import placeholder, save_figure
+from spl.figures import method_style, placeholder, save_figure
 from spl.localize import summary
 from spl.localize.tables import VIEW_NAMES
 from spl.pipeline import StageContext
 
-STYLE = {**METHOD_STYLE, "fpfh": ("tab:olive", "fpfh"), summary.GEOMETRY: ("black", "geometry only")}
+
+def _style(method: str) -> tuple[str, str]:
+    return ("black", "geometry only") if method == summary.GEOMETRY else method_style(method)
+
+
 LABELS = {
     "observed_poles": "poles in view",
     "spl_share": "share of SPL observations among them",
@@ -74,7 +77,7 @@ def by_bins(breakdown: pd.DataFrame, bys: list[str], column: str, session: str, 
             rows = rows.iloc[:0]  # every pole in this view is an SPL one: nothing to break down
         labels = [_bin_label(lo, hi, by) for lo, hi in zip(*breakdown_bins(by))]
         for method, g in rows.groupby("method", sort=False):
-            colour, label = STYLE.get(method, ("k", method))
+            colour, label = _style(method)
             x = np.arange(len(g))
             y = g[column].to_numpy(np.float64)
             err = np.vstack([y - g[f"{column}_ci_low"], g[f"{column}_ci_high"] - y])
@@ -124,9 +127,7 @@ def paired_intervals(paired: pd.DataFrame, thresholds: list[float]) -> plt.Figur
             colour = plt.cm.viridis(i / max(len(thresholds) - 1, 1))
             ax.errorbar(x, np.arange(len(rows)) + offsets[i], xerr=err, fmt="o", ms=3, capsize=2, color=colour)
             ax.plot([], [], "o", color=colour, label=f"{d:g} m")
-        names = [
-            " - ".join(STYLE.get(m, ("k", m))[1] for m in (a, b)) for a, b in zip(rows["method_a"], rows["method_b"])
-        ]
+        names = [" - ".join(_style(m)[1] for m in (a, b)) for a, b in zip(rows["method_a"], rows["method_b"])]
         ax.set_yticks(np.arange(len(rows)), names, fontsize=8)
         ax.invert_yaxis()
         ax.axvline(0, color="k", lw=0.8)
@@ -145,7 +146,7 @@ def fix_errors(places: pd.DataFrame, thresholds, views: list[str]) -> plt.Figure
     grid = np.logspace(-2, 2, 200)
     for ax, view in zip(axes[0], views):
         for method, g in places[places["view"] == view].groupby("method", sort=False):
-            colour, label = STYLE.get(method, ("k", method))
+            colour, label = _style(method)
             errors = np.sort(g.loc[g["found"], "error_m"].to_numpy(np.float64))
             share = np.searchsorted(errors, grid, side="right") / max(len(g), 1) * 100.0
             ax.plot(grid, share, "--" if method == summary.GEOMETRY else "-", color=colour, label=label)

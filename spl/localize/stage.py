@@ -20,18 +20,22 @@ import time
 import numpy as np
 import pandas as pd
 
-from spl import catalog
+from spl import catalog, protocol
 from spl.artifacts import write_csv, write_parquet
-from spl.baselines import POINT_BASED
-from spl.evaluate import protocol
-from spl.evaluate.methods import RowDescriptors, available_methods, training_seeds
-from spl.evaluate.points import PointDescriptors
+from spl.descriptors import registry
+from spl.descriptors.methods import RowDescriptors, available_methods, descriptor, point_methods, training_seeds
+from spl.descriptors.points import PointDescriptors
 from spl.localize import constellation, summary
 from spl.localize.places import observed_poles, places
 from spl.localize.pose import ransac, wrap
 from spl.pipeline import StageContext, StageOutput
 
 RANSAC_STREAM = 11  # a place's hypothesis subset: default_rng([seed, RANSAC_STREAM, draw, place index])
+
+
+def input_fingerprint(config) -> dict:
+    """The user's descriptors' code (`evaluate.extra_descriptors` outside this package)."""
+    return registry.fingerprint(config)
 
 
 def compute(ctx: StageContext) -> StageOutput:
@@ -52,8 +56,9 @@ def compute(ctx: StageContext) -> StageOutput:
     )
     methods = available_methods(config, ctx.run)
     rows = np.concatenate([seen["row"].to_numpy(np.int64), database["row"].to_numpy(np.int64)])
-    points = PointDescriptors(ctx.run, ctx.progress, observations)
-    if any(m in POINT_BASED for m in methods):
+    by_points = [descriptor(ctx.run, m) for m in point_methods(config, methods)]
+    points = PointDescriptors(ctx.run, by_points, ctx.progress, observations)
+    if by_points:
         points.start(rows)
     describer = RowDescriptors(ctx.run, rows, points)
     groups = _place_groups(seen)
@@ -156,7 +161,7 @@ def _retrieve(describer: RowDescriptors, method: str, k: int, seen: pd.DataFrame
     rows, back = np.unique(seen["row"].to_numpy(np.int64), return_inverse=True)
     query = describer.get(method, rows, k)
     entries = describer.get(method, db["row"].to_numpy(np.int64), k)
-    sim = protocol.similarities(query, entries, RowDescriptors.similarity(method))
+    sim = protocol.similarities(query, entries, describer.similarity(method, k))
     kk = min(top_k, sim.shape[1])
     top = np.argsort(-sim, axis=1, kind="stable")[:, :kk]
     column = {int(lm): j for j, lm in enumerate(db["landmark_id"])}

@@ -2,7 +2,7 @@
 
 `places.parquet` holds one row per (method, training seed, draw, view, place); every table has a block
 per test session and view (`all` poles in view, or only the `spl` ones). For a group of rows the
-outcomes form a cube over (training seeds, draws, places), resampled by spl/evaluate/paired.py's
+outcomes form a cube over (training seeds, draws, places), resampled by spl/paired.py's
 hierarchical bootstrap (every source the study varies: the encoder, which observation is each
 landmark's database entry, which places). A place is a success at threshold d when the method gave
 a fix within d metres and `YAW_DEG` of the true pose; a wrong fix is a fix that is no success at
@@ -15,8 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from spl.evaluate import paired
-from spl.evaluate.summary import mcnemar_per_run
+from spl import paired
 
 YAW_DEG = 5.0
 GEOMETRY = "geometry"
@@ -156,7 +155,7 @@ def paired_table(
             ca, cb = _paired_cubes(ga, gb, success_column(thresholds[len(thresholds) // 2]))
             held = np.isfinite(ca) & np.isfinite(cb)
             row["places"] = int(held[0, 0].sum())
-            row.update(mcnemar_per_run(np.where(held, ca, np.nan), np.where(held, cb, np.nan)))
+            row.update(paired.mcnemar_per_run(np.where(held, ca, np.nan), np.where(held, cb, np.nan)))
             rows.append(row)
     return pd.DataFrame(rows)
 

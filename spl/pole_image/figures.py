@@ -5,10 +5,9 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from scipy import ndimage
 
 from spl import catalog
-from spl.figures import placeholder, save_figure
+from spl.figures import draw_pole_image, placeholder, save_figure
 from spl.pipeline import StageContext
 
 RANGE_BINS = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0)  # m; the paper reports <= 5 m and (5, 10] m
@@ -51,39 +50,6 @@ def pick_landmark(obs: pd.DataFrame, sessions: list[str]) -> int:
     span = common.groupby("landmark_id")["range"].agg(lambda r: r.max() - r.min())
     score = pd.DataFrame({"seen": per.min(axis=1), "span": span}).sort_values(["seen", "span"], ascending=False)
     return int(score.index[0])
-
-
-def _cmap():
-    """magma for occupied cells (dark = low, bright = high), white for empty ones (value 0)."""
-    return plt.get_cmap("magma").with_extremes(under="white")
-
-
-def draw_pole_image(
-    ax: plt.Axes,
-    image: np.ndarray,
-    title: str = "",
-    radius: float = 3.0,
-    vmax: float = 255,
-    vmin: float = 0.5,
-    spread: int = 1,
-) -> None:
-    """A Pole-Image as a reader can see it: theta (deg) across, r (m) down, empty cells white,
-    each occupied cell drawn `spread` cells wider on every side (display only: a sparse view's
-    few returns are single cells of 1 deg x 3.75 cm, invisible at figure size)."""
-    shown = np.asarray(image)
-    if spread:
-        size = 2 * spread + 1  # theta wraps around the pole, r does not
-        shown = ndimage.maximum_filter1d(
-            ndimage.maximum_filter1d(shown, size, axis=1, mode="wrap"), size, axis=0, mode="nearest"
-        )
-    # vmin above 0: empty cells fall under it (white), value 1 (a point on the ground) stays visible.
-    ax.imshow(
-        shown, cmap=_cmap(), vmin=vmin, vmax=vmax, aspect="auto", interpolation="nearest", extent=(0, 360, radius, 0)
-    )
-    ax.set_title(title, fontsize=8)
-    ax.set_xticks([0, 90, 180, 270, 360])
-    ax.set_yticks([0, radius / 2, radius])
-    ax.tick_params(labelsize=6)
 
 
 def _show(

@@ -6,10 +6,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from spl.evaluate.figures import METHOD_STYLE
-from spl.figures import placeholder, save_figure
+from spl.figures import draw_pole_image, method_style, placeholder, save_figure
 from spl.pipeline import StageContext
-from spl.pole_image.figures import draw_pole_image
 
 VARIANT_STYLE = {"true": ("-", "true centre"), "detected": ("--", "detected centre")}
 
@@ -36,7 +34,7 @@ def recall_by_distance(recall: pd.DataFrame, effective: pd.DataFrame, ks=(1, 5))
     fig, axes = plt.subplots(1, len(ks), figsize=(5.2 * len(ks), 3.8), sharex=True)
     for ax, k in zip(np.atleast_1d(axes), ks):
         for (method, variant), g in recall.groupby(["method", "variant"], sort=False):
-            colour, label = METHOD_STYLE.get(method, ("black", method))
+            colour, label = method_style(method)
             line, name = VARIANT_STYLE[variant]
             g = g[~g["too_few"].astype(bool)].sort_values("distance")
             ax.plot(g["distance"], g[f"R@{k}"], line, marker="o", ms=3, color=colour, label=f"{label}, {name}")
@@ -47,7 +45,7 @@ def recall_by_distance(recall: pd.DataFrame, effective: pd.DataFrame, ks=(1, 5))
                 (effective["variant"] == "true") & effective["method"].isin(["cl", "sl"])
             ].itertuples():
                 if np.isfinite(row.effective_m):
-                    ax.axvline(row.effective_m, color=METHOD_STYLE[row.method][0], ls=":", lw=1)
+                    ax.axvline(row.effective_m, color=method_style(row.method)[0], ls=":", lw=1)
         ax.set_xlabel("distance from the sensor to the pole (m)")
         ax.set_ylabel(f"Recall@{k} (%)")
         ax.set_ylim(0, 100)

@@ -36,9 +36,9 @@ import numpy as np
 from spl import frames, sensor
 from spl.config import Config
 from spl.datasets.nclt import decode_scan, encode_scan
-from spl.detect.methods import extract
-from spl.pole_image.stage import ImageTask, image_cloud, world_points
-from spl.track.observations import CutTask, cut_points
+from spl.extractors.methods import extract
+from spl.observations import CutTask, cut_points
+from spl.scan_images import ImageTask, image_cloud, world_points
 
 VARIANTS = ("true", "detected")
 

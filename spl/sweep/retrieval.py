@@ -18,20 +18,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from spl import catalog, parallel, stages
+from spl import catalog, parallel, protocol
 from spl.artifacts import Run
 from spl.config import Config
-from spl.evaluate import protocol
-from spl.evaluate.methods import (
-    UNTRAINED,
-    RowDescriptors,
-    available_methods,
-    describe_images,
-    method_embeddings,
-    raw_sparse,
-    training_seeds,
-)
-from spl.evaluate.stage import landmark_groups
+from spl.descriptors.methods import RowDescriptors, available_methods, descriptor, training_seeds
 from spl.npy_rows import NpyRows
 
 RANK_COLUMNS = [
@@ -54,24 +44,6 @@ QUERY_CHUNK = 8192
 POOL_MIN_QUERIES = QUERY_CHUNK
 
 
-def query_embedder(run: Run, config: Config, method: str, k: int):
-    """A function of a batch of sweep images -> their descriptors, by one method's encoder of seed
-    folder k (untrained methods: `raw`'s flattened, normalised images, the hand-made baselines')."""
-    if method in UNTRAINED:
-        return lambda images: describe_images(config, method, images)
-    from spl.train import checkpoint
-    from spl.train.embedding import embed_batch
-    from spl.train.loop import pick_device
-
-    encoder = checkpoint.load_encoder(
-        run.input(stages.TRAIN, f"{method}/seed{k}/model.pt"), pick_device(config.train.device)
-    )
-    batch = config.train.eval_batch
-    return lambda images: np.concatenate(
-        [embed_batch(encoder, images[i : i + batch]) for i in range(0, len(images), batch)]
-    )
-
-
 def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_path: Path) -> pd.DataFrame:
     """RANK_COLUMNS: every sweep observation's rank per method, training seed and database draw.
 
@@ -82,7 +54,7 @@ def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_pat
     """
     database = catalog.draws(run)[0]
     database = database[database["database"] == config.evaluate.database_size]
-    groups = landmark_groups(catalog.landmarks(run), catalog.split(run))
+    groups = protocol.landmark_groups(catalog.landmarks(run), catalog.split(run))
     observations = observations.assign(landmarks=observations["landmark_id"].map(groups))
     shared = RankInputs(run, observations, database, Path(images_path))
     tasks = [
@@ -128,24 +100,19 @@ class RankTask:
 def rank_task(task: RankTask) -> list[pd.DataFrame]:
     """One chunk of sweep queries of one method and seed, ranked against every draw (in draw order)."""
     run, observations = task.inputs.run, task.inputs.observations
-    config, method, k = run.config, task.method, task.k
+    method, k = task.method, task.k
     draws = [(int(seed), entries) for seed, entries in task.inputs.database.groupby("seed", sort=True)]
     answered = observations["detected"].to_numpy() | (observations["variant"] == "true").to_numpy()
     landmark = observations["landmark_id"].to_numpy()
     rows = np.arange(task.start, task.stop)
     images = NpyRows(task.inputs.images)[rows]
-    if method == "raw":  # as 06 ranks it: ~1 % of a Pole-Image's cells hold a return (dense: 3.8 GB a chunk)
-        query = raw_sparse(images)
-    else:
-        query = query_embedder(run, config, method, k)(images)
+    described = descriptor(run, method, k)
+    query = described.describe(images)  # `raw`'s sparse: ~1 % of a Pole-Image's cells hold a return
     del images
     out = []
     for seed, entries in draws:
-        if method == "raw":
-            db = RowDescriptors(run, entries["row"].to_numpy()).get("raw", entries["row"].to_numpy())
-        else:
-            db = method_embeddings(run, method, entries["row"].to_numpy(), k)
-        frame = _rank_chunk(observations, rows, query, (db, method), entries, answered, landmark)
+        db = RowDescriptors(run, entries["row"].to_numpy()).get(method, entries["row"].to_numpy(), k)
+        frame = _rank_chunk(observations, rows, query, (db, described.similarity), entries, answered, landmark)
         out.append(frame.assign(method=method, train_seed=task.train_seed, seed=seed))
     return out
 
@@ -153,14 +120,13 @@ def rank_task(task: RankTask) -> list[pd.DataFrame]:
 def _rank_chunk(observations, rows, query, db_of_method, entries, answered, landmark) -> pd.DataFrame:
     """Ranks of one chunk of sweep queries against one draw's database descriptors of one method
     (queries of landmarks outside it left out; unanswered `detected` queries last)."""
-    db, method = db_of_method
+    db, similarity = db_of_method
     landmarks = entries["landmark_id"].to_numpy()
     held = np.flatnonzero(np.isin(landmark[rows], landmarks))  # indices: `raw`'s queries are a sparse matrix
     rows, query = rows[held], query[held]
     rank = np.full(len(rows), len(entries), dtype=np.int64)
     ok = answered[rows]
     if ok.any():
-        similarity = RowDescriptors.similarity(method)
         picked = np.flatnonzero(ok)
         rank[ok] = protocol.correct_ranks(query[picked], db, landmark[rows[ok]], landmarks, similarity)
     meta = observations.iloc[rows]

@@ -37,8 +37,10 @@ import pandas as pd
 
 from spl import catalog, parallel
 from spl.artifacts import NpyRowWriter, atomic_path, write_csv, write_parquet
-from spl.baselines import POINT_BASED
 from spl.config import Config
+from spl.descriptors import registry
+from spl.descriptors.methods import descriptor_classes, point_methods
+from spl.landmarks import track_in_session
 from spl.parallel import progress_enabled
 from spl.pipeline import StageContext, StageOutput
 from spl.sweep import casting, summary
@@ -46,7 +48,6 @@ from spl.sweep.casting import OBS_COLUMNS
 from spl.sweep.positions import SWEEP_STREAM, Probe, Surroundings, place_sensors
 from spl.sweep.render import VARIANTS
 from spl.sweep.retrieval import RANK_COLUMNS, sweep_ranks
-from spl.track.landmarks import track_in_session
 
 
 def compute(ctx: StageContext) -> StageOutput:
@@ -84,7 +85,7 @@ def compute(ctx: StageContext) -> StageOutput:
         "seconds_scans": round(t2 - t1, 1),
         "seconds_retrieval": round(time.perf_counter() - t2, 1),
         # the sweep keeps each observation's image, not its points: no point-based baseline here
-        "baselines_not_swept": [b for b in config.evaluate.baselines if b in POINT_BASED],
+        "baselines_not_swept": point_methods(config, list(descriptor_classes(config))),
     }
     if unplaced:
         out.skipped = {"counts": {"positions without free ground (fewer bearings at that distance)": int(unplaced)}}
@@ -92,11 +93,12 @@ def compute(ctx: StageContext) -> StageOutput:
 
 
 def input_fingerprint(config: Config) -> dict:
-    """The twin the world is rebuilt from (its manifest), when the sessions are the twin's."""
+    """The twin the world is rebuilt from (its manifest), when the sessions are the twin's; the
+    user's descriptors' code."""
     if config.data.source != "twin":
-        return {}
+        return registry.fingerprint(config)
     path = config.data_root / "twin.json"
-    return {"twin.json": path.read_text() if path.is_file() else None}
+    return {"twin.json": path.read_text() if path.is_file() else None, **registry.fingerprint(config)}
 
 
 # --------------------------------------------------------------------------- the world and targets

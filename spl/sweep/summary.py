@@ -4,7 +4,7 @@ For a method and variant the hits at K form an array H[training seed, draw, land
 the mean hit over that landmark's bearings at that distance (NaN where it has no position or
 is not in the draw's database). Landmarks, not positions, are the resampled unit: the bearings
 of one pole share its shape and surroundings. One hierarchical bootstrap (training seeds,
-draws and landmarks resampled with replacement, as spl/evaluate/paired.py) draws every distance
+draws and landmarks resampled with replacement, as spl/paired.py) draws every distance
 from the same resample, so a resampled curve is a curve, and the effective range (where
 Recall@1 first falls below `sweep.effective_share` of its value at the nearest distance,
 interpolated linearly between distances) gets its interval from the resampled curves. A curve
@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from spl.evaluate.paired import bootstrap_weights, interval, weighted_means
+from spl.paired import bootstrap_weights, interval, weighted_means
 
 
 def hit_array(ranks: pd.DataFrame, k: int, seeds, draws, landmarks, distances) -> np.ndarray:

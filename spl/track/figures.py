@@ -9,8 +9,8 @@ from matplotlib.colors import LogNorm
 
 from spl import catalog
 from spl.figures import SESSION_COLOURS, placeholder, save_figure
+from spl.observations import sensor_positions
 from spl.pipeline import StageContext
-from spl.track.observations import sensor_positions
 
 RANGE_BINS = (0.0, 5.0, 10.0, np.inf)
 RANGE_LABELS = ("≤5 m", "(5,10] m", ">10 m")

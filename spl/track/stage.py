@@ -29,14 +29,14 @@ import pandas as pd
 from spl import parallel
 from spl.artifacts import file_sha256, write_csv, write_parquet
 from spl.config import Config
-from spl.detect.maps import local_maps
-from spl.detect.scoring import load_pole_map
 from spl.errors import InputFormatError
 from spl.extent import Extent
+from spl.landmarks import landmark_of_track, match_landmarks
+from spl.local_maps import local_maps
+from spl.observations import OBS_COLUMNS, empty_observations, extract_observations, sensor_positions
 from spl.pipeline import StageContext, StageOutput
+from spl.pole_map import load_pole_map
 from spl.stages import DECODE, DETECT
-from spl.track.landmarks import landmark_of_track, match_landmarks
-from spl.track.observations import OBS_COLUMNS, empty_observations, extract_observations, sensor_positions
 from spl.track.scoring import score_tracks, true_pole_of
 from spl.track.tracker import summarise_tracks, track_detections
 

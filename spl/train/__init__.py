@@ -1,8 +1,8 @@
 """Stage 05_train: supervised (SL) and contrastive (CL) encoders of Pole-Images, plus baselines.
 
-`model.py` is the encoder, `sampler.py` the training set and its batches, `augment.py` the
+The encoder itself, its checkpoint format and its embeddings are spl/encoders/ (a library the
+descriptors read too). `sampler.py` is the training set and its batches, `augment.py` the
 sparsity augmentation, `losses.py` the losses as plain functions and `objectives.py` the
-objectives the loop calls with one signature, `loop.py` the training loop, `checkpoint.py`
-the one checkpoint format, `embedding.py` embeddings and the `raw` baseline, `stage.py` the
-stage and `figures.py` its figures.
+objectives the loop calls with one signature, `loop.py` the training loop, `split.py` the
+train / validation / unseen split, `stage.py` the stage and `figures.py` its figures.
 """

@@ -17,21 +17,15 @@ import torch
 from torch import nn
 
 from spl.config import TrainConfig
-from spl.train import checkpoint
+from spl.encoders import checkpoint
+from spl.encoders.embedding import pick_device
+from spl.encoders.model import PoleEncoder, images_to_tensor
 from spl.train.augment import augment
-from spl.train.model import PoleEncoder, images_to_tensor
 from spl.train.objectives import TRAINED, build_objective
 from spl.train.sampler import TrainingSet, epoch_batches
 from spl.train.split import ValidationSet
 
 HISTORY_COLUMNS = ["epoch", "loss", "accuracy", "seconds", "val_r1", "val_r5", "val_r10", "chosen"]
-
-
-def pick_device(name: str = "auto") -> torch.device:
-    """CUDA when available (or asked for), else the CPU."""
-    if name == "cuda" or (name == "auto" and torch.cuda.is_available()):
-        return torch.device("cuda")
-    return torch.device("cpu")
 
 
 def set_threads(threads: int) -> None:

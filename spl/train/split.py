@@ -60,7 +60,7 @@ class ValidationSet:
 
     def recall(self, db_embeddings: np.ndarray, query_embeddings: np.ndarray) -> dict[str, float]:
         """val_r1, val_r5, val_r10 (%): each query's track among the database entries, ties pessimistic."""
-        from spl.evaluate.protocol import correct_ranks, recall_at
+        from spl.protocol import correct_ranks, recall_at
 
         ranks = correct_ranks(query_embeddings, db_embeddings, self.query_labels, self.db_labels)
         return dict(zip(("val_r1", "val_r5", "val_r10"), map(float, recall_at(ranks, [1, 5, 10]))))

@@ -4,12 +4,12 @@ Reads `03_track/observations.parquet` and `04_pole_image/images.npy` (rows read 
 file: spl/npy_rows.py). First splits the training session's tracks (`split.parquet`: track_id,
 role; spl/train/split.py): the methods train on the `train` tracks only, are validated on the `validation` tracks, and
 never see the `unseen` ones. Then, for every method and training seed (`seed + k`, k <
-`train.seeds`), writes `05_train/<method>/seed<k>/` with `model.pt` (spl/train/checkpoint.py),
+`train.seeds`), writes `05_train/<method>/seed<k>/` with `model.pt` (spl/encoders/checkpoint.py),
 `history.csv` (epoch, loss, accuracy, seconds, validation Recall@1/5/10, the chosen epoch)
 and `embeddings.npy` (float32, N x dim, row i = observation i). `random` is the untrained
 encoder of each seed (BatchNorm statistics estimated like the trained ones, validated once);
 `raw` (cosine similarity of flattened, normalised images) needs no training and writes no
-embeddings: `spl.train.embedding.raw_embeddings` computes them for the rows an evaluation needs.
+embeddings: `spl.descriptors.raw` computes them for the rows an evaluation needs.
 
 The encoders train one per process of a pool of `workers` (each at `train.threads` torch threads,
 so a job gives the same bytes in a pool and in-process; one at a time on a GPU).
@@ -30,17 +30,17 @@ import numpy as np
 from spl import catalog, parallel
 from spl.artifacts import write_csv, write_json, write_parquet
 from spl.config import TrainConfig
+from spl.descriptors.raw import raw_embeddings
+from spl.encoders import checkpoint
+from spl.encoders.embedding import embed, pick_device
 from spl.errors import InputFormatError
 from spl.npy_rows import NpyRows
 from spl.parallel import progress_enabled
 from spl.pipeline import StageContext, StageOutput
 from spl.stages import POLE_IMAGE, TRAIN
-from spl.train import checkpoint
-from spl.train.embedding import embed, raw_embeddings
 from spl.train.loop import (
     build,
     history_frame,
-    pick_device,
     recalibrate_batchnorm,
     set_threads,
     train_encoder,
@@ -175,7 +175,7 @@ def _raw(ctx: StageContext, images: np.ndarray, validation: ValidationSet | None
     record = {
         "method": "raw",
         "embedding": "flattened image, L2-normalised",
-        "note": "computed on demand by spl.train.embedding.raw_embeddings",
+        "note": "computed on demand by spl.descriptors.raw",
     }
     if validation is not None:
         record["validation"] = validation.recall(

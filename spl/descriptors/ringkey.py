@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from spl.descriptors.base import Descriptor
+
 RINGS, SECTORS = 20, 60
 #: Queries per complex product. BLAS sums a product's last rows in another order than its others
 #: (OpenBLAS's edge kernels), so the chunk sets the scores' last bits: 64, as the scores were always made.
@@ -117,3 +119,27 @@ def best_shift(query: np.ndarray, database: np.ndarray) -> tuple[np.ndarray, np.
     """((Q, D) similarity, (Q, D) the sector shift n that gives it: q's column j matches d's j + n)."""
     scores = shifted_scores(query, database)
     return scores.max(axis=0), scores.argmax(axis=0)
+
+
+class Ringkey(Descriptor):
+    name = "ringkey"
+    reads = "images"
+
+    def __init__(self, z_max: float = 8.0):
+        self.z_max = z_max
+
+    @classmethod
+    def from_config(cls, config) -> Ringkey:
+        return cls(config.image.z_max)
+
+    @classmethod
+    def available(cls, config) -> str | None:
+        if config.image.encoding != "max_height":
+            return f"it reads heights from max_height images, not image.encoding '{config.image.encoding}'"
+        return None
+
+    def describe(self, batch: np.ndarray) -> np.ndarray:
+        return describe(batch, self.z_max)
+
+    def similarity(self, query: np.ndarray, database: np.ndarray) -> np.ndarray:
+        return similarity(query, database)

@@ -347,7 +347,7 @@ def extract_poles(
     side: float,
     p: DetectConfig,
 ) -> dict[str, np.ndarray]:
-    """Poles of one local map with DETECTION_COLUMNS (as `spl.detect.extractor.extract_poles`).
+    """Poles of one local map with DETECTION_COLUMNS (as `spl.extractors.extractor.extract_poles`).
 
     points: (N, 3) returns in W; origins: (N, 3) each return's sensor origin in W; centre: (2,)
     the map's centre in W; ground_z: the robot's ground-level z there; heading: the robot's yaw

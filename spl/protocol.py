@@ -172,3 +172,16 @@ def range_bins(ranges: np.ndarray, edges) -> np.ndarray:
     """Bin label of each range: <= e0, (e0, e1], ..., > e_last."""
     labels = np.array(range_bin_labels(edges))
     return labels[np.searchsorted(np.asarray(edges), ranges, side="left")]
+
+
+#: A landmark's group, from the role 05_train's split gave its training-session track.
+GROUP_OF_ROLE = {"train": "seen", "unseen": "unseen", "validation": "validation", "too_few_views": "too_few_views"}
+
+
+def landmark_groups(landmarks: pd.DataFrame, split: pd.DataFrame) -> dict[int, str]:
+    """landmark_id -> seen | unseen | validation | too_few_views, from its training-session track."""
+    role = dict(zip(split["track_id"].to_numpy(np.int64), split["role"]))
+    return {
+        int(lm): GROUP_OF_ROLE[role.get(int(t), "too_few_views")]
+        for lm, t in zip(landmarks["landmark_id"], landmarks["train_track_id"])
+    }

@@ -16,6 +16,7 @@ queries (one seed, one draw): the two-sided binomial test of the discordant pair
 
 from __future__ import annotations
 
+import itertools
 from collections import OrderedDict
 from math import comb
 
@@ -135,3 +136,22 @@ def binomial_two_sided(k: int, n: int) -> float:
     # shifts the exponent, so below that this is the float quotient bit for bit
     tail = sum(comb(n, i) for i in range(0, k + 1)) / (1 << n)
     return float(min(1.0, 2.0 * tail))
+
+
+def mcnemar_per_run(ca: np.ndarray, cb: np.ndarray) -> dict:
+    """McNemar on paired 0/1 cubes (hit@1) for each (training seed, draw): discordant counts summed,
+    p median and max (each run's pairs are one test; runs share queries, so they are not pooled)."""
+    tests = []
+    for s, d in itertools.product(range(ca.shape[0]), range(ca.shape[1])):
+        held = np.isfinite(ca[s, d])
+        if held.any():
+            tests.append(mcnemar_exact(ca[s, d, held] > 0, cb[s, d, held] > 0))
+    if not tests:
+        return {"mcnemar_b": 0, "mcnemar_c": 0, "mcnemar_p_median": np.nan, "mcnemar_p_max": np.nan}
+    p = np.array([t["p"] for t in tests])
+    return {
+        "mcnemar_b": sum(t["b"] for t in tests),
+        "mcnemar_c": sum(t["c"] for t in tests),
+        "mcnemar_p_median": float(np.median(p)),
+        "mcnemar_p_max": float(p.max()),
+    }

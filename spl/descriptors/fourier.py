@@ -18,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft
 
+from spl.descriptors.base import Descriptor
+
 BATCH = 1024  # images transformed at once: at most (1024 x 80, 181) complex64, 119 MB
 
 
@@ -40,3 +42,15 @@ def describe(images: np.ndarray) -> np.ndarray:
 def similarity(query: np.ndarray, database: np.ndarray) -> np.ndarray:
     """(Q, D) cosine similarity of unit descriptors, in float64 (see `protocol.SIMILARITY_DECIMALS`)."""
     return np.asarray(query, dtype=np.float64) @ np.asarray(database, dtype=np.float64).T
+
+
+class Fourier(Descriptor):
+    name = "fourier"
+    reads = "images"
+    dtype = np.float64  # compared in float64: converted once, not once per comparison
+
+    def describe(self, batch: np.ndarray) -> np.ndarray:
+        return describe(batch)
+
+    def similarity(self, query: np.ndarray, database: np.ndarray) -> np.ndarray:
+        return similarity(query, database)

@@ -1,4 +1,4 @@
-"""Embeddings of every observation (streamed to disk) and the `raw` baseline computed on demand."""
+"""An encoder's embeddings: of every observation (streamed to disk), of a batch, on the device chosen."""
 
 from __future__ import annotations
 
@@ -8,7 +8,14 @@ import numpy as np
 import torch
 
 from spl.artifacts import atomic_path
-from spl.train.model import PoleEncoder, images_to_tensor
+from spl.encoders.model import PoleEncoder, images_to_tensor
+
+
+def pick_device(name: str = "auto") -> torch.device:
+    """CUDA when available (or asked for), else the CPU."""
+    if name == "cuda" or (name == "auto" and torch.cuda.is_available()):
+        return torch.device("cuda")
+    return torch.device("cpu")
 
 
 @torch.no_grad()
@@ -32,11 +39,3 @@ def embed_batch(encoder: PoleEncoder, images: np.ndarray) -> np.ndarray:
     """(n, dim) float32 unit embeddings of a batch of uint8 images (the encoder in eval mode)."""
     device = next(encoder.parameters()).device
     return encoder.eval()(images_to_tensor(images, device)).cpu().numpy()
-
-
-def raw_embeddings(images: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """The `raw` baseline for selected rows: flattened images, L2-normalised (float32)."""
-    flat = np.asarray(images[np.sort(rows)], dtype=np.float32).reshape(len(rows), -1)
-    flat = flat[np.argsort(np.argsort(rows))]
-    norm = np.linalg.norm(flat, axis=1, keepdims=True)
-    return flat / np.maximum(norm, 1e-12)

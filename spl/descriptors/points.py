@@ -1,7 +1,8 @@
-"""Descriptors made from an observation's points rather than its Pole-Image (`fpfh`).
+"""Descriptors made from an observation's points rather than its Pole-Image (`reads = "points"`:
+`fpfh`, and any such descriptor a user registers).
 
-06_range_analysis asks for the descriptors of the observation rows its draws use; the first
-request for a row reads that row's scan (as 04_pole_image does: one pool task per scan, every
+06_range_analysis (and 08_localize) ask for the descriptors of the observation rows their draws use;
+the first request for a row reads that row's scan (as 04_pole_image does: one pool task per scan, every
 observation of the scan at once), cuts the Pole-Image's neighbourhood about the pole centre at
 the ground level 04 used (`image_stats.parquet` ground_z), describes it, and keeps it for the
 rest of the stage. A scan that cannot be read leaves its observations' descriptors zero, like
@@ -20,15 +21,15 @@ import numpy as np
 
 from spl import catalog, parallel
 from spl.artifacts import Run
-from spl.baselines import fpfh
+from spl.descriptors.base import Descriptor, PointBatch
 from spl.errors import ScanFormatError
-from spl.pole_image.imaging import neighbours
-from spl.pole_image.stage import scan_groups, scan_points_world
+from spl.imaging import neighbours
+from spl.scan_images import scan_groups, scan_points_world
 from spl.stages import TRACK
 
 
 @dataclass
-class FpfhTask:
+class PointTask:
     """One scan and the observations to describe from it (picklable: one pool task)."""
 
     path: str
@@ -38,10 +39,10 @@ class FpfhTask:
     radius: float  # the Pole-Image's neighbourhood
     below_ground: float
     min_return_range: float
-    feature: tuple[float, int, float, int]  # fpfh radius, max_nn, normal radius, normal max_nn
+    descriptors: tuple[Descriptor, ...]  # the point descriptors to describe them with
 
 
-def pole_frame_clouds(points: np.ndarray, task: FpfhTask) -> tuple[list[np.ndarray], np.ndarray]:
+def pole_frame_clouds(points: np.ndarray, task: PointTask) -> tuple[list[np.ndarray], np.ndarray]:
     """Each observation's cut of one scan's points (`scan_points_world`: W about the scan's
     position) in its pole frame, and the robot's position in each frame ((K, 3))."""
     origin = task.pose[:3]
@@ -60,24 +61,28 @@ def pole_frame_clouds(points: np.ndarray, task: FpfhTask) -> tuple[list[np.ndarr
     return clouds, -np.column_stack([centres, ground])
 
 
-def describe_scan(task: FpfhTask) -> tuple[np.ndarray, int]:
-    """((K, 33) descriptors of one scan's observations, 1 if the scan is unreadable)."""
+def describe_scan(task: PointTask) -> tuple[list[np.ndarray], int]:
+    """(each descriptor's (K, ...) descriptors of one scan's observations, 1 if the scan is
+    unreadable: then those of K observations without points)."""
     try:
         points = scan_points_world(task.path, task.pose, task.min_return_range)
     except (ScanFormatError, OSError):
-        return np.zeros((len(task.centres), fpfh.BINS), dtype=np.float32), 1
-    clouds, robots = pole_frame_clouds(points, task)
-    out = np.stack([fpfh.describe_cloud(c, r, *task.feature) for c, r in zip(clouds, robots)]) if clouds else None
-    return (out if out is not None else np.zeros((0, fpfh.BINS), np.float32)), 0
+        k = len(task.centres)
+        batch = PointBatch([np.zeros((0, 3))] * k, np.zeros((k, 3)))
+        return [np.asarray(d.describe(batch)) for d in task.descriptors], 1
+    batch = PointBatch(*pole_frame_clouds(points, task))
+    return [np.asarray(d.describe(batch)) for d in task.descriptors], 0
 
 
 class PointDescriptors:
-    """The `fpfh` descriptors of observation rows of one run, computed on first request."""
+    """The point descriptors' values of observation rows of one run, computed on first request,
+    every descriptor from one read of each scan."""
 
-    def __init__(self, run: Run, progress: bool | None = False, observations=None):
+    def __init__(self, run: Run, descriptors: list[Descriptor], progress: bool | None = False, observations=None):
         self.run, self.progress = run, progress
+        self.descriptors = tuple(descriptors)
         self.observations = catalog.observations(run) if observations is None else observations
-        self.values = np.zeros((len(self.observations), fpfh.BINS), dtype=np.float32)
+        self.values: dict[str, np.ndarray] = {}  # name -> (observations, ...), made with the first result
         self.done = np.zeros(len(self.observations), dtype=bool)
         self.unreadable_scans = 0
         self._ground: np.ndarray | None = None
@@ -92,13 +97,17 @@ class PointDescriptors:
             groups, results = self._launch(missing)
             self._pending = (missing, groups, _started(results))
 
-    def get(self, rows: np.ndarray) -> np.ndarray:
+    def get(self, name: str, rows: np.ndarray) -> np.ndarray:
         self._finish()
         rows = np.asarray(rows, dtype=np.int64)
         missing = self._missing(rows)
         if len(missing):
             self._collect(missing, *self._launch(missing))
-        return self.values[rows]
+        if name not in self.values:
+            if name not in (d.name for d in self.descriptors):
+                raise KeyError(f"{name} is not one of this store's point descriptors")
+            return np.zeros((len(rows), 0), dtype=np.float32)  # nothing described yet (no rows)
+        return self.values[name][rows]
 
     def _missing(self, rows: np.ndarray) -> np.ndarray:
         rows = np.asarray(rows, dtype=np.int64)
@@ -109,19 +118,18 @@ class PointDescriptors:
             pending, self._pending = self._pending, None
             self._collect(*pending)
 
-    def _launch(self, rows: np.ndarray) -> tuple[list[np.ndarray], Iterator[tuple[np.ndarray, int]]]:
+    def _launch(self, rows: np.ndarray) -> tuple[list[np.ndarray], Iterator[tuple[list[np.ndarray], int]]]:
         """(row positions per scan, the scans' results as the pool yields them) of `rows`."""
         config = self.run.config
         if self._ground is None:
             self._ground = catalog.image_stats(self.run)["ground_z"].to_numpy(np.float64)
         obs = self.observations.iloc[rows]
         scans, groups = scan_groups(obs, catalog.scans(self.run), Path(self.run.input(TRACK, "observations.parquet")))
-        ev, image = config.evaluate, config.image
-        feature = (ev.fpfh_radius or image.radius, ev.fpfh_max_nn, ev.fpfh_normal_radius, ev.fpfh_normal_max_nn)
+        image = config.image
         centres = obs[["x", "y"]].to_numpy(np.float64)
         poses = scans[["x", "y", "z", "roll", "pitch", "yaw"]].to_numpy(np.float64)
         tasks = (
-            FpfhTask(
+            PointTask(
                 path,
                 pose,
                 centres[idx],
@@ -129,7 +137,7 @@ class PointDescriptors:
                 image.radius,
                 image.below_ground,
                 config.robot.min_return_range,
-                feature,
+                self.descriptors,
             )
             for path, pose, idx in zip(scans["path"], poses, groups)
         )
@@ -139,15 +147,18 @@ class PointDescriptors:
             workers=config.workers,
             backend=config.parallel,
             total=len(groups),
-            desc="evaluate: fpfh",
+            desc="point descriptors",
             chunksize=4,
             progress=self.progress,
         )
         return groups, results
 
     def _collect(self, rows: np.ndarray, groups: list[np.ndarray], results) -> None:
-        for idx, (values, bad) in zip(groups, results):
-            self.values[rows[idx]] = values
+        for idx, (described, bad) in zip(groups, results):
+            for d, values in zip(self.descriptors, described):
+                if d.name not in self.values:
+                    self.values[d.name] = np.zeros((len(self.observations), *values.shape[1:]), values.dtype)
+                self.values[d.name][rows[idx]] = values
             self.unreadable_scans += bad
         self.done[rows] = True
 

@@ -21,7 +21,7 @@ from torch import nn
 
 from spl.artifacts import atomic_path
 from spl.config import TrainConfig
-from spl.train.model import PoleEncoder
+from spl.encoders.model import PoleEncoder
 
 FORMAT = 3
 

@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from spl.descriptors.base import Descriptor, PointBatch
+
 BINS = 33
 
 
@@ -80,3 +82,24 @@ def similarity(query: np.ndarray, database: np.ndarray) -> np.ndarray:
 
     # pair by pair, not |q|^2 + |d|^2 - 2 q.d: equal descriptors must tie exactly (the tie rule)
     return -cdist(np.asarray(query, dtype=np.float64), np.asarray(database, dtype=np.float64))
+
+
+class Fpfh(Descriptor):
+    name = "fpfh"
+    reads = "points"
+
+    def __init__(self, radius: float, max_nn: int = 100, normal_radius: float = 0.5, normal_max_nn: int = 30):
+        self.feature = (radius, max_nn, normal_radius, normal_max_nn)
+
+    @classmethod
+    def from_config(cls, config) -> Fpfh:
+        ev = config.evaluate
+        return cls(ev.fpfh_radius or config.image.radius, ev.fpfh_max_nn, ev.fpfh_normal_radius, ev.fpfh_normal_max_nn)
+
+    def describe(self, batch: PointBatch) -> np.ndarray:
+        if not len(batch):
+            return np.zeros((0, BINS), dtype=np.float32)
+        return np.stack([describe_cloud(c, r, *self.feature) for c, r in zip(batch.clouds, batch.robots)])
+
+    def similarity(self, query: np.ndarray, database: np.ndarray) -> np.ndarray:
+        return similarity(query, database)

@@ -1,6 +1,6 @@
 """The session-wide canopy vote: a pole whose local maps mostly see a crown about it is a tree.
 
-One sparse, distant view of a crown is ambiguous (see step 4 of spl/detect/extractor.py), so
+One sparse, distant view of a crown is ambiguous (see step 4 of spl/extractors/extractor.py), so
 the decision is taken over every local map that saw the pole.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from spl.detect.scoring import single_linkage
+from spl.pole_map import single_linkage
 
 
 def reject_canopied(found: pd.DataFrame, merge_radius: float, max_share: float) -> tuple[pd.DataFrame, int]:
