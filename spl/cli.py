@@ -99,6 +99,30 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from spl.export import export
+
+    export(args.run_dir, args.out, points=not args.no_points, force=args.force)
+    return 0
+
+
+def cmd_score(args: argparse.Namespace) -> int:
+    from spl.evaluate.summary import headline
+    from spl.score import score
+
+    tables = score(args.benchmark, args.predictions, args.out)
+    overall = tables["recall_overall"]
+    if len(overall):
+        rows = headline(overall, int(overall["database"].iloc[0]))
+        shown = [
+            c
+            for c in ("session", "method", "database_entries", "n_query", "R@1", "R@1_ci_low", "R@1_ci_high")
+            if c in rows
+        ]
+        print(rows[shown].to_string(index=False))
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from spl.report import build_report
 
@@ -156,6 +180,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", help="a run folder, e.g. runs/quick or runs/latest")
     p.add_argument("--out", default="reports", help="folder of reports (default: reports)")
     p.set_defaults(fn=cmd_report)
+
+    p = sub.add_parser("export", help="a run's SPL benchmark as a self-describing folder (docs/descriptors.md)")
+    p.add_argument("run_dir", help="a run folder evaluated through 06, e.g. runs/quick")
+    p.add_argument("out", help="the benchmark folder to write")
+    p.add_argument("--no-points", action="store_true", help="leave out the observations' points (read from the scans)")
+    p.add_argument("--force", action="store_true", help="replace a folder that exists")
+    p.set_defaults(fn=cmd_export)
+
+    p = sub.add_parser("score", help="score a ranking made elsewhere against an `spl export` folder")
+    p.add_argument("benchmark", help="a folder `spl export` wrote")
+    p.add_argument("predictions", help="predictions.parquet: a similarity per (draw, query, database entry)")
+    p.add_argument("--out", default=None, help="folder of the tables (default: <predictions stem>_scores beside it)")
+    p.set_defaults(fn=cmd_score)
 
     p = sub.add_parser("doctor", help="this machine's numerical platform and digests to compare with another's")
     p.add_argument("--stages", action="store_true", help="also compute the quick study (about 2 min on 2 cores)")

@@ -230,12 +230,12 @@ def _draw_every_seed(
                 )
                 queries.append(query.assign(database=size, query_set=name, session=session))
                 if not query.empty:
-                    meta = _query_meta(query, session, name, size, len(database), seed, groups, ev)
+                    meta = query_meta(query, session, name, size, len(database), seed, groups, ev)
                     jobs.append((database, query, meta))
     return databases, queries, jobs
 
 
-def _query_meta(
+def query_meta(
     query: pd.DataFrame, session: str, name: str, size: int, entries: int, seed: int, groups: dict[int, str], ev
 ):
     return pd.DataFrame(

@@ -156,11 +156,13 @@ def paired_table(
     n_resamples: int,
     level: float,
     seed: int,
+    pairs: list[tuple[str, str]] | None = None,
 ) -> pd.DataFrame:
-    """A - B per pair of methods on the same queries: mean paired difference of hit@K with its
-    hierarchical bootstrap interval; McNemar's exact test on hit@1 per (training seed, draw)."""
+    """A - B per pair of methods on the same queries (`pairs`, default every pair of `methods`):
+    mean paired difference of hit@K with its hierarchical bootstrap interval; McNemar's exact test
+    on hit@1 per (training seed, draw)."""
     rows = []
-    for a, b in method_pairs(methods):
+    for a, b in method_pairs(methods) if pairs is None else pairs:
         pair = ranks[ranks["method"].isin([a, b])]
         for database, subset, label, frame, group in _groups(pair, range_labels):
             draws = np.unique(frame["seed"])
