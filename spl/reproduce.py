@@ -45,6 +45,20 @@ def ensure_twin(config: Config) -> None:
         )
 
 
+def kernel_manager_logging_to(log):
+    """A kernel manager whose kernels write their own stderr (ipykernel's start-up warnings, the
+    messages its forked pool workers try to send) into `log`, not into `spl reproduce`'s output:
+    a cell's errors and outputs are in the executed notebook either way."""
+    from jupyter_client.manager import AsyncKernelManager
+
+    class LoggingKernelManager(AsyncKernelManager):
+        async def start_kernel(self, **kw):
+            kw.setdefault("stderr", log)
+            return await super().start_kernel(**kw)
+
+    return LoggingKernelManager
+
+
 def reproduce(config: Config, force: bool = False, report_root: str | Path = "reports") -> int:
     """Every stage's notebook in order, then the report; 0 on success, 1 if a notebook failed."""
     import papermill
@@ -63,22 +77,25 @@ def reproduce(config: Config, force: bool = False, report_root: str | Path = "re
     logging.getLogger("papermill").setLevel(logging.ERROR)
     for stage in STAGES:
         target = out_dir / stage.notebook
+        kernel_log = target.with_suffix(".kernel.log")
         print(f"[{stage.name}] executing notebooks/{stage.notebook} -> {target}")
         try:
-            papermill.execute_notebook(
-                str(notebooks_dir() / stage.notebook),
-                str(target),
-                parameters={"run_dir": str(run.dir.resolve()), "force": force},
-                cwd=str(notebooks_dir()),
-                progress_bar=False,
-                kernel_name="python3",
-                log_output=False,
-                stderr_file=None,
-            )
+            with open(kernel_log, "w") as log:
+                papermill.execute_notebook(
+                    str(notebooks_dir() / stage.notebook),
+                    str(target),
+                    parameters={"run_dir": str(run.dir.resolve()), "force": force},
+                    cwd=str(notebooks_dir()),
+                    progress_bar=False,
+                    kernel_name="python3",
+                    log_output=False,
+                    stderr_file=None,
+                    kernel_manager_class=kernel_manager_logging_to(log),
+                )
         except PapermillExecutionError as exc:
             print(
                 f"[{stage.name}] FAILED in cell {exc.exec_count} ({exc.ename}: {exc.evalue}); "
-                f"the executed notebook is kept at {target}"
+                f"the executed notebook is kept at {target}, the kernel's own log at {kernel_log}"
             )
             return 1
     from spl.report import build_report

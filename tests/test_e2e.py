@@ -49,6 +49,9 @@ def test_reproduce_runs_every_stage_notebook(study):
         assert not errors, f"{stage.name}: {errors[0]['ename']}: {errors[0]['evalue']}"
         images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
         assert images, f"{stage.name}: the notebook shows no figure"
+        # the kernel's own stderr (its start-up warning, forked workers' messages) went to its log,
+        # not into `spl reproduce`'s output
+        assert "Kernel is running over TCP" in executed.with_suffix(".kernel.log").read_text(), stage.name
 
 
 def test_run_folder_holds_config_manifest_and_artifacts(study):

@@ -19,7 +19,6 @@ single uninterrupted one.
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 import shutil
 import time
@@ -36,6 +35,7 @@ from spl.config import ParallelConfig
 from spl.config.twin import TwinConfig, with_session_lists
 from spl.datasets.nclt import encode_scan, write_groundtruth
 from spl.errors import ConfigError, SplError
+from spl.parallel import check_reachable, imap, imap_spawned, one_thread_per_worker, progress_enabled
 from spl.twin.meshes import CLASSES
 from spl.twin.route import Route, build_route, select_path, session_pieces
 from spl.twin.sensor_model import Caster
@@ -221,8 +221,6 @@ _WORKER: dict = {}
 def _worker_init(scene_path: str, cfg_dict: dict, nthreads: int) -> None:
     """Spawned worker: load the cached scene once and build its ray caster (one BLAS thread, as
     every pool worker: `spl.parallel.one_thread_per_worker`)."""
-    from spl.parallel import one_thread_per_worker
-
     one_thread_per_worker()
     with np.load(scene_path) as npz:
         arrays = {k: npz[k] for k in npz.files}
@@ -281,14 +279,12 @@ def check_written_by(out: str | os.PathLike, twin: TwinConfig, sessions: Sequenc
 def _cast_elsewhere(out: Path, scene_path: Path, twin: TwinConfig, tasks: list, workers: int, nthreads: int, dask):
     """(scans, bytes, rays) of every chunk of scans, cast in spawned processes or on the Dask cluster."""
     if dask is not None:
-        from spl import parallel as mapper
-
-        mapper.check_reachable(dask, workers, [out / ".twin"])
+        check_reachable(dask, workers, [out / ".twin"])
         shipped = ((str(scene_path), twin.to_dict(), nthreads, t) for t in tasks)
-        yield from mapper.imap(_render_anywhere, shipped, workers=workers, chunksize=1, progress=False, backend=dask)
+        yield from imap(_render_anywhere, shipped, workers=workers, chunksize=1, progress=False, backend=dask)
         return
-    with mp.get_context("spawn").Pool(workers, _worker_init, (str(scene_path), twin.to_dict(), nthreads)) as pool:
-        yield from pool.imap_unordered(_worker_run, tasks)
+    initargs = (str(scene_path), twin.to_dict(), nthreads)
+    yield from imap_spawned(_worker_run, tasks, workers=workers, initializer=_worker_init, initargs=initargs)
 
 
 # --------------------------------------------------------------------------- entry point
@@ -301,7 +297,7 @@ def synth(
     seed: int = 0,
     workers: int = 1,
     force: bool = False,
-    progress: bool = True,
+    progress: bool | None = None,
     parallel: ParallelConfig | None = None,
 ) -> dict:
     """Write (or resume, or reuse) the NCLT twin in `out`; returns a summary dict.
@@ -313,7 +309,8 @@ def synth(
     sessions' velodyne_sync/ and labels/ folders and ground-truth files) and starts over.
     `workers` > 1 casts scans in spawned processes; with `parallel.backend: dask` the scans are
     cast on the Dask cluster (each worker loads the scene from `<out>/.twin/`, so the workers need
-    `out` under the same path). The bytes do not depend on either.
+    `out` under the same path). The bytes do not depend on either. Progress bars unless
+    `progress` is False, or it is None and SPL_PROGRESS=0.
     """
     t0 = time.perf_counter()
     twin.validate()
@@ -365,9 +362,9 @@ def synth(
             continue
         arrays = world.scene(k)
         summary.setdefault("triangles", {})[date] = int(len(arrays["triangles"]))
-        bar = tqdm(total=len(rows), desc=f"twin {date}", unit="scan", disable=not progress)
+        bar = tqdm(total=len(rows), desc=f"twin {date}", unit="scan", disable=not progress_enabled(progress))
         dask = parallel is not None and parallel.backend == "dask"
-        if workers == 1 and not dask:
+        if (workers == 1 or len(rows) == 1) and not dask:  # one scan: no worker to start
             caster = Caster(arrays, twin)
             for scan_index, utime, xyz, rpy in rows:
                 result = caster.scan(np.asarray(xyz), np.asarray(rpy), _scan_rng(seed, k, scan_index))
