@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-from spl import frames, parallel
+from spl import frames
 from spl.datasets.nclt import read_scan
 from spl.errors import ScanFormatError
 from spl.extent import Extent
@@ -168,21 +168,19 @@ def extract_observations(
     max_range: float,
     cut_margin: float,
     min_return_range: float,
-    workers: int = 1,
-    progress: bool | None = None,
+    mapper=None,
     desc: str = "observe",
-    backend=None,
     extent: Extent | None = None,
 ) -> tuple[pd.DataFrame, int]:
-    """One session's observations (OBS_COLUMNS less obs_id, landmark_id, is_spl) and its unreadable scans."""
+    """One session's observations (OBS_COLUMNS less obs_id, landmark_id, is_spl) and its unreadable
+    scans; the scans are cut by `mapper(fn, items, total=, desc=, chunksize=)` (a stage's `ctx.map`;
+    None: in this process)."""
     if len(tracks) == 0:  # nothing to cut: no need to read the session's scans
         return empty_observations().drop(columns=["obs_id", "landmark_id", "is_spl"]), 0
     sensor_xyz = sensor_positions(scans)
     tasks = scan_tasks(scans, sensor_xyz, tracks, max_range, cut_margin, min_return_range, extent)
     scan_row, track_id, n_points, bad = [], [], [], 0
-    results = parallel.imap(
-        cut_scan, tasks, workers=workers, total=len(scans), desc=desc, chunksize=8, progress=progress, backend=backend
-    )
+    results = (mapper or _in_process)(cut_scan, tasks, total=len(scans), desc=desc, chunksize=8)
     for i, (ids, counts, readable) in enumerate(results):
         bad += not readable
         scan_row.append(np.full(len(ids), i, dtype=np.int64))
@@ -222,3 +220,7 @@ def empty_observations() -> pd.DataFrame:
             "is_spl": "bool",
         }
     )
+
+
+def _in_process(fn, items, **_):
+    return map(fn, items)

@@ -80,10 +80,33 @@ class StageContext:
     run: Run
     force: bool = False
     progress: bool | None = None
+    _reachable: bool = field(default=False, init=False, repr=False)
 
     @property
     def config(self) -> Config:
         return self.run.config
+
+    def map(self, fn, items, *, total: int | None = None, desc: str = "", chunksize: int = 16):
+        """fn(item) for every item, in order, on the study's pool (`workers` local processes, or the
+        Dask cluster of `parallel`), with the stage's progress bar; the session folders are first
+        checked to be reachable from every Dask worker (once per stage). Every per-scan map of a
+        stage goes through here."""
+        from spl import parallel
+
+        config = self.config
+        if not self._reachable:
+            parallel.check_reachable(config.parallel, config.workers, config.session_folders)
+            self._reachable = True
+        return parallel.imap(
+            fn,
+            items,
+            workers=config.workers,
+            backend=config.parallel,
+            total=total,
+            desc=desc,
+            chunksize=chunksize,
+            progress=self.progress,
+        )
 
     @property
     def out_dir(self) -> Path:

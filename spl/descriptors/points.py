@@ -78,8 +78,17 @@ class PointDescriptors:
     """The point descriptors' values of observation rows of one run, computed on first request,
     every descriptor from one read of each scan."""
 
-    def __init__(self, run: Run, descriptors: list[Descriptor], progress: bool | None = False, observations=None):
-        self.run, self.progress = run, progress
+    def __init__(
+        self,
+        run: Run,
+        descriptors: list[Descriptor],
+        progress: bool | None = False,
+        observations=None,
+        mapper=None,
+    ):
+        """`mapper(fn, items, total=, desc=, chunksize=)` reads the scans: a stage's `ctx.map`
+        (None: `spl.parallel.imap` at the run's workers and backend)."""
+        self.run, self.progress, self.mapper = run, progress, mapper
         self.descriptors = tuple(descriptors)
         self.observations = catalog.observations(run) if observations is None else observations
         self.values: dict[str, np.ndarray] = {}  # name -> (observations, ...), made with the first result
@@ -141,16 +150,19 @@ class PointDescriptors:
             )
             for path, pose, idx in zip(scans["path"], poses, groups)
         )
-        results = parallel.imap(
-            describe_scan,
-            tasks,
-            workers=config.workers,
-            backend=config.parallel,
-            total=len(groups),
-            desc="point descriptors",
-            chunksize=4,
-            progress=self.progress,
-        )
+        if self.mapper is not None:
+            results = self.mapper(describe_scan, tasks, total=len(groups), desc="point descriptors", chunksize=4)
+        else:
+            results = parallel.imap(
+                describe_scan,
+                tasks,
+                workers=config.workers,
+                backend=config.parallel,
+                total=len(groups),
+                desc="point descriptors",
+                chunksize=4,
+                progress=self.progress,
+            )
         return groups, results
 
     def _collect(self, rows: np.ndarray, groups: list[np.ndarray], results) -> None:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from spl import DATA_DIR, catalog, frames, parallel
+from spl import DATA_DIR, catalog, frames
 from spl.artifacts import write_csv, write_parquet
 from spl.config import Config, DetectConfig
 from spl.detect import real_polex, scoring
@@ -60,24 +60,12 @@ def empty_detections() -> pd.DataFrame:
 def compute(ctx: StageContext) -> StageOutput:
     """Detect poles in every configured session's local maps; score them where a reference exists."""
     config, scans = ctx.config, catalog.scans(ctx.run)
-    parallel.check_reachable(config.parallel, config.workers, config.session_folders)
     tables, counts, skipped, held = [], {}, {}, []
     for date in config.data.sessions:
         session = scans[scans["session"] == date].reset_index(drop=True)
         maps = local_maps(session, config.detect.window_m, config.detect.max_window_scans)
         tasks = (LocalMapTask(session.iloc[idx], config.detect, config.robot.min_return_range) for idx in maps)
-        results = list(
-            parallel.imap(
-                detect_local_map,
-                tasks,
-                workers=config.workers,
-                backend=config.parallel,
-                total=len(maps),
-                desc=f"detect {date}",
-                chunksize=4,
-                progress=ctx.progress,
-            )
-        )
+        results = list(ctx.map(detect_local_map, tasks, total=len(maps), desc=f"detect {date}", chunksize=4))
         found = [f for f, _ in results if len(f)]
         frame = (
             pd.concat(found, ignore_index=True)

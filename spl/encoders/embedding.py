@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from spl.artifacts import atomic_path
+from spl.artifacts import NpyRowWriter, atomic_path
 from spl.encoders.model import PoleEncoder, images_to_tensor
 
 
@@ -25,13 +25,11 @@ def embed(encoder: PoleEncoder, images: np.ndarray, out_path: Path, batch: int =
 
     encoder.eval()
     dim = encoder.head.out_features
-    with atomic_path(out_path) as tmp:
-        out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float32, shape=(len(images), dim))
+    with atomic_path(out_path) as tmp, NpyRowWriter(tmp, (len(images), dim), np.float32) as out:
         starts = tqdm(range(0, len(images), batch), desc="embed", disable=not progress, unit="batch")
         for start in starts:
-            out[start : start + batch] = embed_batch(encoder, images[start : start + batch])
-        out.flush()
-        del out
+            block = embed_batch(encoder, images[start : start + batch])
+            out.write(np.arange(start, start + len(block)), block)
 
 
 @torch.no_grad()

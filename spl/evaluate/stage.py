@@ -71,7 +71,7 @@ def compute(ctx: StageContext) -> StageOutput:
         queries += q
         jobs += j
     by_points = [descriptor(ctx.run, m) for m in point_methods(config, methods)]
-    points = PointDescriptors(ctx.run, by_points, ctx.progress, observations)  # the table already read
+    points = PointDescriptors(ctx.run, by_points, observations=observations, mapper=ctx.map)  # the table read
     if by_points:  # one pass over the scans for every row any draw uses
         points.start(np.concatenate([np.concatenate([d["row"], q["row"]]) for d, q, _ in jobs]).astype(np.int64))
     ranks = _rank_jobs(ctx, methods, jobs, points)

@@ -57,7 +57,7 @@ def compute(ctx: StageContext) -> StageOutput:
     methods = available_methods(config, ctx.run)
     rows = np.concatenate([seen["row"].to_numpy(np.int64), database["row"].to_numpy(np.int64)])
     by_points = [descriptor(ctx.run, m) for m in point_methods(config, methods)]
-    points = PointDescriptors(ctx.run, by_points, ctx.progress, observations)
+    points = PointDescriptors(ctx.run, by_points, observations=observations, mapper=ctx.map)
     if by_points:
         points.start(rows)
     describer = RowDescriptors(ctx.run, rows, points)

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from spl import catalog, parallel
+from spl import catalog
 from spl.artifacts import NpyRowWriter, atomic_path, write_parquet
 from spl.errors import InputFormatError
 from spl.pipeline import StageContext, StageOutput
@@ -106,22 +106,12 @@ class ImagePlan:
         tasks = _tasks(
             self.rows, self.groups, self.centres, self.theta0, ground, config.image, config.robot.min_return_range, mode
         )
-        return parallel.imap(
-            image_scan,
-            tasks,
-            workers=config.workers,
-            backend=config.parallel,
-            total=len(self.groups),
-            desc=desc,
-            chunksize=4,
-            progress=ctx.progress,
-        )
+        return ctx.map(image_scan, tasks, total=len(self.groups), desc=desc, chunksize=4)
 
 
 def compute(ctx: StageContext) -> StageOutput:
     """Image every observation of 03_track into `images.npy` and `image_stats.parquet`."""
     obs_path = ctx.input(TRACK, "observations.parquet")
-    parallel.check_reachable(ctx.config.parallel, ctx.config.workers, ctx.config.session_folders)
     plan = _plan(ctx, read_observations(obs_path), obs_path)
     ground = _track_ground(ctx, plan) if ctx.config.image.ground == "track" else None
     used, occupied, ground = _write_images(ctx, plan, ground)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from spl import parallel
 from spl.artifacts import file_sha256, folder_fingerprint, write_csv, write_parquet
 from spl.config import Config
 from spl.datasets.nclt import NCLTSession, read_scan
@@ -78,22 +77,12 @@ def compute(ctx: StageContext) -> StageOutput:
     config = ctx.config
     frames, skipped, examples = [], {}, {}
     sessions = open_sessions(config)
-    parallel.check_reachable(config.parallel, config.workers, config.session_folders)
     for date, session in sessions.items():
         skipped[date] = dict(session.skipped)
         examples[date] = {k: v[:5] for k, v in session.skipped_examples.items()}
         poses = session.poses().iloc[select_scans(session, config.decode.scan_stride, config.decode.max_scans)]
         results = list(
-            parallel.imap(
-                _decode_one,
-                poses["path"].tolist(),
-                workers=config.workers,
-                backend=config.parallel,
-                total=len(poses),
-                desc=f"decode {date}",
-                chunksize=32,
-                progress=ctx.progress,
-            )
+            ctx.map(_decode_one, poses["path"].tolist(), total=len(poses), desc=f"decode {date}", chunksize=32)
         )
         n_points = np.array([n for n, _ in results], dtype=np.int64)
         errors = [(p, e) for p, (_, e) in zip(poses["path"], results) if e]

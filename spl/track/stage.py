@@ -26,7 +26,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from spl import parallel
 from spl.artifacts import file_sha256, write_csv, write_parquet
 from spl.config import Config
 from spl.errors import InputFormatError
@@ -89,7 +88,6 @@ def compute(ctx: StageContext) -> StageOutput:
     """Track poles, match landmarks across the sessions and extract every scan's observations."""
     config, out = ctx.config, StageOutput()
     scans = _read_input(ctx.input(DECODE, "scans.parquet"), SCAN_INPUT_COLUMNS)
-    parallel.check_reachable(config.parallel, config.workers, config.session_folders)
     detections_path = ctx.input(DETECT, "detections.parquet")
     detections = _read_input(detections_path, DETECTION_INPUT_COLUMNS)
     gt_path = ground_truth_path(config)
@@ -201,9 +199,7 @@ def _observations(
             params.max_range,
             params.cut_margin,
             config.robot.min_return_range,
-            workers=config.workers,
-            backend=config.parallel,
-            progress=ctx.progress,
+            mapper=ctx.map,
             desc=f"observe {date}",
             extent=Extent.of(config.detect),
         )
