@@ -87,7 +87,7 @@ class Surroundings:
     """What placement checks against: the scene, the terrain, upright obstacles, the test route."""
 
     probe: Probe
-    terrain: object  # spl.twin.world.Terrain: .height(xy)
+    terrain: object  # spl.twin.terrain.Terrain: .height(xy)
     ground_class: int
     uprights: cKDTree  # pole and tree-trunk centres (xy)
     route_xy: np.ndarray  # (M, 2) the test session's route

@@ -4,9 +4,9 @@ Everything is drawn from one seed. Static things (terrain, buildings, trunks, wa
 benches, bike racks, pole geometry) are shared by all sessions; what changes between days
 (foliage, parked cars, pedestrians, a few poles) is drawn per session.
 
-`build_world` runs one placement step per object kind (`place_poles`, `place_buildings`,
-`place_trees`, `place_bushes`, `place_linear` for walls and fences, `place_furniture`,
-then `place_session_cars_and_pedestrians`). The steps share a `Placement` context: the
+`build_world` runs one placement step per object kind (spl/twin/objects/: `place_poles`, then
+`objects.STEPS`: buildings, trees, bushes, walls and fences, street furniture, then per session
+parked cars and pedestrians), on the terrain of spl/twin/terrain.py. The steps share a `Placement` context: the
 static steps draw in turn from one generator, so their order is part of the world (moving a
 step, or a draw within one, changes every later object), and later steps keep clear of what
 earlier ones placed: the poles, the footprints of buildings, walls and fences, and (for walls,
@@ -31,7 +31,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
-from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial import cKDTree
 
 from spl.errors import InputFormatError
@@ -41,17 +40,8 @@ from spl.errors import InputFormatError
 from spl.twin import layout
 from spl.twin.layout import POLE_DIMENSIONS, POLE_TYPES  # noqa: F401 (part of this module's interface)
 from spl.twin.meshes import CLASS_ID, MATERIAL_ID, MeshSoup
-from spl.twin.placement import (
-    Placement,
-    frames_along,
-    place_buildings,
-    place_bushes,
-    place_furniture,
-    place_linear,
-    place_poles,
-    place_session_cars_and_pedestrians,
-    place_trees,
-)
+from spl.twin.objects import STEPS, Placement, frames_along, place_poles, place_session_cars_and_pedestrians
+from spl.twin.terrain import Terrain
 
 if TYPE_CHECKING:  # annotations only: keeps this module importable wherever TwinConfig lives
     from spl.config import TwinConfig
@@ -91,59 +81,6 @@ def load_poles(path: Path | None = None) -> np.ndarray:
 def load_path(path: Path | None = None) -> np.ndarray:
     """(12999, 2) the real robot path in W (`mappos`)."""
     return load_array(path or data_file("extracted_globalmap_8_0.50_0.08_108.npz"), "mappos", 2)[:, :2]
-
-
-# --------------------------------------------------------------------------- terrain
-
-
-@dataclass
-class Terrain:
-    """Ground height z(x, y) in W: real relief (from the poles) plus small roughness."""
-
-    relief: RegularGridInterpolator
-    rough_k: np.ndarray  # (n, 2) wave vectors
-    rough_phase: np.ndarray
-    rough_amp: np.ndarray
-
-    @classmethod
-    def fit(cls, poles: np.ndarray, origin: np.ndarray, cfg: TwinConfig, rng: np.random.Generator) -> Terrain:
-        """Kernel-smoothed pole z on a 5 m grid (sigma 20 m), 0 at `origin`, plus waves."""
-        lo, hi = poles[:, :2].min(0) - 300, poles[:, :2].max(0) + 300
-        gx, gy = np.arange(lo[0], hi[0], 5.0), np.arange(lo[1], hi[1], 5.0)
-        grid = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
-        tree = cKDTree(poles[:, :2])
-        # Gaussian weights of the poles within 60 m; a weak prior on the mean where none are.
-        idx = tree.query_ball_point(grid, 60.0)
-        z = poles[:, 2]
-        mean = float(np.median(z))
-        lengths = np.fromiter((len(i) for i in idx), int, len(idx))
-        flat = np.concatenate([np.asarray(i, dtype=int) for i in idx]) if lengths.sum() else np.zeros(0, int)
-        owner = np.repeat(np.arange(len(grid)), lengths)
-        d2 = ((grid[owner] - poles[flat, :2]) ** 2).sum(1)
-        w = np.exp(-d2 / (2 * 20.0**2))
-        wsum = np.bincount(owner, w, len(grid)) + 0.05
-        values = (np.bincount(owner, w * z[flat], len(grid)) + 0.05 * mean) / wsum
-        table = values.reshape(len(gx), len(gy)) * cfg.terrain_relief_scale
-        relief = RegularGridInterpolator((gx, gy), table, bounds_error=False, fill_value=None)
-        table -= relief(origin[None])[0]
-        relief = RegularGridInterpolator((gx, gy), table, bounds_error=False, fill_value=None)
-        n = 12
-        wavelength = rng.uniform(4.0, 30.0, n)
-        angle = rng.uniform(0, 2 * np.pi, n)
-        k = (2 * np.pi / wavelength)[:, None] * np.column_stack([np.cos(angle), np.sin(angle)])
-        amp = cfg.terrain_roughness_m * rng.uniform(0.3, 1.0, n) / np.sqrt(n / 2)
-        return cls(relief, k, rng.uniform(0, 2 * np.pi, n), amp)
-
-    def height(self, xy: np.ndarray) -> np.ndarray:
-        """Ground z at (N, 2) points."""
-        xy = np.atleast_2d(xy)
-        # sums in a fixed order, not BLAS products, whose rounding depends on the CPU's kernel
-        phase = xy[:, 0, None] * self.rough_k[:, 0] + xy[:, 1, None] * self.rough_k[:, 1] + self.rough_phase
-        waves = np.sin(phase)
-        total = waves[:, 0] * self.rough_amp[0]
-        for j in range(1, len(self.rough_amp)):
-            total += waves[:, j] * self.rough_amp[j]
-        return self.relief(xy) + total
 
 
 # --------------------------------------------------------------------------- world
@@ -220,11 +157,8 @@ def build_world(
     )
     # The order is part of the world: each step draws from `rng` after the one before.
     poles = place_poles(p, poles_raw)
-    place_buildings(p)
-    place_trees(p)
-    place_bushes(p)
-    place_linear(p)
-    place_furniture(p)
+    for step in STEPS:
+        step(p)
     place_session_cars_and_pedestrians(p, seed)
 
     margin = cfg.corridor_m + layout.MESH_MARGIN_M
