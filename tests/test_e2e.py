@@ -19,7 +19,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spl import machine, reproduce, stages
+from spl import catalog, machine, reproduce, stages
+from spl.artifacts import Run
 from spl.cli import main
 from spl.config import load_config
 from spl.digests import run_digests, twin_digests
@@ -372,3 +373,45 @@ def test_the_geometry_baseline_reads_no_descriptor(study, tmp_path, monkeypatch)
     first = everything[(everything["method"] == "geometry") & (everything["seed"] == alone["seed"].iloc[0])]
     assert set(alone["method"]) == {"geometry"}
     pd.testing.assert_frame_equal(alone.reset_index(drop=True), first.reset_index(drop=True))
+
+
+def test_the_quick_run_exported_and_cl_rescored_elsewhere_gives_06s_numbers(study, tmp_path):
+    """`spl export` of the quick run, CL's embeddings compared outside the study (one similarity per
+    draw, query and entry), `spl score`: 06's own CL rows to the last digit."""
+    from spl.export import export
+    from spl.score import score
+
+    cfg, _ = study
+    run = Run.open(cfg.run_dir)
+    bench = export(run.dir, tmp_path / "bench", points=False)
+    database, queries = pd.read_parquet(bench / "database.parquet"), pd.read_parquet(bench / "queries.parquet")
+    blocks = []
+    for k in range(cfg.train.seeds):
+        emb = np.load(run.dir / stages.TRAIN.name / "cl" / f"seed{k}" / "embeddings.npy").astype(np.float64)
+        for (seed, size, session, name), q in queries.groupby(["seed", "database", "session", "query_set"]):
+            d = database[(database["seed"] == seed) & (database["database"] == size)]
+            sim = emb[q["row"].to_numpy()] @ emb[d["row"].to_numpy()].T
+            blocks.append(
+                pd.DataFrame(
+                    {
+                        "seed": seed,
+                        "database": size,
+                        "session": session,
+                        "query_set": name,
+                        "query_obs_id": np.repeat(q["obs_id"].to_numpy(), len(d)),
+                        "entry_obs_id": np.tile(d["obs_id"].to_numpy(), len(q)),
+                        "similarity": sim.ravel(),
+                        "method": "cl_elsewhere",
+                        "train_seed": cfg.seed + k,
+                    }
+                )
+            )
+    path = tmp_path / "cl_elsewhere.parquet"
+    pd.concat(blocks, ignore_index=True).to_parquet(path)
+    tables = score(bench, path)
+    theirs = catalog.recall_tables(run)
+    for name in ("recall_overall", "recall_by_range"):
+        ours = pd.read_csv(tmp_path / "cl_elsewhere_scores" / f"{name}.csv").drop(columns="method")
+        cl = theirs[name][theirs[name]["method"] == "cl"].drop(columns="method").reset_index(drop=True)
+        assert len(cl) and len(tables[name]) == len(cl)
+        pd.testing.assert_frame_equal(ours, cl, check_exact=True)
