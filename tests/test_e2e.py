@@ -26,6 +26,7 @@ from spl.config import load_config
 from spl.digests import run_digests, twin_digests
 from tests.cross_platform import REFERENCE, check, load_reference, summary
 from tests.output_digests import PINNED
+from tests.predictions import long_predictions
 
 pytestmark = pytest.mark.e2e
 
@@ -384,28 +385,10 @@ def test_the_quick_run_exported_and_cl_rescored_elsewhere_gives_06s_numbers(stud
     cfg, _ = study
     run = Run.open(cfg.run_dir)
     bench = export(run.dir, tmp_path / "bench", points=False)
-    database, queries = pd.read_parquet(bench / "database.parquet"), pd.read_parquet(bench / "queries.parquet")
     blocks = []
     for k in range(cfg.train.seeds):
-        emb = np.load(run.dir / stages.TRAIN.name / "cl" / f"seed{k}" / "embeddings.npy").astype(np.float64)
-        for (seed, size, session, name), q in queries.groupby(["seed", "database", "session", "query_set"]):
-            d = database[(database["seed"] == seed) & (database["database"] == size)]
-            sim = emb[q["row"].to_numpy()] @ emb[d["row"].to_numpy()].T
-            blocks.append(
-                pd.DataFrame(
-                    {
-                        "seed": seed,
-                        "database": size,
-                        "session": session,
-                        "query_set": name,
-                        "query_obs_id": np.repeat(q["obs_id"].to_numpy(), len(d)),
-                        "entry_obs_id": np.tile(d["obs_id"].to_numpy(), len(q)),
-                        "similarity": sim.ravel(),
-                        "method": "cl_elsewhere",
-                        "train_seed": cfg.seed + k,
-                    }
-                )
-            )
+        emb = np.load(run.dir / stages.TRAIN.name / "cl" / f"seed{k}" / "embeddings.npy")
+        blocks.append(long_predictions(bench, lambda rows, e=emb: e[rows], "cl_elsewhere", cfg.seed + k))
     path = tmp_path / "cl_elsewhere.parquet"
     pd.concat(blocks, ignore_index=True).to_parquet(path)
     tables = score(bench, path)

@@ -20,6 +20,7 @@ from spl.export import export
 from spl.pipeline import run_stage
 from spl.scan_images import scan_points_world
 from spl.score import score
+from tests.predictions import long_predictions
 
 
 @pytest.fixture(scope="module")
@@ -47,28 +48,7 @@ def evaluated(small_twin, tmp_path_factory) -> Run:
 def _cosine_predictions(bench, method: str) -> pd.DataFrame:
     """`raw`'s similarities for every (draw, query, entry), as an outside tool would write them."""
     images = np.load(bench / "images.npy", mmap_mode="r")
-    database, queries = pd.read_parquet(bench / "database.parquet"), pd.read_parquet(bench / "queries.parquet")
-    blocks = []
-    for (seed, size, session, name), q in queries.groupby(["seed", "database", "session", "query_set"]):
-        d = database[(database["seed"] == seed) & (database["database"] == size)]
-        qe = raw_embeddings(images, q["row"].to_numpy()).astype(np.float64)
-        de = raw_embeddings(images, d["row"].to_numpy()).astype(np.float64)
-        sim = qe @ de.T
-        blocks.append(
-            pd.DataFrame(
-                {
-                    "seed": seed,
-                    "database": size,
-                    "session": session,
-                    "query_set": name,
-                    "query_obs_id": np.repeat(q["obs_id"].to_numpy(), len(d)),
-                    "entry_obs_id": np.tile(d["obs_id"].to_numpy(), len(q)),
-                    "similarity": sim.ravel(),
-                    "method": method,
-                }
-            )
-        )
-    return pd.concat(blocks, ignore_index=True)
+    return long_predictions(bench, lambda rows: raw_embeddings(images, rows), method)
 
 
 def test_the_export_holds_every_observation_its_cut_and_a_datasheet(evaluated, tmp_path):
