@@ -7,17 +7,19 @@ import json
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from spl import catalog, stages
 from spl.artifacts import Run
 from spl.config import load_config, twin_profile
 from spl.config.twin import SEASON_DATES
 from spl.datasets.nclt import NCLTSession
+from spl.errors import ConfigError
 from spl.pipeline import run_stage
 from spl.twin import synth
 from spl.twin.meshes import CLASS_ID
 from spl.twin.route import select_path, session_pieces
-from spl.twin.world import load_path
+from spl.twin.world import load_path, load_real_route
 from spl.twin.writer import world_and_routes
 
 WINTER, MAY = "2012-01-15", "2012-05-26"
@@ -29,6 +31,7 @@ PER_SESSION = {
     "pole_change_fraction",
     "car_density",
     "pedestrian_density",
+    "session_route",
 }
 
 
@@ -40,6 +43,7 @@ def tiny_seasons():
         path_start=quick.path_start,
         path_length=quick.path_length,
         scan_stride=30,
+        session_route=[""],  # January's recorded route is 7.5 km (tested on its own below)
     )
 
 
@@ -177,6 +181,39 @@ def test_each_session_drives_its_own_offset_and_reversed_part():
     assert lengths[3] > lengths[2] > lengths[0]  # 60 %, 40 %, 25 % driven backwards
     offset = np.linalg.norm(pieces[2][0][:50] - pieces[1][0][:50], axis=1)
     assert offset == pytest.approx(0.6, abs=1e-6)
+
+
+def test_the_january_session_drives_nclts_recorded_route_as_recorded():
+    seasons = twin_profile("seasons")
+    assert seasons.session_route == ["real:2012-01-15", ""]
+    path = select_path(load_path(), seasons)
+    recorded = load_real_route("real:2012-01-15")
+    january = session_pieces(path, seasons, 0)
+    assert len(january) == 1  # no reversed part, no offset
+    driven = january[0]
+    # the driven line follows the recorded positions as the shared path's follows its own (the 3 m
+    # heading smoothing cuts corners: measured p99 0.51 m, max 1.19 m here; 0.46 and 1.20 m there)
+    gap = cKDTree(driven).query(recorded)[0]
+    assert np.median(gap) < 0.15 and np.percentile(gap, 99) < 0.6 and gap.max() < 1.5
+    # 7,417 m driven of the 7,523 m between recorded positions: the smoothing drops their jitter
+    assert np.linalg.norm(np.diff(driven, axis=0), axis=1).sum() == pytest.approx(7523, rel=0.02)
+    # the other sessions drive the shared path as before
+    shared = dataclasses.replace(seasons, session_route=[""])
+    for k in (1, 2, 3):
+        for a, b in zip(session_pieces(path, seasons, k), session_pieces(path, shared, k), strict=True):
+            np.testing.assert_array_equal(a, b)
+    with pytest.raises(ConfigError, match="session_route"):
+        dataclasses.replace(seasons, session_route=["real:2013-01-10"]).validate()
+
+
+def test_a_twin_written_before_session_routes_existed_is_still_recognised():
+    from spl.twin import writer
+
+    identity = writer._identity(twin_profile("paper"), ["2012-05-26", "2012-08-04"], 0)
+    old = json.loads(json.dumps(identity))
+    del old["twin"]["session_route"]
+    assert writer._same(old, identity)
+    assert not writer._same(old, writer._identity(twin_profile("seasons"), SEASON_DATES, 0))
 
 
 def test_pole_changes_happen_at_each_session_and_none_twice():

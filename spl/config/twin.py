@@ -65,6 +65,10 @@ class TwinConfig(Section):
     reverse_fraction: list[float] = field(default_factory=lambda: [0.0, 0.4])
     #: lateral offset of each session's route from the real path (m, to the left)
     lateral_offset_m: list[float] = field(default_factory=lambda: [0.0, 0.6])
+    #: the route each session drives: "" = the shared path (`path_map`, `path_start`, `path_length`),
+    #: offset and partly reversed as above; "real:<date>" = NCLT's recorded route of that session,
+    #: driven as recorded (no offset, no reversal; shipped: real:2012-01-15, spl/data/nclt_polex/)
+    session_route: list[str] = field(default_factory=lambda: [""])
     #: share of the poles that change at each session (entry 0 unused): half of them are removed
     #: from that session on, half are added (absent in the sessions before it)
     pole_change_fraction: list[float] = field(default_factory=lambda: [0.0, 0.04])
@@ -232,6 +236,8 @@ class TwinConfig(Section):
             values = getattr(self, name)
             if not values or not all(test(v) for v in values):
                 bad(name, f"a non-empty list (one entry per session) of values {rule}")
+        if not self.session_route or not all(r == "" or r in REAL_ROUTES for r in self.session_route):
+            bad("session_route", f"a non-empty list (one entry per session) of '' or {', '.join(REAL_ROUTES)}")
         if not 0 <= self.start_hour_utc <= 23:
             bad("start_hour_utc", "in 0..23")
 
@@ -258,9 +264,15 @@ ONE_TEST_SESSION_FIELDS = {
 }
 
 
+#: Fields added since twins were first written, with the value that reproduces what a twin written
+#: before them did: a twin.json without one still equals today's default.
+ADDED_FIELDS = {"session_route": [""]}
+
+
 def with_session_lists(values: dict) -> dict:
-    """`values` (twin field -> value) with every old single-value field as today's list."""
-    values = dict(values)
+    """`values` (twin field -> value) with every old single-value field as today's list, and the
+    fields added since at the value a twin written before them had."""
+    values = {**ADDED_FIELDS, **values}
     for old, (new, as_list) in ONE_TEST_SESSION_FIELDS.items():
         if old in values and not isinstance(values[old], list):
             values[new] = as_list(values.pop(old))
@@ -274,12 +286,16 @@ _PROFILES = {
     "paper": dict(path_start=0, path_length=0, scan_stride=20, max_scans=0),
 }
 #: seasons: the paper's extent on four real NCLT dates, 2012-01-15, 2012-05-26, 2012-08-04 and
-#: 2012-11-16, in that order. Winter has bare trees (no crown clumps) and dormant, smaller
+#: 2012-11-16, in that order. January drives NCLT's recorded route of 2012-01-15 (7.52 km, issue
+#: #27), the others the shared path. Winter has bare trees (no crown clumps) and dormant, smaller
 #: bushes; May and August are the paper profile's two days; November keeps a third of the
 #: crowns. Each day drives its own offset and reversed part, and poles change between days.
 SEASON_DATES = ["2012-01-15", "2012-05-26", "2012-08-04", "2012-11-16"]
+#: Recorded NCLT routes a session can drive (`session_route`), each shipped in spl/data/.
+REAL_ROUTES = ("real:2012-01-15",)
 _PROFILES["seasons"] = dict(
     _PROFILES["paper"],
+    session_route=["real:2012-01-15", ""],
     foliage_scale=[0.6, 0.9, 1.1, 0.9],
     foliage_density=[0.0, 0.75, 1.0, 0.35],
     reverse_fraction=[0.25, 0.0, 0.4, 0.6],

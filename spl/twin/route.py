@@ -66,7 +66,13 @@ def _offset(poly: np.ndarray, left_m: float) -> np.ndarray:
 
 def session_pieces(path: np.ndarray, cfg: TwinConfig, session_index: int) -> list[np.ndarray]:
     """The driven polylines of one session, in driving order: the path offset to the left by the
-    session's `lateral_offset_m`, its last `reverse_fraction` driven backwards."""
+    session's `lateral_offset_m`, its last `reverse_fraction` driven backwards; or, where the
+    session drives a recorded route (`session_route`), that route as recorded."""
+    route = cfg.session_value("session_route", session_index)
+    if route:
+        from spl.twin.world import load_real_route  # the world's data files
+
+        return [_resample(load_real_route(route), cfg.heading_smoothing_m)]
     base = _resample(path, cfg.heading_smoothing_m)
     offset = cfg.session_value("lateral_offset_m", session_index)
     reverse = cfg.session_value("reverse_fraction", session_index)

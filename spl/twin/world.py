@@ -83,6 +83,14 @@ def load_path(path: Path | None = None) -> np.ndarray:
     return load_array(path or data_file("extracted_globalmap_8_0.50_0.08_108.npz"), "mappos", 2)[:, :2]
 
 
+def load_real_route(name: str) -> np.ndarray:
+    """(N, 2) NCLT's recorded route of one session in W (`twin.session_route` "real:<date>"): the
+    ground-truth positions of its Polex local maps, one per ~1.5 m (spl/data/nclt_polex/<date>/)."""
+    date = name.removeprefix("real:")
+    path = Path(str(resources.files("spl") / "data" / "nclt_polex" / date / "globalmap_3_6_7.npz"))
+    return load_array(path, "mappos", 2)[:, :2]
+
+
 # --------------------------------------------------------------------------- world
 
 
