@@ -198,6 +198,9 @@ EVALUATE = Stage(
         Figure("recall_grid.png", "Robustness breakdown: Recall@1 by range and point count (CL - SL paired)"),
         Figure("recall_breakdown_curves.png", "Recall@1 against range and against point count"),
         Figure("recall_curves.png", "Recall@K curves", key=True),
+        Figure(
+            "query_ranges.png", "Where the SPL queries lie, beside the paper's 359 (40 within 5 m, 153 in (5, 10] m)"
+        ),
         Figure("season_matrix.png", "Recall@1 per test session and method, and CL - SL per session", key=True),
         Figure("retrieval_examples_cl.png", "CL: queries and their top-5 retrievals", key=True, requires="method:cl"),
         Figure("retrieval_examples_sl.png", "SL: queries and their top-5 retrievals", requires="method:sl"),

@@ -10,7 +10,8 @@ from spl import catalog, protocol
 from spl.artifacts import Run
 from spl.descriptors.methods import RowDescriptors
 from spl.evaluate import grid, summary
-from spl.figures import draw_pole_image, method_style, placeholder, save_figure
+from spl.evaluate.tables import PAPER
+from spl.figures import SESSION_COLOURS, draw_pole_image, method_style, placeholder, save_figure
 from spl.pipeline import StageContext
 from spl.stages import EVALUATE
 
@@ -49,12 +50,67 @@ def write(ctx: StageContext) -> None:
         )
         save_figure(breakdown_curves(tables["recall_grid"]), ctx.figure("recall_breakdown_curves.png"))
     save_figure(season_matrix(catalog.session_matrix(run)), ctx.figure("season_matrix.png"))
+    _, queries = catalog.draws(run)
+    spl = queries[(queries["query_set"] == grid.SPL) & (queries["database"] == size)] if len(queries) else queries
+    save_figure(
+        query_ranges(spl, config.evaluate.range_edges) if len(spl) else placeholder("no SPL queries"),
+        ctx.figure("query_ranges.png"),
+    )
     for method in ("cl", "sl"):
         if method in methods:
             fig = retrieval_examples(
                 run, method, config.evaluate.examples, database_size=size, radius=config.image.radius
             )
             save_figure(fig, ctx.figure(f"retrieval_examples_{method}.png"))
+
+
+def query_ranges(queries: pd.DataFrame, edges) -> plt.Figure:
+    """Where the SPL queries lie: their range (every draw, per test session) in 1 m bins, and the
+    shares in the protocol's range bins beside the paper's 359 queries (40 within 5 m, 153 in
+    (5, 10] m; beyond 10 m, the rest), with the queries per draw above each bar."""
+    paper = PAPER[PAPER["method"] == "cl"].set_index("range_bin")["n_query"]
+    labels = protocol.range_bin_labels(edges)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 2]})
+    sessions = list(dict.fromkeys(queries["session"]))
+    bins = np.arange(0, np.ceil(queries["range"].max()) + 1)
+    width = 0.8 / (len(sessions) + 1)
+    for i, session in enumerate(sessions):
+        mine = queries[queries["session"] == session]
+        draws = mine["seed"].nunique()
+        colour = SESSION_COLOURS[i % len(SESSION_COLOURS)]
+        left.hist(
+            mine["range"],
+            bins=bins,
+            histtype="step",
+            lw=1.5,
+            color=colour,
+            label=f"{session} ({len(mine) / draws:.0f} per draw)",
+        )
+        share = (
+            pd.Series(protocol.range_bins(mine["range"].to_numpy(), edges)).value_counts().reindex(labels, fill_value=0)
+        )
+        x = np.arange(len(labels)) + i * width
+        right.bar(x, 100 * share / share.sum(), width, color=colour, label=f"ours, {session}")
+        for xi, c in zip(x, share):
+            right.annotate(f"{c / draws:.0f}", (xi, 100 * c / share.sum()), ha="center", va="bottom", fontsize=7)
+    known = [paper.get(label, np.nan) for label in labels]
+    rest = paper["all"] - np.nansum(known)
+    counts = np.array([rest if np.isnan(k) else k for k in known], float)
+    x = np.arange(len(labels)) + len(sessions) * width
+    right.bar(
+        x, 100 * counts / paper["all"], width, color="k", alpha=0.6, label=f"paper (NCLT, {paper['all']} queries)"
+    )
+    for xi, c in zip(x, counts):
+        right.annotate(f"{c:.0f}", (xi, 100 * c / paper["all"]), ha="center", va="bottom", fontsize=7)
+    for edge in edges:
+        left.axvline(edge, color="grey", ls=":", lw=1)
+    left.set(xlabel="range from the sensor (m)", ylabel="SPL queries (all draws)", title="Where the SPL queries lie")
+    left.legend(fontsize=7)
+    right.set_xticks(np.arange(len(labels)) + len(sessions) * width / 2, labels)
+    right.set(ylabel="share of the queries (%)", title="By range bin, beside the paper's")
+    right.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
 
 
 def paired_difference(pair: pd.DataFrame, k: int = 1, min_queries: int = 20) -> plt.Figure:
