@@ -175,7 +175,14 @@ def range_bins(ranges: np.ndarray, edges) -> np.ndarray:
 
 
 #: A landmark's group, from the role 05_train's split gave its training-session track.
-GROUP_OF_ROLE = {"train": "seen", "unseen": "unseen", "validation": "validation", "too_few_views": "too_few_views"}
+GROUP_OF_ROLE = {
+    "train": "seen",
+    "unseen": "unseen",
+    "validation": "validation",
+    "too_few_views": "too_few_views",
+    "new_area": "new_area",
+    "buffer": "buffer",
+}
 
 
 def landmark_groups(landmarks: pd.DataFrame, split: pd.DataFrame) -> dict[int, str]:

@@ -135,11 +135,13 @@ def _recall_sections(run: Run) -> list[str]:
             "[95% interval over training seeds, draws and queries]; McNemar's exact test on hit@1 per "
             "(training seed, draw).</p>" + _table(paired_style(cl_sl, min_queries=few))
         )
-    for subset in ("seen", "unseen"):
+    titles = {"seen": "Landmarks seen in training", "unseen": "Landmarks unseen in training (interleaved tracks)"}
+    titles[summary.NEW_AREA] = "Landmarks of the held-out area (train.split: region)"
+    for subset, title in titles.items():
         rows = overall[(overall["database"] == size) & (overall["landmarks"] == subset)]
-        parts.append(
-            f"<h2>Landmarks {subset} in training</h2>" + _table(paper_style(rows, with_paper=False, min_queries=few))
-        )
+        if subset == summary.NEW_AREA and rows.empty:
+            continue
+        parts.append(f"<h2>{title}</h2>" + _table(paper_style(rows, with_paper=False, min_queries=few)))
     parts += _breakdown_section(run, tables, few)
     for extra in run.config.evaluate.extra_database_sizes:
         styled = paper_style(summary.headline(overall, extra), min_queries=few)

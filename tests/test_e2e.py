@@ -286,8 +286,10 @@ def test_a_failing_stage_stops_the_run_and_keeps_its_notebook(tmp_path, capsys):
     assert reproduce.reproduce(cfg, report_root=tmp_path / "reports") == 1
     out = capsys.readouterr().out
     assert f"[{stages.DECODE.name}] FAILED in cell" in out and "MissingInputError" in out
-    executed = sorted(p.name for p in (cfg.run_dir / "notebooks").iterdir())
+    executed = sorted(p.name for p in (cfg.run_dir / "notebooks").glob("*.ipynb"))
     assert executed == [stages.DECODE.notebook]  # kept, and nothing after it ran
+    kernel_log = (cfg.run_dir / "notebooks" / stages.DECODE.notebook).with_suffix(".kernel.log")
+    assert f"the kernel's own log at {kernel_log}" in out and kernel_log.is_file()
 
 
 def test_localization_places_fixes_and_tables(study):

@@ -275,6 +275,14 @@ class TrainConfig(Section):
     validation_share: float = 0.15  # training-session tracks held out for validation (by track, seeded)
     unseen_share: float = 0.15  # ... and held out for nothing at all (the test's unseen landmarks)
     validation_queries: int = 5  # queries per validation track (its sparsest views from other scans)
+    # track: tracks drawn at random (interleaved); region: whole stretches of the route held out
+    # as a new area (never trained or validated on), a buffer around them unused (issue #28)
+    split: str = "track"
+    region_share: float = 0.3  # region: share of the eligible tracks in the held-out area (at least)
+    region_block_m: float = 100.0  # region: the route is cut into stretches this long, held out whole
+    # region: tracks nearer a held-out one than this are used for nothing (their images could share
+    # ground and neighbours with a held-out pole's); 0 = 2 x image.radius + the median pole spacing
+    region_buffer_m: float = 0.0
     sl_head: str = "cosine"  # SL's classifier: cosine (scaled, NormFace) | learnable (scale learnt) | linear
     sl_scale: float = 14.285714285714286  # cosine / learnable (initial) logit scale s = 1 / 0.07
     batch_tracks: int = 32  # B tracks x 2 observations per batch (2B images)
@@ -339,6 +347,13 @@ class TrainConfig(Section):
             raise ConfigError("train.min_track_observations must be >= 2 (a positive pair needs two views)")
         if not 0 <= self.augment_dropout < 1 or self.augment_shift_deg < 0:
             raise ConfigError("train.augment_dropout must be in [0, 1) and train.augment_shift_deg >= 0")
+        if self.split not in ("track", "region"):
+            raise ConfigError(f"train.split must be track or region, got '{self.split}'")
+        if not 0 < self.region_share < 1 or self.region_block_m <= 0 or self.region_buffer_m < 0:
+            raise ConfigError(
+                "train.region_share must be in (0, 1), region_block_m > 0 and region_buffer_m >= 0; got "
+                f"{self.region_share}, {self.region_block_m}, {self.region_buffer_m}"
+            )
         if self.device not in ("auto", "cpu", "cuda"):
             raise ConfigError(f"train.device must be auto, cpu or cuda, got '{self.device}'")
         if self.threads < 0:

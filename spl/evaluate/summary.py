@@ -26,6 +26,7 @@ import pandas as pd
 from spl import paired
 
 ALL = "all"
+NEW_AREA = "new_area"  # landmarks of the held-out area (`train.split: region`)
 
 
 def hit_cube(frame: pd.DataFrame, k: int, seeds: np.ndarray, draws: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
@@ -70,6 +71,8 @@ def _groups(ranks: pd.DataFrame, range_labels: list[str] | None):
     """(database, landmarks subset, range bin, the database's rows, the cell's rows) of every table
     cell; every configured range bin is a cell, with or without queries."""
     subsets = [(ALL, None), ("seen", "seen"), ("unseen", "unseen")]
+    if (ranks["landmarks"] == NEW_AREA).any():  # `train.split: region`: the held-out area
+        subsets.append((NEW_AREA, NEW_AREA))
     for database, frame in ranks.groupby("database", sort=False):
         bins = [(ALL, None)] + [(b, b) for b in (range_labels or [])]
         for (subset, group), (label, value) in itertools.product(subsets, bins):
@@ -112,7 +115,7 @@ def recall_table(
     order = {label: i for i, label in enumerate([ALL, *range_labels])}
     table["_b"] = table["range_bin"].map(order)
     table["_m"] = table["method"].map(methods.index)
-    table["_s"] = table["landmarks"].map({ALL: 0, "seen": 1, "unseen": 2})
+    table["_s"] = table["landmarks"].map({ALL: 0, "seen": 1, "unseen": 2, NEW_AREA: 3})
     return (
         table.sort_values(["database", "_s", "_m", "_b"], kind="stable")
         .drop(columns=["_b", "_m", "_s"])

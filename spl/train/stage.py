@@ -48,7 +48,7 @@ from spl.train.loop import (
 )
 from spl.train.objectives import TRAINED
 from spl.train.sampler import TrainingSet, training_set
-from spl.train.split import ValidationSet, split_tracks, validation_set
+from spl.train.split import Region, ValidationSet, pole_spacing, split_tracks, validation_set
 
 
 def compute(ctx: StageContext) -> StageOutput:
@@ -97,6 +97,17 @@ def compute(ctx: StageContext) -> StageOutput:
     return out
 
 
+def region_of(observations, config) -> Region | None:
+    """`train.split: region`'s parameters; the default buffer: two image radii (two discs that far
+    apart do not touch) plus the median spacing of the training session's poles."""
+    cfg = config.train
+    if cfg.split != "region":
+        return None
+    own = observations[observations["session"] == config.train_session]
+    buffer = cfg.region_buffer_m or 2 * config.image.radius + pole_spacing(own)
+    return Region(cfg.region_share, cfg.region_block_m, buffer)
+
+
 def training_inputs(observations, config) -> tuple:
     """(split of the training session's tracks, the training set, the validation set or None)."""
     cfg = config.train
@@ -107,6 +118,7 @@ def training_inputs(observations, config) -> tuple:
         cfg.validation_share,
         cfg.unseen_share,
         config.seed,
+        region_of(observations, config),
     )
     tracks = {role: split.loc[split["role"] == role, "track_id"].to_numpy() for role in ("train", "validation")}
     ts = training_set(observations, config.train_session, cfg.min_track_observations, tracks["train"])
