@@ -143,9 +143,9 @@ def profile_defaults(name: str) -> Config:
     if name == "quick":  # CI: a short budget (the quick stretch has ~40 training tracks), a small sweep, dense places
         sweep = SweepConfig(distances_m=[3.0, 10.0, 20.0, 30.0], bearings=2, max_landmarks=12)
         localize = LocalizeConfig(stride_m=5.0)  # the quick stretch is ~150 m of route: ~30 places
-        return Config(
-            profile=name, twin=twin_profile(name), train=TrainConfig(epochs=30), sweep=sweep, localize=localize
-        )
+        # 25 m stretches for `train.split: region`: a 100 m one would be most of the route
+        train = TrainConfig(epochs=30, region_block_m=25.0)
+        return Config(profile=name, twin=twin_profile(name), train=train, sweep=sweep, localize=localize)
     # The study proper: three training seeds, and tables at the paper's database size too.
     study = dict(train=TrainConfig(seeds=3), evaluate=EvaluateConfig(extra_database_sizes=[PAPER_DATABASE_SIZE]))
     if name == "nclt":  # real data: every scan, no twin; data.root must be given
