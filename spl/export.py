@@ -36,10 +36,10 @@ import pandas as pd
 from spl import catalog, parallel, protocol, stages
 from spl.artifacts import NpyRowWriter, Run, write_json, write_parquet, write_text
 from spl.config import dump_config
-from spl.descriptors.points import PointTask, pole_frame_clouds
+from spl.descriptors.points import PointTask, point_tasks, pole_frame_clouds
 from spl.errors import InputFormatError, ScanFormatError, SplError
 from spl.evaluate.stage import query_sets
-from spl.scan_images import scan_groups, scan_points_world
+from spl.scan_images import scan_points_world
 
 FORMAT = "spl-benchmark/1"
 OBSERVATION_COLUMNS = {
@@ -112,12 +112,14 @@ def _write(run: Run, out: Path, with_points: bool) -> dict:
     table = table[[c for c in OBSERVATION_COLUMNS if c in table.columns]]
     write_parquet(out / "observations.parquet", table)
     _link_or_copy(run.path(stages.POLE_IMAGE, "images.npy"), out / "images.npy")
-    write_parquet(out / "landmarks.parquet", landmarks.assign(group=landmarks["landmark_id"].map(groups)))
+    landmarks = landmarks.assign(group=landmarks["landmark_id"].map(groups))
+    write_parquet(out / "landmarks.parquet", landmarks)
     write_parquet(out / "split.parquet", split)
     database, queries = catalog.draws(run)
     write_parquet(out / "database.parquet", database)
     write_parquet(out / "queries.parquet", queries)
-    write_parquet(out / "reference_ranks.parquet", catalog.ranks(run))
+    ranks = catalog.ranks(run)
+    write_parquet(out / "reference_ranks.parquet", ranks)
     write_text(out / "config.yaml", dump_config(config))
     points_note = _write_points(run, out, table, stats) if with_points else "not exported (--no-points)"
     ev = config.evaluate
@@ -135,10 +137,12 @@ def _write(run: Run, out: Path, with_points: bool) -> dict:
         "seed": config.seed,
         "similarity_decimals": protocol.SIMILARITY_DECIMALS,
         "ties": "an entry as similar as the query's own landmark ranks before it",
-        "reference_methods": list(dict.fromkeys(catalog.ranks(run)["method"])),
+        "reference_methods": list(dict.fromkeys(ranks["method"])),
     }
     write_json(out / "protocol.json", protocol_record)
-    counts = _counts(table, landmarks, split, database, queries, config)
+    counts = _counts(
+        table, landmarks.assign(group=landmarks["landmark_id"].map(groups)), split, database, queries, config
+    )
     write_json(out / "schema.json", _schema(points_note))
     write_text(out / "README.md", _datasheet(run, counts, protocol_record, points_note))
     return counts
@@ -163,16 +167,7 @@ def _write_points(run: Run, out: Path, table: pd.DataFrame, stats: pd.DataFrame)
     offsets = np.concatenate([[0], np.cumsum(used)])
     robots = np.full((len(table), 3), np.nan, np.float32)
     rows = np.arange(len(table))
-    scans, groups = scan_groups(table, catalog.scans(run), run.path(stages.TRACK, "observations.parquet"))
-    poses = scans[["x", "y", "z", "roll", "pitch", "yaw"]].to_numpy(np.float64)
-    centres, ground = table[["x", "y"]].to_numpy(np.float64), stats["ground_z"].to_numpy(np.float64)
-    image = config.image
-    tasks = (
-        PointTask(
-            path, pose, centres[idx], ground[idx], image.radius, image.below_ground, config.robot.min_return_range, ()
-        )
-        for path, pose, idx in zip(scans["path"], poses, groups)
-    )
+    groups, tasks = point_tasks(run, table, stats["ground_z"].to_numpy(np.float64))
     unreadable = 0
     with NpyRowWriter(out / "points.npy", (int(offsets[-1]), 3), np.float32) as writer:
         results = parallel.imap(
@@ -219,10 +214,7 @@ def _counts(table, landmarks, split, database, queries, config) -> dict:
         "observations_by_session": table["session"].value_counts().sort_index().to_dict(),
         "spl_observations": int(table["is_spl"].sum()),
         "landmarks": int(len(landmarks)),
-        "landmarks_by_group": landmarks["landmark_id"]
-        .map(dict(zip(table["landmark_id"], table["group"])))
-        .value_counts()
-        .to_dict(),
+        "landmarks_by_group": landmarks["group"].value_counts().to_dict(),
         "tracks_by_role": split["role"].value_counts().to_dict(),
         "spl_queries_first_draw": int(len(spl)),
         "database_entries_first_draw": int(

@@ -23,7 +23,7 @@ from spl.artifacts import write_csv
 from spl.config import read_config
 from spl.errors import InputFormatError
 from spl.evaluate import grid, summary
-from spl.evaluate.stage import RANK_COLUMNS, _stats, per_session, query_meta
+from spl.evaluate.stage import RANK_COLUMNS, per_session, query_meta, recall_stats
 from spl.export import read_protocol
 
 REQUIRED = ["seed", "database", "session", "query_set", "query_obs_id", "entry_obs_id", "similarity"]
@@ -119,7 +119,7 @@ def score(benchmark: str | os.PathLike, predictions: str | os.PathLike, out: str
     clash = sorted(set(methods) & set(reference["method"]))
     if clash:
         raise InputFormatError(f"{predictions}: method(s) {clash} are the study's own names; name yours otherwise")
-    stats, tests = _stats(config), list(config.test_sessions)
+    stats, tests = recall_stats(config), list(config.test_sessions)
     spl = ranks[ranks["query_set"] == grid.SPL]
     tables = {
         "recall_overall": per_session(spl, tests, lambda r: summary.recall_table(r, methods, by_range=False, **stats)),

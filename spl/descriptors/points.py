@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from spl import catalog, parallel
 from spl.artifacts import Run
@@ -72,6 +73,29 @@ def describe_scan(task: PointTask) -> tuple[list[np.ndarray], int]:
         return [np.asarray(d.describe(batch)) for d in task.descriptors], 1
     batch = PointBatch(*pole_frame_clouds(points, task))
     return [np.asarray(d.describe(batch)) for d in task.descriptors], 0
+
+
+def point_tasks(run: Run, obs: pd.DataFrame, ground: np.ndarray, descriptors=()) -> tuple[list[np.ndarray], Iterator]:
+    """(positions in `obs` of each scan's observations, one `PointTask` per scan) for the cuts of
+    `obs` (rows of 03's observations) at their ground levels, as 04 imaged them."""
+    config, image = run.config, run.config.image
+    scans, groups = scan_groups(obs, catalog.scans(run), Path(run.input(TRACK, "observations.parquet")))
+    centres = obs[["x", "y"]].to_numpy(np.float64)
+    poses = scans[["x", "y", "z", "roll", "pitch", "yaw"]].to_numpy(np.float64)
+    tasks = (
+        PointTask(
+            path,
+            pose,
+            centres[idx],
+            ground[idx],
+            image.radius,
+            image.below_ground,
+            config.robot.min_return_range,
+            tuple(descriptors),
+        )
+        for path, pose, idx in zip(scans["path"], poses, groups)
+    )
+    return groups, tasks
 
 
 class PointDescriptors:
@@ -132,24 +156,7 @@ class PointDescriptors:
         config = self.run.config
         if self._ground is None:
             self._ground = catalog.image_stats(self.run)["ground_z"].to_numpy(np.float64)
-        obs = self.observations.iloc[rows]
-        scans, groups = scan_groups(obs, catalog.scans(self.run), Path(self.run.input(TRACK, "observations.parquet")))
-        image = config.image
-        centres = obs[["x", "y"]].to_numpy(np.float64)
-        poses = scans[["x", "y", "z", "roll", "pitch", "yaw"]].to_numpy(np.float64)
-        tasks = (
-            PointTask(
-                path,
-                pose,
-                centres[idx],
-                self._ground[rows[idx]],
-                image.radius,
-                image.below_ground,
-                config.robot.min_return_range,
-                self.descriptors,
-            )
-            for path, pose, idx in zip(scans["path"], poses, groups)
-        )
+        groups, tasks = point_tasks(self.run, self.observations.iloc[rows], self._ground[rows], self.descriptors)
         if self.mapper is not None:
             results = self.mapper(describe_scan, tasks, total=len(groups), desc="point descriptors", chunksize=4)
         else:

@@ -79,7 +79,7 @@ def compute(ctx: StageContext) -> StageOutput:
     write_parquet(ctx.output("database.parquet"), pd.concat(databases, ignore_index=True))
     write_parquet(ctx.output("queries.parquet"), pd.concat(queries, ignore_index=True))
     write_parquet(ctx.output("ranks.parquet"), ranks)
-    stats, tests = _stats(config), config.test_sessions
+    stats, tests = recall_stats(config), config.test_sessions
     spl = ranks[ranks["query_set"] == grid.SPL]  # the paper's queries: Tables I and II, the paired table
     overall = per_session(spl, tests, lambda r: summary.recall_table(r, methods, by_range=False, **stats))
     write_csv(ctx.output("recall_overall.csv"), overall)
@@ -161,7 +161,8 @@ def query_sets(config: Config) -> list[str]:
     return list(dict.fromkeys([grid.SPL, *names]))  # spl always: it is the headline
 
 
-def _stats(config: Config) -> dict:
+def recall_stats(config: Config) -> dict:
+    """The recall and paired tables' parameters: K, range bins, resamples, level, seed."""
     ev = config.evaluate
     labels = protocol.range_bin_labels(ev.range_edges)
     return dict(ks=list(ev.ks), range_labels=labels, n_resamples=ev.bootstrap, level=ev.ci, seed=config.seed)
@@ -172,7 +173,7 @@ def _breakdown(ctx: StageContext, ranks: pd.DataFrame, methods: list[str], sets:
     point band) and, with CL and SL, recall_grid_paired.csv."""
     config, ev = ctx.config, ctx.config.evaluate
     main = ranks[ranks["database"] == ev.database_size]
-    stats, tests = _stats(config), config.test_sessions
+    stats, tests = recall_stats(config), config.test_sessions
 
     def every_set(rows: pd.DataFrame) -> pd.DataFrame:
         return pd.concat(
