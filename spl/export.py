@@ -57,7 +57,8 @@ OBSERVATION_COLUMNS = {
     "is_spl": "a sparse pole-like observation (n_points <= track.spl_max_points)",
     "points_used": "points the Pole-Image was made from (its cut)",
     "ground_z": "the pole's ground level in W (m), the images' height reference",
-    "group": "seen | unseen | validation | too_few_views (its landmark's training track), none: no landmark",
+    "group": "seen | unseen | validation | too_few_views | new_area | buffer (its landmark's training track), "
+    "unseen_session (the encoders trained on another session), none: no landmark",
 }
 
 
@@ -97,7 +98,7 @@ def _write(run: Run, out: Path, with_points: bool) -> dict:
     config = run.config
     observations = catalog.observations(run)
     landmarks, split = catalog.landmarks(run), catalog.split(run)
-    groups = protocol.landmark_groups(landmarks, split)
+    groups = protocol.landmark_groups(landmarks, split, config.unseen_session)
     stats = (
         catalog.image_stats(run)
         if run.path(stages.POLE_IMAGE, "image_stats.parquet").exists()
@@ -251,7 +252,7 @@ def _schema(points_note: str) -> dict:
                     "x": "m",
                     "y": "m",
                     "train_track_id": "its training-session track",
-                    "group": "seen | unseen | validation | too_few_views",
+                    "group": "seen | unseen | validation | too_few_views | new_area | buffer | unseen_session",
                 }
             ),
             "split.parquet": frame(

@@ -150,6 +150,8 @@ def _key_parts(stage: Stage, run: Run, module: Any) -> dict[str, Any]:
     roles = {}
     if config.train_session != config.data.sessions[0]:  # the default roles keep the keys runs already have
         roles = {"train_session": config.train_session}
+    if config.unseen_session:
+        roles["encoder_session"] = config.encoder_session
     return {
         "stage": stage.name,
         "sessions": config.data.sessions,

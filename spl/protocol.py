@@ -183,10 +183,15 @@ GROUP_OF_ROLE = {
     "new_area": "new_area",
     "buffer": "buffer",
 }
+UNSEEN_SESSION = "unseen_session"  # every landmark where the encoders trained on another session
 
 
-def landmark_groups(landmarks: pd.DataFrame, split: pd.DataFrame) -> dict[int, str]:
-    """landmark_id -> seen | unseen | validation | too_few_views, from its training-session track."""
+def landmark_groups(landmarks: pd.DataFrame, split: pd.DataFrame, unseen_session: bool = False) -> dict[int, str]:
+    """landmark_id -> seen | unseen | validation | too_few_views | new_area | buffer, from the role
+    of its database-session track in 05's split; `unseen_session` (the split is another session's
+    tracks, `train.session`): unseen_session for every landmark."""
+    if unseen_session:
+        return {int(lm): UNSEEN_SESSION for lm in landmarks["landmark_id"]}
     role = dict(zip(split["track_id"].to_numpy(np.int64), split["role"]))
     return {
         int(lm): GROUP_OF_ROLE[role.get(int(t), "too_few_views")]

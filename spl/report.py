@@ -135,11 +135,15 @@ def _recall_sections(run: Run) -> list[str]:
             "[95% interval over training seeds, draws and queries]; McNemar's exact test on hit@1 per "
             "(training seed, draw).</p>" + _table(paired_style(cl_sl, min_queries=few))
         )
-    titles = {"seen": "Landmarks seen in training", "unseen": "Landmarks unseen in training (interleaved tracks)"}
-    titles[summary.NEW_AREA] = "Landmarks of the held-out area (train.split: region)"
+    titles = {
+        "seen": "Landmarks seen in training",
+        "unseen": "Landmarks unseen in training (interleaved tracks)",
+        summary.NEW_AREA: "Landmarks of the held-out area (train.split: region)",
+        summary.UNSEEN_SESSION: f"Every landmark: the encoders trained on {run.config.encoder_session} (train.session)",
+    }
     for subset, title in titles.items():
         rows = overall[(overall["database"] == size) & (overall["landmarks"] == subset)]
-        if subset == summary.NEW_AREA and rows.empty:
+        if rows.empty:  # a run has the subsets of its split only
             continue
         parts.append(f"<h2>{title}</h2>" + _table(paper_style(rows, with_paper=False, min_queries=few)))
     parts += _breakdown_section(run, tables, few)

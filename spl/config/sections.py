@@ -283,6 +283,10 @@ class TrainConfig(Section):
     # region: tracks nearer a held-out one than this are used for nothing (their images could share
     # ground and neighbours with a held-out pole's); 0 = 2 x image.radius + the median pole spacing
     region_buffer_m: float = 0.0
+    # the session whose tracks the encoders train and validate on: "" = the database session
+    # (data.train_session); another of data.sessions makes it an unseen session for the test (no
+    # database landmark is a training class; issue #28), and that session is queried by nothing
+    session: str = ""
     sl_head: str = "cosine"  # SL's classifier: cosine (scaled, NormFace) | learnable (scale learnt) | linear
     sl_scale: float = 14.285714285714286  # cosine / learnable (initial) logit scale s = 1 / 0.07
     batch_tracks: int = 32  # B tracks x 2 observations per batch (2B images)

@@ -84,9 +84,21 @@ class Config:
         return self.data.train_session or self.data.sessions[0]
 
     @property
+    def encoder_session(self) -> str:
+        """The session whose tracks the encoders train and validate on (`train.session`; by default
+        the database session)."""
+        return self.train.session or self.train_session
+
+    @property
+    def unseen_session(self) -> bool:
+        """The encoders trained on another session than the database's: no landmark is a class."""
+        return self.encoder_session != self.train_session
+
+    @property
     def test_sessions(self) -> list[str]:
-        """The sessions queries come from, in `data.sessions` order; each is evaluated on its own."""
-        return [date for date in self.data.sessions if date != self.train_session]
+        """The sessions queries come from, in `data.sessions` order; each is evaluated on its own.
+        The encoders' own session, where it is not the database's, is none of them."""
+        return [date for date in self.data.sessions if date not in (self.train_session, self.encoder_session)]
 
     def validate(self) -> None:
         if self.profile not in PROFILES:
@@ -101,6 +113,14 @@ class Config:
             )
         if self.data.train_session and self.data.train_session not in sessions:
             raise ConfigError(f"data.train_session '{self.data.train_session}' is not one of data.sessions {sessions}")
+        if self.train.session and self.train.session not in sessions:
+            raise ConfigError(f"train.session '{self.train.session}' is not one of data.sessions {sessions}")
+        if not self.test_sessions:
+            raise ConfigError(
+                f"train.session '{self.train.session}' leaves no test session: with the encoders trained on "
+                f"another session than the database ({self.train_session}), data.sessions needs a third, "
+                f"got {sessions}"
+            )
         if self.workers < 1:
             raise ConfigError(f"workers must be >= 1, got {self.workers}")
         for name in SECTION_NAMES:

@@ -372,3 +372,40 @@ def breakdown_curves(grid_rows: pd.DataFrame, k: int = 1) -> plt.Figure:
     left.set_title(f"against range, points in {band}")
     right.set_title(f"against point count, range {rbin}")
     return fig
+
+
+def paired_by_setting(rows: pd.DataFrame, k: int = 1, min_queries: int = 20) -> plt.Figure:
+    """CL - SL Recall@k with its 95% interval for each (run, landmark subset) of
+    `summary.settings_rows` (where the encoder has been: trained tracks, interleaved unseen
+    tracks, a held-out area, another session), with the queries per draw and McNemar's median p;
+    a subset with fewer than `min_queries` queries per draw has no point."""
+    rows = rows.reset_index(drop=True)
+    fig, ax = plt.subplots(figsize=(9, 0.55 * len(rows) + 1.6))
+    y = np.arange(len(rows))[::-1]
+    for yi, (_, row) in zip(y, rows.iterrows()):
+        if row["n_query"] < min_queries:
+            ax.text(0, yi, "too few queries", ha="center", va="center", fontsize=8, color="0.4")
+            continue
+        d, lo, hi = row[f"diff_R@{k}"], row[f"diff_R@{k}_ci_low"], row[f"diff_R@{k}_ci_high"]
+        colour = "0.35" if lo <= 0 <= hi else ("tab:blue" if d > 0 else "tab:red")
+        ax.errorbar(d, yi, xerr=[[d - lo], [hi - d]], fmt="o", color=colour, capsize=4)
+        p = row.get("mcnemar_p_median", np.nan)
+        ax.annotate(
+            f"{d:+.1f} [{lo:+.1f}, {hi:+.1f}]  n={row['n_query']:.0f}/draw  p={p:.2g}",
+            (hi, yi),
+            xytext=(6, 0),
+            textcoords="offset points",
+            va="center",
+            fontsize=8,
+        )
+    ax.set_yticks(y, [f"{r['run']}: {r['setting']}" for _, r in rows.iterrows()], fontsize=9)
+    ax.axvline(0, color="k", lw=1)
+    lows, highs = rows[f"diff_R@{k}_ci_low"], rows[f"diff_R@{k}_ci_high"]
+    span = max(abs(np.nanmin(lows)), abs(np.nanmax(highs)), 1.0) if len(rows) else 1.0
+    ax.set_xlim(-1.25 * span, 2.1 * span)
+    ax.set(
+        xlabel=f"CL - SL Recall@{k}, paired on the same queries (percentage points; > 0: CL better)",
+        title="Where the encoder has been: CL - SL with its 95% interval (training seeds, draws, queries)",
+    )
+    ax.grid(axis="x", alpha=0.3)
+    return fig

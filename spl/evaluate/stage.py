@@ -61,7 +61,7 @@ def compute(ctx: StageContext) -> StageOutput:
     config, ev = ctx.config, ctx.config.evaluate
     observations = catalog.observations(ctx.run)
     methods = available_methods(config, ctx.run)
-    groups = protocol.landmark_groups(catalog.landmarks(ctx.run), catalog.split(ctx.run))
+    groups = protocol.landmark_groups(catalog.landmarks(ctx.run), catalog.split(ctx.run), config.unseen_session)
     masks = grid.query_set_masks(observations, config.track.spl_max_points, ev.point_edges)
     sets = {name: masks[name] for name in query_sets(config)}
     databases, queries, jobs = [], [], []

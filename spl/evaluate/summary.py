@@ -27,6 +27,9 @@ from spl import paired
 
 ALL = "all"
 NEW_AREA = "new_area"  # landmarks of the held-out area (`train.split: region`)
+UNSEEN_SESSION = "unseen_session"  # every landmark, where the encoders trained on another session
+#: The landmark subsets of a table, in order; new_area and unseen_session only where a run has them.
+SUBSETS = (ALL, "seen", "unseen", NEW_AREA, UNSEEN_SESSION)
 
 
 def hit_cube(frame: pd.DataFrame, k: int, seeds: np.ndarray, draws: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
@@ -70,9 +73,13 @@ def recall_row(frame: pd.DataFrame, ks: list[int], seeds, draws, n_resamples: in
 def _groups(ranks: pd.DataFrame, range_labels: list[str] | None):
     """(database, landmarks subset, range bin, the database's rows, the cell's rows) of every table
     cell; every configured range bin is a cell, with or without queries."""
-    subsets = [(ALL, None), ("seen", "seen"), ("unseen", "unseen")]
-    if (ranks["landmarks"] == NEW_AREA).any():  # `train.split: region`: the held-out area
-        subsets.append((NEW_AREA, NEW_AREA))
+    present = set(ranks["landmarks"])
+    if UNSEEN_SESSION in present:  # `train.session`: no landmark is a training class
+        subsets = [(ALL, None), (UNSEEN_SESSION, UNSEEN_SESSION)]
+    else:
+        subsets = [(ALL, None), ("seen", "seen"), ("unseen", "unseen")]
+        if NEW_AREA in present:  # `train.split: region`: the held-out area
+            subsets.append((NEW_AREA, NEW_AREA))
     for database, frame in ranks.groupby("database", sort=False):
         bins = [(ALL, None)] + [(b, b) for b in (range_labels or [])]
         for (subset, group), (label, value) in itertools.product(subsets, bins):
@@ -115,7 +122,7 @@ def recall_table(
     order = {label: i for i, label in enumerate([ALL, *range_labels])}
     table["_b"] = table["range_bin"].map(order)
     table["_m"] = table["method"].map(methods.index)
-    table["_s"] = table["landmarks"].map({ALL: 0, "seen": 1, "unseen": 2, NEW_AREA: 3})
+    table["_s"] = table["landmarks"].map(SUBSETS.index)
     return (
         table.sort_values(["database", "_s", "_m", "_b"], kind="stable")
         .drop(columns=["_b", "_m", "_s"])
@@ -217,3 +224,31 @@ def headline(table: pd.DataFrame, database_size: int) -> pd.DataFrame:
     if table.empty:
         return table
     return table[(table["database"] == database_size) & (table["landmarks"] == ALL)].reset_index(drop=True)
+
+
+#: How the figure and tables across runs name each landmark subset (where the encoder has been).
+SETTING_NAMES = {
+    ALL: "all landmarks",
+    "seen": "seen (trained tracks)",
+    "unseen": "unseen track (interleaved)",
+    NEW_AREA: "new area (held-out stretches)",
+    UNSEEN_SESSION: "unseen session",
+}
+
+
+def settings_rows(
+    paired: pd.DataFrame, database_size: int, run_label: str, a: str = "cl", b: str = "sl"
+) -> pd.DataFrame:
+    """A - B on hit@K over all ranges at one database size, one row per landmark subset the run
+    has (seen, unseen, new_area, unseen_session; `all` too), labelled `run_label`: the rows the
+    comparison across runs (`generalization_figure`) reads."""
+    rows = paired[
+        (paired["method_a"] == a)
+        & (paired["method_b"] == b)
+        & (paired["database"] == database_size)
+        & (paired["range_bin"] == ALL)
+    ]
+    rows = rows[rows["landmarks"].isin(SUBSETS)].copy()
+    rows["setting"] = rows["landmarks"].map(SETTING_NAMES)
+    rows.insert(0, "run", run_label)
+    return rows.reset_index(drop=True)

@@ -54,7 +54,7 @@ def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_pat
     """
     database = catalog.draws(run)[0]
     database = database[database["database"] == config.evaluate.database_size]
-    groups = protocol.landmark_groups(catalog.landmarks(run), catalog.split(run))
+    groups = protocol.landmark_groups(catalog.landmarks(run), catalog.split(run), config.unseen_session)
     observations = observations.assign(landmarks=observations["landmark_id"].map(groups))
     shared = RankInputs(run, observations, database, Path(images_path))
     tasks = [

@@ -1,7 +1,8 @@
-"""Stage 05_train: train every configured method on the training session, embed every observation.
+"""Stage 05_train: train every configured method on the encoders' session, embed every observation.
 
 Reads `03_track/observations.parquet` and `04_pole_image/images.npy` (rows read through the
-file: spl/npy_rows.py). First splits the training session's tracks (`split.parquet`: track_id,
+file: spl/npy_rows.py). First splits the tracks of the encoders' session (`train.session`, by
+default the database session; `split.parquet`: track_id,
 role; spl/train/split.py): the methods train on the `train` tracks only, are validated on the `validation` tracks, and
 never see the `unseen` ones. Then, for every method and training seed (`seed + k`, k <
 `train.seeds`), writes `05_train/<method>/seed<k>/` with `model.pt` (spl/encoders/checkpoint.py),
@@ -80,7 +81,7 @@ def compute(ctx: StageContext) -> StageOutput:
     if jobs and jobs[0].method in TRAINED and ts.n_classes < 2:
         raise InputFormatError(
             f"{TRAIN.name}: {ts.n_classes} training track(s) with >= {cfg.min_track_observations} "
-            f"observations in session {config.train_session}; {jobs[0].method} needs at least 2"
+            f"observations in session {config.encoder_session}; {jobs[0].method} needs at least 2"
         )
     workers = 1 if pick_device(cfg.device).type == "cuda" else config.workers  # one GPU: one job at a time
     seconds = parallel.imap_spawned(
@@ -103,7 +104,7 @@ def region_of(observations, config) -> Region | None:
     cfg = config.train
     if cfg.split != "region":
         return None
-    own = observations[observations["session"] == config.train_session]
+    own = observations[observations["session"] == config.encoder_session]
     buffer = cfg.region_buffer_m or 2 * config.image.radius + pole_spacing(own)
     return Region(cfg.region_share, cfg.region_block_m, buffer)
 
@@ -113,7 +114,7 @@ def training_inputs(observations, config) -> tuple:
     cfg = config.train
     split = split_tracks(
         observations,
-        config.train_session,
+        config.encoder_session,
         cfg.min_track_observations,
         cfg.validation_share,
         cfg.unseen_share,
@@ -121,12 +122,12 @@ def training_inputs(observations, config) -> tuple:
         region_of(observations, config),
     )
     tracks = {role: split.loc[split["role"] == role, "track_id"].to_numpy() for role in ("train", "validation")}
-    ts = training_set(observations, config.train_session, cfg.min_track_observations, tracks["train"])
+    ts = training_set(observations, config.encoder_session, cfg.min_track_observations, tracks["train"])
     validation = None
     if len(tracks["validation"]):
         validation = validation_set(
             observations,
-            config.train_session,
+            config.encoder_session,
             tracks["validation"],
             config.track.spl_max_points,
             cfg.validation_queries,
