@@ -23,6 +23,14 @@ def sessions(run: Run) -> pd.DataFrame:
     return pd.read_csv(run.input(DECODE, "sessions.csv"))
 
 
+def fidelity(run: Run) -> tuple[pd.DataFrame, pd.DataFrame] | None:
+    """01_decode/fidelity.csv and fidelity_per_laser.csv: the twin against the real scan (None on
+    real sessions)."""
+    if not run.path(DECODE, "fidelity.csv").exists():
+        return None
+    return pd.read_csv(run.input(DECODE, "fidelity.csv")), pd.read_csv(run.input(DECODE, "fidelity_per_laser.csv"))
+
+
 def detections(run: Run) -> pd.DataFrame:
     """02_detect/detections.parquet: one row per pole found in a local map."""
     return pd.read_parquet(run.input(DETECT, "detections.parquet"))

@@ -212,6 +212,26 @@ def _ablation_sections(out: Path) -> list[str]:
     return parts
 
 
+def _fidelity_section(run: Run) -> list[str]:
+    """The twin's sessions against the real NCLT scan (01's scorecard), where the sessions are the twin's."""
+    held = catalog.fidelity(run)
+    if held is None:
+        return []
+    from spl.twin import fidelity
+
+    parts = [
+        "<h2>The twin against the real sensor</h2><p>Every statistic the project can compare with real data, "
+        f"for each twin session (median over {int(held[0]['scans'].iloc[0])} evenly spaced scans) against "
+        f"{html.escape(fidelity.REAL_SOURCE)}; ratio = twin / real. Return shares are returns per firing in the "
+        "azimuths outside the robot's blocked rear sector and fixture. One real scan is the reference: a ratio "
+        "says how far the twin's typical scan is from it, not from a real session's spread. Polex detection "
+        "statistics against real Polex output, where a run has them, follow below.</p>",
+        _table(fidelity.wide(held[0])),
+    ]
+    caption = "Returns per firing of every laser: each twin session against the real NCLT scan."
+    return parts + _figure(run.figure(stages.DECODE, "fidelity_per_laser.png"), caption)
+
+
 def _real_polex_section(run: Run) -> list[str]:
     """This run's detections against real Polex output on the same NCLT session (where shipped)."""
     held = catalog.polex_vs_real(run)
@@ -343,6 +363,7 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
     detect_summary = run.path(stages.DETECT, "score_summary.parquet")
     if detect_summary.exists():
         parts.append("<h2>Pole detection against the reference map</h2>" + _table(pd.read_parquet(detect_summary)))
+    parts += _fidelity_section(run)
     parts += _real_polex_section(run)
     figures = key_figures(run, manifest)
     if figures:

@@ -73,7 +73,16 @@ DECODE = Stage(
         Figure("twin_map.png", "The NCLT twin: poles by type, buildings, trees and routes", requires="twin"),
         Figure("real_vs_twin.png", "The real NCLT scan beside a twin scan", requires="twin"),
         Figure("real_vs_sessions.png", "Every twin session against the real NCLT scan", requires="twin"),
+        Figure(
+            "fidelity_per_laser.png",
+            "Returns per firing of every laser: each twin session against the real NCLT scan",
+            requires="file:fidelity_per_laser.csv",
+        ),
     ),
+    extra={
+        "fidelity.csv": "the sessions are the twin's",
+        "fidelity_per_laser.csv": "the sessions are the twin's",
+    },
 )
 
 DETECT = Stage(

@@ -33,6 +33,11 @@ def write(ctx: StageContext) -> None:
         save_figure(
             sessions_against_real(config.data_root, config.data.sessions)[0], ctx.figure("real_vs_sessions.png")
         )
+    held = catalog.fidelity(ctx.run)
+    if held is not None:
+        from spl.twin.plots import laser_shares_against_real
+
+        save_figure(laser_shares_against_real(held[1]), ctx.figure("fidelity_per_laser.png"))
 
 
 def trajectories(scans: pd.DataFrame, ax: plt.Axes | None = None) -> plt.Figure:

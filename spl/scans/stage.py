@@ -2,8 +2,9 @@
 
 Writes `01_decode/scans.parquet` (session, utime, path, n_points, x, y, z, roll, pitch, yaw;
 the pose convention is in spl/frames.py and docs/architecture.md) and `01_decode/sessions.csv`
-(one summary row per session). Every scan is decoded once here, on the process pool, so a
-corrupt file is found and counted now rather than crashing a later stage.
+(one summary row per session); on the twin also `fidelity.csv` and `fidelity_per_laser.csv`, every
+twin session against the real NCLT scan (spl/twin/fidelity.py). Every scan is decoded once here,
+on the process pool, so a corrupt file is found and counted now rather than crashing a later stage.
 """
 
 from __future__ import annotations
@@ -100,7 +101,16 @@ def compute(ctx: StageContext) -> StageOutput:
     scans["utime"] = scans["utime"].astype(np.int64)
     write_parquet(ctx.output("scans.parquet"), scans)
     write_csv(ctx.output("sessions.csv"), summarise(scans, skipped))
+    outputs = []
+    if config.data.source == "twin":  # real sessions have no twin to score
+        from spl.twin import fidelity
+
+        card, lasers = fidelity.scorecard(config.data_root, config.data.sessions)
+        write_csv(ctx.output("fidelity.csv"), card)
+        write_csv(ctx.output("fidelity_per_laser.csv"), lasers)
+        outputs = ["fidelity.csv", "fidelity_per_laser.csv"]
     return StageOutput(
         counts={date: int((scans["session"] == date).sum()) for date in sessions},
         skipped={"counts": skipped, "examples": examples},
+        outputs=outputs,
     )

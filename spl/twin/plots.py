@@ -183,3 +183,33 @@ def sessions_against_real(out, sessions: list[str] | None = None, n_scans: int =
     )
     fig.tight_layout()
     return fig, table
+
+
+def laser_shares_against_real(lasers: pd.DataFrame):
+    """Figure: returns per firing of every laser (by elevation) in the comparable azimuths, each
+    twin session's median scan against the real NCLT scan (spl/twin/fidelity.py)."""
+    import matplotlib.pyplot as plt
+
+    from spl.twin.fidelity import EXCLUDED_AZIMUTH_DEG, REAL_SOURCE
+
+    fig, (ax, ratio_ax) = plt.subplots(1, 2, figsize=(12, 4.5))
+    first = lasers[lasers["session"] == lasers["session"].iloc[0]].sort_values("elevation_deg")
+    ax.plot(first["elevation_deg"], first["real"], "k--o", ms=3, lw=1.2, label="real scan")
+    for session, rows in lasers.groupby("session", sort=False):
+        rows = rows.sort_values("elevation_deg")
+        ax.plot(rows["elevation_deg"], rows["twin"], "-s", ms=3, lw=1, label=f"twin {session}")
+        ratio_ax.plot(rows["elevation_deg"], rows["twin"] / rows["real"], "-s", ms=3, lw=1, label=f"twin {session}")
+    low, high = EXCLUDED_AZIMUTH_DEG
+    ax.set(
+        xlabel="laser elevation (deg, upside-down mount)",
+        ylabel="returns per firing",
+        ylim=(0, 1.02),
+        title=f"Return share per laser, azimuth outside {low:g}..{high:g} deg",
+    )
+    ratio_ax.axhline(1, color="k", lw=1)
+    ratio_ax.set(xlabel="laser elevation (deg)", ylabel="twin / real", yscale="log", title="Twin over real, per laser")
+    for a in (ax, ratio_ax):
+        a.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.suptitle(f"Against {REAL_SOURCE}", fontsize=9)
+    return fig
