@@ -20,6 +20,11 @@ variant's training is the cost of the ablation; the base's value is the base run
 stage linked. Every row of the table is then computed over the same training seeds 0..N-1, the
 base's included, so that the comparison is like for like (and says `train_seeds`).
 
+A `twin.<key>` (the NCLT twin's own parameters, e.g. `--vary twin.range_noise_m=0.02,0.04`) varies
+the data itself: each value other than the base's gets its own twin, written by `spl synth` into
+`<base data root>__<key>=<value>` (reused there when it is complete with the same parameters), and
+the variant's study reads it; the base run reads the base's twin as it is.
+
 List values are written as YAML lists (`--vary 'train.methods=[sl,cl,random,raw],[supcon,raw]'`).
 
 The comparison, `reports/<run id>/ablation_<key>.csv`: for every value and method, the headline
@@ -108,14 +113,45 @@ def _get(config: Config, dotted: str):
     return getattr(obj, name) if name else obj
 
 
+TWIN_PREFIX = "twin."  # keys of the twin's own parameters: a variant reads its own twin
+
+
+def varies_twin(key: str) -> bool:
+    return any(k.startswith(TWIN_PREFIX) for k in key.split("+"))
+
+
 def variant_config(
     base: Config, key: str, value, config_file: str | None, overrides: dict, seeds: int | None = None
 ) -> Config:
     """The base configuration with `key` set to `value`, in its own run folder (training `seeds`
-    seeds where given and the value is not the base's own)."""
-    label = f"{base.resolved_run_id}__{key}={_label(value)}"
-    extra = {} if seeds is None or is_base_value(base, key, value) else {"train.seeds": seeds}
-    return load_config(base.profile, config_file, {**overrides, **key_values(key, value), **extra, "run_id": label})
+    seeds where given and the value is not the base's own); a twin key's value other than the
+    base's reads its own twin, `<base data root>__<key>=<value>`."""
+    label = f"{key}={_label(value)}"
+    own = is_base_value(base, key, value)
+    extra = {} if seeds is None or own else {"train.seeds": seeds}
+    if varies_twin(key) and not own:
+        if base.data.source != "twin":
+            raise ConfigError(f"--vary {key}: twin parameters vary the twin; data.source is '{base.data.source}'")
+        extra["data.root"] = f"{base.data_root}__{label}"
+    run_id = f"{base.resolved_run_id}__{label}"
+    return load_config(base.profile, config_file, {**overrides, **key_values(key, value), **extra, "run_id": run_id})
+
+
+def write_variant_twin(base: Config, config: Config, progress: bool | None) -> None:
+    """`spl synth` of a variant's own twin (reused where it is complete with the same parameters)."""
+    if config.data_root == base.data_root:
+        return
+    from spl import twin
+
+    twin.synth(
+        config.twin,
+        config.data_root,
+        config.data.sessions,
+        seed=config.seed,
+        workers=config.workers,
+        progress=progress,
+        parallel=config.parallel,
+    )
 
 
 def _label(value) -> str:
@@ -179,6 +215,7 @@ def ablate(
     variants = []
     for value in values:
         config = variant_config(base_config, key, value, config_file, overrides, seeds)
+        write_variant_twin(base_config, config, progress)
         variants.append(run_variant(base, config, value, last, progress))
     if stages.STAGES.index(last) < stages.STAGES.index(stages.EVALUATE):
         return None, variants  # nothing to compare before 06's recall tables

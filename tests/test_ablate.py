@@ -135,3 +135,29 @@ def test_variants_that_stop_before_the_evaluation_write_no_table(small_twin, tmp
     assert table is None
     assert [v.linked for v in variants] == [["01_decode", "02_detect"], ["01_decode"]]
     assert [v.computed for v in variants] == [[], ["02_detect"]]
+
+
+def test_a_twin_key_writes_a_variant_twin_that_differs_only_in_that_parameter(small_twin, tmp_path):
+    from spl.ablate import variant_config
+
+    overrides = {**TINY, "data.root": str(small_twin), "output_root": str(tmp_path / "runs")}
+    base = load_config("quick", overrides=overrides)
+    noise = base.twin.range_noise_m
+    _, variants = ablate(
+        base, "twin.range_noise_m", [noise, 2 * noise], overrides=overrides, through="01_decode", progress=False
+    )
+    same, doubled = variants
+    assert same.run.config.data_root == base.data_root and same.linked == ["01_decode"]  # the base's own twin
+    root = doubled.run.config.data_root
+    assert root == small_twin.parent / f"{small_twin.name}__twin.range_noise_m={2 * noise}"
+    assert doubled.computed == ["01_decode"]
+    identity = {p: json.loads((p / "twin.json").read_text()) for p in (small_twin, root)}
+    changed = {k for k in identity[root]["twin"] if identity[root]["twin"][k] != identity[small_twin]["twin"][k]}
+    assert changed == {"range_noise_m"}
+    for name in ("objects.csv", "poles_gt.csv"):  # the scene is the same; only the sensor's noise differs
+        assert (root / name).read_bytes() == (small_twin / name).read_bytes()
+    scan = sorted((small_twin / base.data.sessions[0] / "velodyne_sync").glob("*.bin"))[3]
+    assert (root / base.data.sessions[0] / "velodyne_sync" / scan.name).read_bytes() != scan.read_bytes()
+    with pytest.raises(ConfigError, match="twin parameters vary the twin"):
+        real = load_config("quick", overrides={**overrides, "data.source": "nclt"})
+        variant_config(real, "twin.range_noise_m", 2 * noise, None, overrides)
