@@ -94,6 +94,9 @@ class TwinConfig(Section):
     building_setback_m: float = 9.0
     #: trees per 100 m of path
     tree_density: float = 20.0
+    #: primary branches per tree (each with two secondary ones), thin bark cylinders from the trunk
+    #: top up into the crown, in every session: what a bare tree returns; 0 = none (issue #29)
+    branches_per_tree: int = 0
     #: bushes per 100 m of path
     bush_density: float = 20.0
     #: low walls per 100 m of path
@@ -180,6 +183,7 @@ class TwinConfig(Section):
             "building_density",
             "building_setback_m",
             "tree_density",
+            "branches_per_tree",
             "bush_density",
             "wall_density",
             "fence_density",
@@ -266,7 +270,7 @@ ONE_TEST_SESSION_FIELDS = {
 
 #: Fields added since twins were first written, with the value that reproduces what a twin written
 #: before them did: a twin.json without one still equals today's default.
-ADDED_FIELDS = {"session_route": [""]}
+ADDED_FIELDS = {"session_route": [""], "branches_per_tree": 0}
 
 
 def with_session_lists(values: dict) -> dict:

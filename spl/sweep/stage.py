@@ -137,7 +137,7 @@ def _surroundings(config: Config, world, route, caster) -> Surroundings:
         cKDTree(uprights),
         route.xyz_w[:, :2],
         route.rpy_w[:, 2],
-        (CLASS_ID["tree_crown"], CLASS_ID["pole_attachment"]),
+        (CLASS_ID["tree_crown"], CLASS_ID["tree_branch"], CLASS_ID["pole_attachment"]),
     )
 
 

@@ -19,6 +19,7 @@ TERRAIN_ID = 0
 #: streams, so re-drawing one session never shifts the static world.
 RNG_STREAM_STATIC = 1
 RNG_STREAM_SESSION = 2
+RNG_STREAM_BRANCHES = 3  # the trees' branches draw from their own stream: without them, nothing moves
 
 # --------------------------------------------------------------------------- whole world
 
@@ -131,6 +132,15 @@ CLUMP_DISTANCE = (0.2, 0.65)  # clump centre from the crown centre, in crown rad
 CLUMP_SIZE = (0.4, 0.6)  # clump radius, in crown radii
 CLUMP_OFFSET_SQUASH = (1, 1, 0.8)  # crowns are wider than tall: x, y, z factor of the offset
 CLUMP_RADII_SQUASH = (1, 1, 0.85)  # and of each clump's radii
+#: Branches (`branches_per_tree`): primaries leave the trunk's top metre at this elevation (deg)
+#: and azimuth spread evenly with jitter, as long as this share of the crown radius; each carries
+#: two secondaries from part way along, deviating by up to these angles, half as long and thick.
+BRANCH_START_BELOW_TOP_M = (0.0, 1.0)
+BRANCH_ELEVATION_DEG = (25.0, 65.0)
+BRANCH_LENGTH_CROWN_RADII = (0.8, 1.2)
+BRANCH_RADIUS_M = (0.03, 0.07)
+SECONDARY_ALONG = (0.35, 0.8)
+SECONDARY_DEVIATION_DEG = (35.0, 20.0)  # azimuth, elevation
 
 # --------------------------------------------------------------------------- bushes
 

@@ -29,6 +29,7 @@ CLASSES = (
     "car",
     "pedestrian",
     "robot",
+    "tree_branch",
 )
 CLASS_ID = {name: i for i, name in enumerate(CLASSES)}
 
@@ -159,6 +160,16 @@ def _unit_sphere() -> tuple[np.ndarray, np.ndarray]:
 UNIT_BOX = _unit_box()
 UNIT_CYLINDER = _unit_cylinder(12)
 UNIT_SPHERE = _unit_sphere()
+UNIT_BRANCH = _unit_cylinder(6)  # thin: six facets are enough for a 3-7 cm branch
+
+
+def _rot_to(direction: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotations taking +z to each unit `direction` (n, 3)."""
+    helper = np.where(np.abs(direction[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+    u = np.cross(helper, direction)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(direction, u)
+    return np.stack([u, v, direction], axis=2)
 
 
 def _rot_z(yaw: np.ndarray) -> np.ndarray:
@@ -221,6 +232,19 @@ class MeshSoup:
         scale = np.column_stack([radius, radius, height])
         verts, faces = _instances(UNIT_CYLINDER, scale, _rot_z(np.zeros(n)), base)
         self._add(n, verts, faces, len(UNIT_CYLINDER[1]), object_id, cls, material)
+
+    def segments(self, start, end, radius, object_id, cls, material) -> None:
+        """Thin capped cylinders from `start` to `end` (n,3) of `radius` (n,), in any direction."""
+        start, end = np.atleast_2d(start).astype(float), np.atleast_2d(end).astype(float)
+        if not len(start):
+            return
+        n = len(start)
+        axis = end - start
+        length = np.linalg.norm(axis, axis=1)
+        radius = np.broadcast_to(np.asarray(radius, float), (n,))
+        scale = np.column_stack([radius, radius, length])
+        verts, faces = _instances(UNIT_BRANCH, scale, _rot_to(axis / length[:, None]), start)
+        self._add(n, verts, faces, len(UNIT_BRANCH[1]), object_id, cls, material)
 
     def ellipsoids(self, center, radii, object_id, cls, material) -> None:
         """Axis-aligned ellipsoids (low-poly icospheres) at `center` (n,3) with `radii` (n,3)."""

@@ -162,6 +162,7 @@ def build_world(
         route_length=frames_along(routes_xy[0])[0][-1],
         clear=cfg.path_clearance_m + max(abs(v) for v in cfg.lateral_offset_m),
         parts={"static": [], **{s: [] for s in sessions}},
+        seed=seed,
     )
     # The order is part of the world: each step draws from `rng` after the one before.
     poles = place_poles(p, poles_raw)

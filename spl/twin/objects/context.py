@@ -84,6 +84,7 @@ class Placement:
     footprints: Footprints = field(default_factory=Footprints.empty)  # buildings, walls, fences
     trunk_tree: cKDTree | None = None  # tree trunks, set by place_trees (None: no trees)
     next_id: int = layout.OTHER_ID_BASE
+    seed: int = 0  # the twin's seed, for the steps that draw from their own stream
 
     def new_id(self) -> int:
         self.next_id += 1

@@ -47,6 +47,8 @@ def place_trees(p: Placement) -> None:
         height=trunk_h + crown_r * layout.CROWN_CENTRE_RISE + layout.TRUNK_FOOTING_M,
     )
     _tree_crowns(p, ids, np.column_stack([xy, zg + trunk_h + crown_r * layout.CROWN_CENTRE_RISE]), crown_r)
+    if cfg.branches_per_tree > 0:
+        _tree_branches(p, ids, np.column_stack([xy, zg + trunk_h]), crown_r)
     for i in range(n):
         p.objects.append(
             dict(
@@ -89,3 +91,44 @@ def _tree_crowns(p: Placement, ids: np.ndarray, centre: np.ndarray, crown_r: np.
             center=c[keep],
             radii=radii[keep],
         )
+
+
+def _tree_branches(p: Placement, ids: np.ndarray, top: np.ndarray, crown_r: np.ndarray) -> None:
+    """Every tree's branches, in the static world (they stay when the leaves go): `branches_per_tree`
+    primaries spreading up and out from the trunk's top metre (the trunk itself runs on up to the
+    crown centre), two secondaries on each. From their own random stream."""
+    n, b = len(ids), p.cfg.branches_per_tree
+    if not n:
+        return
+    rng = np.random.default_rng([p.seed, layout.RNG_STREAM_BRANCHES])
+    azimuth = (np.arange(b)[None, :] + rng.uniform(-0.35, 0.35, (n, b))) * 2 * np.pi / b + rng.uniform(
+        0, 2 * np.pi, (n, 1)
+    )
+    elevation = np.radians(rng.uniform(*layout.BRANCH_ELEVATION_DEG, (n, b)))
+    length = rng.uniform(*layout.BRANCH_LENGTH_CROWN_RADII, (n, b)) * crown_r[:, None]
+    radius = rng.uniform(*layout.BRANCH_RADIUS_M, (n, b))
+    start = top[:, None, :] - np.array([0, 0, 1.0]) * rng.uniform(*layout.BRANCH_START_BELOW_TOP_M, (n, b))[..., None]
+    end = start + _direction(azimuth, elevation) * length[..., None]
+    d_az, d_el = np.radians(layout.SECONDARY_DEVIATION_DEG)
+    along = rng.uniform(*layout.SECONDARY_ALONG, (n, b, 2))
+    s_start = start[:, :, None, :] + (end - start)[:, :, None, :] * along[..., None]
+    s_dir = _direction(
+        azimuth[..., None] + rng.uniform(-d_az, d_az, (n, b, 2)),
+        np.clip(elevation[..., None] + rng.uniform(-d_el, d_el, (n, b, 2)), 0.0, np.radians(85)),
+    )
+    s_end = s_start + s_dir * (0.5 * length)[..., None, None]
+    p.mesh(
+        "static",
+        "segments",
+        np.concatenate([np.repeat(ids, b), np.repeat(ids, 2 * b)]),
+        CLASS_ID["tree_branch"],
+        MATERIAL_ID["bark"],
+        start=np.concatenate([start.reshape(-1, 3), s_start.reshape(-1, 3)]),
+        end=np.concatenate([end.reshape(-1, 3), s_end.reshape(-1, 3)]),
+        radius=np.concatenate([radius.ravel(), np.repeat(0.5 * radius.ravel(), 2)]),
+    )
+
+
+def _direction(azimuth: np.ndarray, elevation: np.ndarray) -> np.ndarray:
+    """Unit vectors (..., 3) at these azimuths and elevations (rad; z up)."""
+    return np.stack([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)], -1)
