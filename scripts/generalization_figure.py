@@ -32,10 +32,25 @@ def main(out: str, specs: list[str]) -> pd.DataFrame:
     rows = pd.concat(frames, ignore_index=True)
     save_figure(paired_by_setting(rows), out)
     columns = ["run", "setting", "n_query", "diff_R@1", "diff_R@1_ci_low", "diff_R@1_ci_high", "mcnemar_p_median"]
-    print("| " + " | ".join(columns) + " |\n|" + "---|" * len(columns))
-    for _, row in rows[columns].iterrows():
-        print("| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in row) + " |")
+    _print_markdown(rows[columns])
+    for spec in specs:  # every method's and baseline's absolute recall in each subset
+        run_dir, _, label = spec.partition(":")
+        config, run = open_run(run_dir)
+        overall = catalog.recall_tables(run)["recall_overall"]
+        cells = overall[(overall["database"] == config.evaluate.database_size) & (overall["range_bin"] == "all")]
+        shown = ["session", "landmarks", "method", "n_query"] + [
+            c for c in cells.columns if c.startswith("R@") and not c.endswith(("_seed_std", "_draw_std"))
+        ]
+        print(f"\n{label or run.dir.name}")
+        _print_markdown(cells[cells["landmarks"] != "all"][shown])
     return rows
+
+
+def _print_markdown(frame: pd.DataFrame) -> None:
+    columns = list(frame.columns)
+    print("| " + " | ".join(columns) + " |\n|" + "---|" * len(columns))
+    for _, row in frame.iterrows():
+        print("| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in row) + " |")
 
 
 if __name__ == "__main__":
