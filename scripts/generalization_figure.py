@@ -1,9 +1,12 @@
-"""Issue #28's figure and table: CL - SL Recall@1, paired, for every landmark subset of several runs
+"""Issue #28's figure and tables: CL - SL Recall@1, paired, for every landmark subset of several runs
 (seen and unseen tracks, a held-out area, an unseen session), each run's 06 tables as they are.
 
     .venv/bin/python scripts/generalization_figure.py OUT.png RUN_DIR[:LABEL] ...
 
-Prints the rows (with the queries per draw and McNemar's median p) as a Markdown table.
+Every test session of a run has its own rows. Beside the paper's SPL queries, the rows with any
+observation as the query (06's `all` query set, where a run has it), for subsets whose SPL queries
+are too few. Prints the paired rows (queries per draw, McNemar's median p) and every method's and
+baseline's absolute Recall@K per subset as Markdown tables.
 """
 
 from __future__ import annotations
@@ -21,28 +24,44 @@ from spl.evaluate.figures import paired_by_setting  # noqa: E402
 from spl.figures import save_figure  # noqa: E402
 from spl.notebook import open_run  # noqa: E402
 
+PAIRED = ["run", "setting", "n_query", "diff_R@1", "diff_R@1_ci_low", "diff_R@1_ci_high", "mcnemar_p_median"]
+
+
+def run_tables(spec: str):
+    """(label, [(session, query set, paired table, recall table)]) of one RUN_DIR[:LABEL]."""
+    run_dir, _, label = spec.partition(":")
+    config, run = open_run(run_dir)
+    label = label or run.dir.name
+    tables = []
+    for session in config.test_sessions:
+        spl = catalog.recall_tables(run, session)
+        tables.append((session, "SPL queries", spl["recall_paired"], spl["recall_overall"]))
+        held = catalog.all_query_tables(run, session)
+        if held is not None:
+            tables.append((session, "any observation", held["recall_all_queries_paired"], held["recall_all_queries"]))
+    return label, config, tables
+
 
 def main(out: str, specs: list[str]) -> pd.DataFrame:
-    frames = []
+    frames, recalls = [], []
     for spec in specs:
-        run_dir, _, label = spec.partition(":")
-        config, run = open_run(run_dir)
-        paired = catalog.recall_tables(run)["recall_paired"]
-        frames.append(summary.settings_rows(paired, config.evaluate.database_size, label or run.dir.name))
+        label, config, tables = run_tables(spec)
+        several = len(config.test_sessions) > 1
+        for session, queries, paired, overall in tables:
+            name = f"{label}, {queries}" + (f", queries {session}" if several else "")
+            if len(paired):
+                frames.append(summary.settings_rows(paired, config.evaluate.database_size, name))
+            cells = overall[(overall["database"] == config.evaluate.database_size) & (overall["range_bin"] == "all")]
+            recalls.append((name, cells[cells["landmarks"] != "all"]))
     rows = pd.concat(frames, ignore_index=True)
     save_figure(paired_by_setting(rows), out)
-    columns = ["run", "setting", "n_query", "diff_R@1", "diff_R@1_ci_low", "diff_R@1_ci_high", "mcnemar_p_median"]
-    _print_markdown(rows[columns])
-    for spec in specs:  # every method's and baseline's absolute recall in each subset
-        run_dir, _, label = spec.partition(":")
-        config, run = open_run(run_dir)
-        overall = catalog.recall_tables(run)["recall_overall"]
-        cells = overall[(overall["database"] == config.evaluate.database_size) & (overall["range_bin"] == "all")]
-        shown = ["session", "landmarks", "method", "n_query"] + [
+    _print_markdown(rows[PAIRED])
+    for name, cells in recalls:  # every method's and baseline's absolute recall in each subset
+        shown = ["landmarks", "method", "n_query"] + [
             c for c in cells.columns if c.startswith("R@") and not c.endswith(("_seed_std", "_draw_std"))
         ]
-        print(f"\n{label or run.dir.name}")
-        _print_markdown(cells[cells["landmarks"] != "all"][shown])
+        print(f"\n{name}")
+        _print_markdown(cells[shown])
     return rows
 
 

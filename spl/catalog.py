@@ -124,6 +124,24 @@ def recall_tables(run: Run, session: str | None = None) -> dict[str, pd.DataFram
     return {name: of_session(_read_table(run.input(EVALUATE, f"{name}.csv")), run, session) for name in names}
 
 
+def all_query_tables(run: Run, session: str | None = None) -> dict[str, pd.DataFrame] | None:
+    """06's recall per landmark subset with any observation as the query (recall_all_queries) and
+    its CL - SL paired table (recall_all_queries_paired, empty without both), one test session's
+    rows; None where the run did not evaluate the `all` query set."""
+    if not run.path(EVALUATE, "recall_all_queries.csv").exists():
+        return None
+    tables = {
+        "recall_all_queries": of_session(_read_table(run.input(EVALUATE, "recall_all_queries.csv")), run, session)
+    }
+    paired = run.path(EVALUATE, "recall_all_queries_paired.csv")
+    tables["recall_all_queries_paired"] = (
+        of_session(_read_table(run.input(EVALUATE, "recall_all_queries_paired.csv")), run, session)
+        if paired.exists()
+        else pd.DataFrame()
+    )
+    return tables
+
+
 def of_session(table: pd.DataFrame, run: Run, session: str | None = None) -> pd.DataFrame:
     """The rows of one test session (None = the first) of a table with a `session` column."""
     if table.empty or "session" not in table.columns:

@@ -195,7 +195,11 @@ EVALUATE = Stage(
         "recall_grid.csv",
         "recall_sessions.csv",
     ),
-    extra={"recall_grid_paired.csv": "both CL and SL were evaluated"},
+    extra={
+        "recall_grid_paired.csv": "both CL and SL were evaluated",
+        "recall_all_queries.csv": "the `all` query set is evaluated",
+        "recall_all_queries_paired.csv": "the `all` query set is evaluated with both CL and SL",
+    },
     figures=(
         Figure(
             "recall_paired.png",

@@ -136,3 +136,21 @@ def test_06_reports_the_new_area_beside_seen_and_unseen(tmp_path):
     assert n["seen"] + n["unseen"] + n["new_area"] == pytest.approx(n["all"])
     paired = catalog.recall_tables(run)["recall_paired"]
     assert "new_area" in set(paired["landmarks"])
+
+
+def test_06_gives_every_subset_with_any_observation_as_the_query(tmp_path):
+    run = _small_study(tmp_path)
+    split = catalog.split(run)
+    roles = np.where(split["track_id"] < 12, "train", np.where(split["track_id"] < 22, "new_area", "unseen"))
+    split.assign(role=roles).to_parquet(run.path(stages.TRAIN, "split.parquet"), index=False)
+    run_stage(stages.EVALUATE, run, progress=False, figures=False)
+    held = catalog.all_query_tables(run)
+    table = held["recall_all_queries"]
+    main = table[(table["database"] == 0) & (table["method"] == "cl") & (table["range_bin"] == "all")]
+    n = main.set_index("landmarks")["n_query"]
+    assert set(n.index) == {"all", "seen", "unseen", "new_area"}
+    assert n["seen"] + n["unseen"] + n["new_area"] == pytest.approx(n["all"])
+    sets = catalog.recall_tables(run)["recall_sets"]
+    same = sets[(sets["query_set"] == "all") & (sets["method"] == "cl")].iloc[0]
+    assert main.set_index("landmarks").loc["all", "R@1"] == pytest.approx(same["R@1"])  # the `all` set's own row
+    assert held["recall_all_queries_paired"].empty  # no SL in this run: nothing to pair CL with

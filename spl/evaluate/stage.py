@@ -170,7 +170,9 @@ def recall_stats(config: Config) -> dict:
 
 def _breakdown(ctx: StageContext, ranks: pd.DataFrame, methods: list[str], sets: list[str]) -> list[str]:
     """recall_sets.csv (every query set, headline database, all landmarks), recall_grid.csv (range x
-    point band) and, with CL and SL, recall_grid_paired.csv."""
+    point band) and, with CL and SL, recall_grid_paired.csv; with the `all` query set,
+    recall_all_queries.csv and recall_all_queries_paired.csv (CL - SL): every landmark subset with
+    any observation as the query, for subsets whose SPL queries are too few (issue #28)."""
     config, ev = ctx.config, ctx.config.evaluate
     main = ranks[ranks["database"] == ev.database_size]
     stats, tests = recall_stats(config), config.test_sessions
@@ -199,11 +201,23 @@ def _breakdown(ctx: StageContext, ranks: pd.DataFrame, methods: list[str], sets:
     )
     grid_rows = per_session(main, tests, lambda r: grid.grid_table(r, methods, [1, 5], **cells))
     write_csv(ctx.output("recall_grid.csv"), grid_rows)
-    if {"cl", "sl"} <= set(methods):
+    written = []
+    both = {"cl", "sl"} <= set(methods)
+    if both:
         paired_grid = per_session(main, tests, lambda r: grid.paired_grid(r, "cl", "sl", [1, 5], **cells))
         write_csv(ctx.output("recall_grid_paired.csv"), paired_grid)
-        return ["recall_grid_paired.csv"]
-    return []
+        written.append("recall_grid_paired.csv")
+    if grid.ALL in sets:
+        any_query = main[main["query_set"] == grid.ALL]
+        table = per_session(any_query, tests, lambda r: summary.recall_table(r, methods, by_range=False, **stats))
+        write_csv(ctx.output("recall_all_queries.csv"), table)
+        written.append("recall_all_queries.csv")
+        if both:
+            pairs = [("cl", "sl")]
+            paired = per_session(any_query, tests, lambda r: summary.paired_table(r, methods, pairs=pairs, **stats))
+            write_csv(ctx.output("recall_all_queries_paired.csv"), paired)
+            written.append("recall_all_queries_paired.csv")
+    return written
 
 
 def _draw_every_seed(

@@ -250,7 +250,5 @@ def settings_rows(
     ]
     rows = rows[rows["landmarks"].isin(SUBSETS)].copy()
     rows["setting"] = rows["landmarks"].map(SETTING_NAMES)
-    if "session" in rows and rows["session"].nunique() > 1:  # each test session's own queries
-        rows["setting"] += ", queries " + rows["session"].astype(str)
     rows.insert(0, "run", run_label)
     return rows.reset_index(drop=True)
