@@ -146,6 +146,15 @@ def _recall_sections(run: Run) -> list[str]:
         if rows.empty:  # a run has the subsets of its split only
             continue
         parts.append(f"<h2>{title}</h2>" + _table(paper_style(rows, with_paper=False, min_queries=few)))
+    held = catalog.all_query_tables(run)
+    if held is not None and len(held["recall_all_queries_paired"]):
+        rows = held["recall_all_queries_paired"]
+        rows = rows[(rows["database"] == size) & (rows["range_bin"] == summary.ALL)]
+        parts.append(
+            "<h2>CL − SL with any observation as the query</h2><p>Every landmark subset, the query any "
+            "observation of the landmark in the test session (the <i>all</i> query set): for subsets whose SPL "
+            "queries are too few for an interval.</p>" + _table(paired_style(rows, min_queries=few))
+        )
     parts += _breakdown_section(run, tables, few)
     for extra in run.config.evaluate.extra_database_sizes:
         styled = paper_style(summary.headline(overall, extra), min_queries=few)
