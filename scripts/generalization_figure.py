@@ -43,9 +43,10 @@ def run_tables(spec: str):
 
 
 def main(out: str, specs: list[str]) -> pd.DataFrame:
-    frames, recalls = [], []
+    frames, recalls, few = [], [], 0
     for spec in specs:
         label, config, tables = run_tables(spec)
+        few = max(few, config.evaluate.min_queries)
         several = len(config.test_sessions) > 1
         for session, queries, paired, overall in tables:
             name = f"{label}, {queries}" + (f", queries {session}" if several else "")
@@ -53,23 +54,31 @@ def main(out: str, specs: list[str]) -> pd.DataFrame:
                 frames.append(summary.settings_rows(paired, config.evaluate.database_size, name))
             cells = overall[(overall["database"] == config.evaluate.database_size) & (overall["range_bin"] == "all")]
             recalls.append((name, cells[cells["landmarks"] != "all"]))
+    if not frames:
+        raise SystemExit("no run has CL and SL paired rows (06's recall_paired.csv): nothing to compare")
     rows = pd.concat(frames, ignore_index=True)
-    save_figure(paired_by_setting(rows), out)
-    _print_markdown(rows[PAIRED])
+    save_figure(paired_by_setting(rows, min_queries=few), out)
+    _print_markdown(rows[PAIRED], few)
     for name, cells in recalls:  # every method's and baseline's absolute recall in each subset
         shown = ["landmarks", "method", "n_query"] + [
             c for c in cells.columns if c.startswith("R@") and not c.endswith(("_seed_std", "_draw_std"))
         ]
         print(f"\n{name}")
-        _print_markdown(cells[shown])
+        _print_markdown(cells[shown], few)
     return rows
 
 
-def _print_markdown(frame: pd.DataFrame) -> None:
+def _print_markdown(frame: pd.DataFrame, min_queries: int) -> None:
+    """A row with fewer than `min_queries` queries per draw shows its count and "too few", no number."""
     columns = list(frame.columns)
     print("| " + " | ".join(columns) + " |\n|" + "---|" * len(columns))
     for _, row in frame.iterrows():
-        print("| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in row) + " |")
+        few = row["n_query"] < min_queries
+        cells = [
+            str(v) if not isinstance(v, float) else f"{v:.2f}" if name == "n_query" or not few else "too few"
+            for name, v in row.items()
+        ]
+        print("| " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

@@ -539,12 +539,14 @@ class Run:
     def upstream_fingerprint(self, stage: Stage) -> dict[str, Any] | None:
         """What a later stage's cache key takes from `stage`: the sha256 of every output its record
         lists and the fingerprint of its inputs outside the run (files a later stage may open
-        through its outputs, as 01's scans.parquet names the scans). For a folder without digests
-        (written by hand, or by an earlier version): its files' names, sizes and times; None if absent."""
+        through its outputs, as 01's scans.parquet names the scans); never of its `diagnostics`. For a
+        folder without digests (written by hand, or by an earlier version): its files' names, sizes and
+        times; None if absent."""
         record = self.recorded(stage)
         if record is not None and isinstance(record.get("output_digests"), dict):
+            digests = record["output_digests"]
             return {
-                "outputs": {name: d["sha256"] for name, d in sorted(record["output_digests"].items())},
+                "outputs": {name: d["sha256"] for name, d in sorted(digests.items()) if name not in stage.diagnostics},
                 "inputs": record.get("input_fingerprint"),
             }
         folder = self.dir / stage.name

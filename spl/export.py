@@ -127,6 +127,7 @@ def _write(run: Run, out: Path, with_points: bool) -> dict:
     protocol_record = {
         "format": FORMAT,
         "train_session": config.train_session,
+        "encoder_session": config.encoder_session,
         "test_sessions": list(config.test_sessions),
         "database_sizes": [ev.database_size, *ev.extra_database_sizes],
         "draws": ev.n_seeds,
@@ -256,7 +257,10 @@ def _schema(points_note: str) -> dict:
                 }
             ),
             "split.parquet": frame(
-                {"track_id": "training-session track", "role": "train | validation | unseen | too_few_views"}
+                {
+                    "track_id": "a track of the session the encoders trained on (encoder_session)",
+                    "role": "train | validation | unseen | too_few_views | new_area | buffer",
+                }
             ),
             "database.parquet": frame(
                 {
@@ -324,13 +328,15 @@ def _datasheet(run: Run, counts: dict, record: dict, points_note: str) -> str:
         "## How it was built",
         "",
         f"- Source: {source}.",
-        f"- Sessions: training (database) {config.train_session}; test (queries) {', '.join(config.test_sessions)}.",
+        f"- Sessions: training (database) {config.train_session}; test (queries) {', '.join(config.test_sessions)};",
+        f"  encoders trained on {config.encoder_session}.",
         f"- Poles: {stages.DETECT.name} with `{config.detect.method}` in a `{config.detect.extent}` extent; tracks and",
         f"  landmarks by {stages.TRACK.name} (observations within {config.track.max_range} m; SPL: at most",
         f"  {config.track.spl_max_points} points).",
         f"- Pole-Images: {config.image.rows} x {config.image.cols}, radius {config.image.radius} m,",
         f"  `{config.image.encoding}`.",
-        f"- Split: {stages.TRAIN.name}'s split of the training session's tracks (train / validation / unseen).",
+        f"- Split: {stages.TRAIN.name}'s split of {config.encoder_session}'s tracks (train / validation / unseen,",
+        "  and with `train.split: region` a held-out new area and its buffer).",
         f"- Protocol: {record['draws']} draws per database size {record['database_sizes']} (0: every landmark), query",
         f"  sets {record['query_sets']}; similarities rounded to {record['similarity_decimals']} decimals, ties",
         "  against the query; intervals: hierarchical bootstrap over training seeds, draws and queries.",

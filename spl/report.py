@@ -344,9 +344,13 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
     source = "the NCLT twin (a simulation built from real NCLT geometry)" if data["source"] == "twin" else "NCLT"
     git = manifest.get("git", {})
     train, tests = run.config.train_session, run.config.test_sessions
+    encoders = run.config.encoder_session
+    sessions = f"database session {html.escape(train)}" + (
+        f", encoders trained on {html.escape(encoders)}" if encoders != train else " (the encoders' too)"
+    )
     parts.append(
-        f"<p>Profile <b>{html.escape(manifest.get('profile', ''))}</b> on {source}: training session "
-        f"{html.escape(train)}, test session{'s' if len(tests) > 1 else ''} {html.escape(', '.join(tests))}; "
+        f"<p>Profile <b>{html.escape(manifest.get('profile', ''))}</b> on {source}: {sessions}, "
+        f"test session{'s' if len(tests) > 1 else ''} {html.escape(', '.join(tests))}; "
         f"seed {manifest.get('seed')}; "
         f"code {html.escape(str(git.get('commit')))}{' (uncommitted changes)' if git.get('dirty') else ''}; "
         f"report written {datetime.now(UTC).isoformat(timespec='seconds')}.</p>"

@@ -49,6 +49,9 @@ class Stage:
     seeded: bool = False  # the seed is part of the cache key
     extra: dict[str, str] = field(default_factory=dict)  # optional outputs: file -> when it exists
     method_files: tuple[str, ...] = ()  # files written per method (and seed): `<method>[/seed<k>]/<file>`
+    #: outputs no later stage reads (reports and notebooks do): recorded and checked as any output,
+    #: but left out of the digests later stages key on, so a diagnostic's change recomputes nothing after it
+    diagnostics: tuple[str, ...] = ()
 
     @property
     def notebook(self) -> str:
@@ -83,6 +86,7 @@ DECODE = Stage(
         "fidelity.csv": "the sessions are the twin's",
         "fidelity_per_laser.csv": "the sessions are the twin's",
     },
+    diagnostics=("fidelity.csv", "fidelity_per_laser.csv"),
 )
 
 DETECT = Stage(

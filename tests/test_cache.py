@@ -342,6 +342,25 @@ def test_a_large_output_is_hashed_again_only_where_its_time_moved(studied, monke
 # --------------------------------------------------------------------------- records and reads
 
 
+def test_a_diagnostic_output_is_not_in_the_digests_later_stages_key_on(studied):
+    """01's fidelity scorecard is read by reports only: a change of it recomputes nothing after 01,
+    a change of any other output does."""
+    assert set(stages.DECODE.diagnostics) == {"fidelity.csv", "fidelity_per_laser.csv"}
+    path = studied.dir / stages.DECODE.name / STAGE_RECORD
+    record = json.loads(path.read_text())
+    before = studied.upstream_fingerprint(stages.DECODE)
+    digests = record["output_digests"]
+    digests["fidelity.csv"] = {**digests["sessions.csv"], "sha256": "1" * 64}
+    path.write_text(json.dumps(record))
+    assert studied.upstream_fingerprint(stages.DECODE) == before
+    digests["fidelity.csv"]["sha256"] = "2" * 64  # the scorecard changed again
+    path.write_text(json.dumps(record))
+    assert studied.upstream_fingerprint(stages.DECODE) == before
+    digests["sessions.csv"] = {**digests["sessions.csv"], "sha256": "3" * 64}
+    path.write_text(json.dumps(record))
+    assert studied.upstream_fingerprint(stages.DECODE) != before
+
+
 def test_a_record_of_the_earlier_format_loads_and_is_computed_again(studied, tmp_path, nclt_root):
     """Written before digests: it loads, nothing crashes, it is not reused (even under its own key),
     a later stage takes its folder's names, sizes and times, and nothing is checked against it."""

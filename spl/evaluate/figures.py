@@ -400,8 +400,9 @@ def paired_by_setting(rows: pd.DataFrame, k: int = 1, min_queries: int = 20) -> 
         )
     ax.set_yticks(y, [f"{r['run']}: {r['setting']}" for _, r in rows.iterrows()], fontsize=9)
     ax.axvline(0, color="k", lw=1)
-    lows, highs = rows[f"diff_R@{k}_ci_low"], rows[f"diff_R@{k}_ci_high"]
-    span = max(abs(np.nanmin(lows)), abs(np.nanmax(highs)), 1.0) if len(rows) else 1.0
+    shown = rows[rows["n_query"] >= min_queries]  # too few queries: no point, so no say in the axis
+    lows, highs = shown[f"diff_R@{k}_ci_low"].dropna(), shown[f"diff_R@{k}_ci_high"].dropna()
+    span = max(abs(lows.min()), abs(highs.max()), 1.0) if len(lows) and len(highs) else 1.0
     ax.set_xlim(-1.25 * span, 2.1 * span)
     ax.set(
         xlabel=f"CL - SL Recall@{k}, paired on the same queries (percentage points; > 0: CL better)",
