@@ -80,6 +80,12 @@ class TwinConfig(Section):
     car_density: list[float] = field(default_factory=lambda: [4.0])
     #: pedestrians per 100 m of path, per session (drawn anew each session)
     pedestrian_density: list[float] = field(default_factory=lambda: [3.0])
+    #: share of the ground that returns nothing, per session (drawn anew each session): wet, dark or
+    #: specular patches, where the real scan's lowest lasers lose whole stretches of ground
+    #: (issue #29); 0 = none. `scripts/fit_ground_loss.py` fits it and `ground_loss_patch_m` to the real scan
+    ground_loss_share: list[float] = field(default_factory=lambda: [0.0])
+    #: size of those patches: the smoothing (m, a Gaussian's sigma) of the white noise thresholded into them
+    ground_loss_patch_m: float = 1.0
 
     #: probability that a beam goes through one crown clump (leaf gaps); a crown has up to 10
     #: overlapping clumps; real leafy crowns let a good part of the beams through
@@ -167,6 +173,7 @@ class TwinConfig(Section):
             "max_range_m",
             "heading_smoothing_m",
             "intensity_gain",
+            "ground_loss_patch_m",
         ]
         for name in positive:
             if not getattr(self, name) > 0:
@@ -235,6 +242,7 @@ class TwinConfig(Section):
             "pole_change_fraction": (lambda v: 0 <= v <= 1, "in [0, 1]"),
             "car_density": (lambda v: v >= 0, ">= 0"),
             "pedestrian_density": (lambda v: v >= 0, ">= 0"),
+            "ground_loss_share": (lambda v: 0 <= v < 1, "in [0, 1)"),
         }
         for name, (test, rule) in per_session.items():
             values = getattr(self, name)
@@ -270,7 +278,7 @@ ONE_TEST_SESSION_FIELDS = {
 
 #: Fields added since twins were first written, with the value that reproduces what a twin written
 #: before them did: a twin.json without one still equals today's default.
-ADDED_FIELDS = {"session_route": [""], "branches_per_tree": 0}
+ADDED_FIELDS = {"session_route": [""], "branches_per_tree": 0, "ground_loss_share": [0.0], "ground_loss_patch_m": 1.0}
 
 
 def with_session_lists(values: dict) -> dict:

@@ -27,6 +27,11 @@ EXCLUDED_AZIMUTH_DEG = (160.0, 200.0)
 AZIMUTH_STEP_DEG = 0.122
 GROUND_HEIGHT_M = 0.3  # a return below this height in the body frame (origin on the ground) is ground
 HIGH_ELEVATION_DEG = 15.0  # where the real scan's bare trees return and the winter twin's do not
+#: Lost ground: the lowest lasers' returns per firing in stretches of azimuth. The real scan loses
+#: whole stretches (wet, dark or specular ground), where a smooth return probability thins every one.
+GROUND_LASERS = 5
+STRETCH_DEG = 10.0
+FULL_SHARE, EMPTY_SHARE = 0.9, 0.1  # a stretch returning on >= 90 % of firings is full, <= 10 % empty
 
 #: statistic -> what it is (the scorecard's rows, in order).
 STATISTICS = {
@@ -36,6 +41,10 @@ STATISTICS = {
     "return share, all lasers": "returns per firing in the comparable azimuths, all lasers",
     "return share, two lowest lasers": "returns per firing in the comparable azimuths, the two most downward lasers",
     "return share, upward lasers": "returns per firing in the comparable azimuths, lasers above the horizon",
+    "full ground stretches": f"share of the {GROUND_LASERS} lowest lasers' {STRETCH_DEG:g}-deg azimuth stretches "
+    f"returning on >= {FULL_SHARE:.0%} of their firings",
+    "empty ground stretches": f"share of those stretches returning on <= {EMPTY_SHARE:.0%} of their firings",
+    "partial ground stretches": "share of those stretches in between",
     "range p5 (m)": "5th percentile of the range from the sensor",
     "range p50 (m)": "median range from the sensor",
     "range p95 (m)": "95th percentile of the range from the sensor",
@@ -65,6 +74,22 @@ def laser_shares(points: ScanPoints) -> np.ndarray:
     return counts / firings_per_laser()
 
 
+def ground_stretches(points: ScanPoints) -> np.ndarray:
+    """(GROUND_LASERS * stretches,) returns per firing of each of the lowest lasers in each
+    STRETCH_DEG stretch of azimuth that lies wholly in the comparable azimuths."""
+    az = np.degrees(np.arctan2(points.xyz[:, 1], points.xyz[:, 0])) % 360.0
+    starts = np.arange(0.0, 360.0, STRETCH_DEG)
+    low, high = EXCLUDED_AZIMUTH_DEG
+    kept = (starts + STRETCH_DEG <= low) | (starts >= high)
+    rank = np.full(sensor.N_LASERS, -1)
+    rank[np.argsort(sensor.LASER_ELEVATION_DEG)[:GROUND_LASERS]] = np.arange(GROUND_LASERS)
+    lasers = rank[points.laser]
+    ground = lasers >= 0
+    cell = lasers[ground] * len(starts) + np.minimum((az[ground] // STRETCH_DEG).astype(int), len(starts) - 1)
+    counts = np.bincount(cell, minlength=GROUND_LASERS * len(starts)).reshape(GROUND_LASERS, len(starts))
+    return (counts[:, kept] / (STRETCH_DEG / AZIMUTH_STEP_DEG)).ravel()
+
+
 def scan_statistics(points: ScanPoints) -> dict[str, float]:
     """Every scorecard statistic of one scan (`STATISTICS`)."""
     rel = points.xyz.astype(np.float64) - sensor.SENSOR_ORIGIN_BODY
@@ -75,6 +100,7 @@ def scan_statistics(points: ScanPoints) -> dict[str, float]:
     lowest = np.argsort(sensor.LASER_ELEVATION_DEG)[:2]
     p5, p50, p95 = np.percentile(rng, [5, 50, 95]) if len(rng) else (np.nan,) * 3
     intensity = points.intensity.astype(np.float64)
+    stretches = ground_stretches(points)
     return {
         "points per scan": float(len(points)),
         "upward-laser share": float((elevation > 0).mean()) if len(points) else np.nan,
@@ -82,6 +108,9 @@ def scan_statistics(points: ScanPoints) -> dict[str, float]:
         "return share, all lasers": float(shares.mean()),
         "return share, two lowest lasers": float(shares[lowest].mean()),
         "return share, upward lasers": float(shares[upward].mean()),
+        "full ground stretches": float((stretches >= FULL_SHARE).mean()),
+        "empty ground stretches": float((stretches <= EMPTY_SHARE).mean()),
+        "partial ground stretches": float(((stretches > EMPTY_SHARE) & (stretches < FULL_SHARE)).mean()),
         "range p5 (m)": float(p5),
         "range p50 (m)": float(p50),
         "range p95 (m)": float(p95),

@@ -20,6 +20,7 @@ TERRAIN_ID = 0
 RNG_STREAM_STATIC = 1
 RNG_STREAM_SESSION = 2
 RNG_STREAM_BRANCHES = 3  # the trees' branches draw from their own stream: without them, nothing moves
+RNG_STREAM_GROUND_LOSS = 4  # each session's lost ground (`ground_loss_share`), drawn after nothing else
 
 # --------------------------------------------------------------------------- whole world
 

@@ -50,6 +50,7 @@ MATERIALS = {
     "clothing": 0.5,
     "bark": 0.5,
     "snow_free_soil": 0.45,
+    "no_return": 0.0,  # lost ground (`TwinConfig.ground_loss_share`): a surface that sends nothing back
 }
 MATERIAL_ID = {name: i for i, name in enumerate(MATERIALS)}
 REFLECTIVITY = np.array(list(MATERIALS.values()), dtype=np.float64)

@@ -16,6 +16,9 @@ Measured on the real scan (spl/data/nclt_sample, 23,546 points) and modelled her
 - Lost returns: a return survives with a probability that falls off with the received
   signal reflectivity*cos(incidence)*(20 m / range)^2 (soft threshold), and a small random
   dropout; this is what thins the ground beyond ~15 m and at grazing incidence.
+- Lost ground (`ground_loss_share`, default none): patches of ground that return nothing (wet,
+  dark or specular), so that the lowest lasers lose whole stretches of ground as in the real
+  scan, where a smooth return probability thins them evenly.
 - Foliage: crowns are clumps of closed surfaces; a beam goes through a clump with
   probability foliage_transmission (leaf gaps), so crowns return from inside and let part
   of the beams reach what is behind, as real leafy crowns do.
@@ -200,7 +203,7 @@ class Caster:
             cls = np.where(fix, CLASS_ID["robot"], cls).astype(np.uint8)
         r = t + rng.normal(0.0, cfg.range_noise_m, len(t))
         max_r = min(cfg.max_range_m, 99.99)  # the format holds +-100 m per axis
-        keep = np.isfinite(t) & ~pat.blind & (r >= cfg.min_range_m) & (r <= max_r)
+        keep = np.isfinite(t) & ~pat.blind & (r >= cfg.min_range_m) & (r <= max_r) & (refl > 0)
         signal = np.maximum(refl * cos * (20.0 / np.maximum(r, 0.1)) ** 2, 1e-9)
         if cfg.signal_threshold > 0:
             p_keep = 1.0 / (1.0 + (cfg.signal_threshold / signal) ** 3)

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from spl.errors import InputFormatError
@@ -106,18 +107,19 @@ class World:
     parts: dict[str, list[dict]]  # mesh batches: 'static' and one list per session
     bounds: np.ndarray  # (2, 2) min/max xy of the meshed area
     corridor_path: np.ndarray  # the driven polylines (union), for terrain culling
+    seed: int = 0  # the world's seed (each session's lost ground draws from it)
 
     def scene(self, session_index: int) -> dict[str, np.ndarray]:
         """Flat triangle arrays of the scene seen in one session."""
         soup = MeshSoup()
-        self._terrain_mesh(soup)
+        self._terrain_mesh(soup, session_index)
         for batch in self.parts["static"] + self.parts[self.sessions[session_index]]:
             kind = batch.pop("kind")
             getattr(soup, kind)(**batch)
             batch["kind"] = kind
         return soup.arrays()
 
-    def _terrain_mesh(self, soup: MeshSoup) -> None:
+    def _terrain_mesh(self, soup: MeshSoup, session_index: int) -> None:
         cell = self.cfg.terrain_cell_m
         (x0, y0), (x1, y1) = self.bounds
         gx, gy = np.arange(x0, x1 + cell, cell), np.arange(y0, y1 + cell, cell)
@@ -134,6 +136,11 @@ class World:
         faces = np.vstack([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
         # Paved walkway under and beside the route, grass elsewhere.
         material = np.where(dist < 1.6, MATERIAL_ID["concrete"], MATERIAL_ID["grass"])
+        share = self.cfg.session_value("ground_loss_share", session_index)
+        if share > 0:
+            sigma = self.cfg.ground_loss_patch_m / cell
+            lost = lost_ground((nx - 1, ny - 1), (i, j), share, sigma, self.seed, session_index)
+            material = np.where(lost, MATERIAL_ID["no_return"], material)
         soup.grid(np.column_stack([xy, z]), faces, layout.TERRAIN_ID, CLASS_ID["ground"], np.tile(material, 2))
 
 
@@ -176,4 +183,15 @@ def build_world(
         p.objects, columns=["object_id", "cls", "x", "y", "z", "length", "width", "height", "yaw", "sessions"]
     )
     frame = frame.rename(columns={"cls": "class"})
-    return World(cfg, list(sessions), terrain, poles, frame, p.parts, bounds, corridor)
+    return World(cfg, list(sessions), terrain, poles, frame, p.parts, bounds, corridor, seed)
+
+
+def lost_ground(
+    shape: tuple[int, int], cells: tuple[np.ndarray, np.ndarray], share: float, sigma_cells: float, seed: int, k: int
+) -> np.ndarray:
+    """(len(cells[0]),) bool: which of the meshed terrain `cells` (indices into a grid of `shape`)
+    return nothing in session k: white noise on the grid, smoothed by a Gaussian of `sigma_cells`,
+    below its `share` quantile over the meshed cells (so `share` of them, in patches)."""
+    rng = np.random.default_rng([seed, layout.RNG_STREAM_GROUND_LOSS, k])
+    field = ndimage.gaussian_filter(rng.standard_normal(shape), sigma_cells)[cells]
+    return field < np.quantile(field, share)
