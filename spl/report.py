@@ -226,7 +226,7 @@ def _fidelity_section(run: Run) -> list[str]:
     held = catalog.fidelity(run)
     if held is None:
         return []
-    from spl.twin import fidelity
+    from spl import fidelity
 
     parts = [
         "<h2>The twin against the real sensor</h2><p>Every statistic the project can compare with real data, "

@@ -7,13 +7,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import catalog, sensor, stages
+from spl import catalog, fidelity, sensor, stages
 from spl.artifacts import Run
 from spl.config import load_config
 from spl.datasets.nclt import ScanPoints, read_scan
+from spl.fidelity import REAL_SCAN
 from spl.pipeline import run_stage
-from spl.twin import fidelity
-from spl.twin.calibration import REAL_SCAN
 
 LOWEST = int(np.argmin(sensor.LASER_ELEVATION_DEG))  # the most downward laser
 

@@ -3,7 +3,7 @@
 Writes `01_decode/scans.parquet` (session, utime, path, n_points, x, y, z, roll, pitch, yaw;
 the pose convention is in spl/frames.py and docs/architecture.md) and `01_decode/sessions.csv`
 (one summary row per session); on the twin also `fidelity.csv` and `fidelity_per_laser.csv`, every
-twin session against the real NCLT scan (spl/twin/fidelity.py). Every scan is decoded once here,
+twin session against the real NCLT scan (spl/fidelity.py). Every scan is decoded once here,
 on the process pool, so a corrupt file is found and counted now rather than crashing a later stage.
 """
 
@@ -103,7 +103,7 @@ def compute(ctx: StageContext) -> StageOutput:
     write_csv(ctx.output("sessions.csv"), summarise(scans, skipped))
     outputs = []
     if config.data.source == "twin":  # real sessions have no twin to score
-        from spl.twin import fidelity
+        from spl import fidelity
 
         card, lasers = fidelity.scorecard(config.data_root, config.data.sessions)
         write_csv(ctx.output("fidelity.csv"), card)

@@ -2,18 +2,15 @@
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from spl import sensor
 from spl.datasets.nclt import NCLTSession, Scan, ScanPoints, read_scan
+from spl.fidelity import REAL_DATE, REAL_SCAN
 
-REAL_DATE = "2012-01-15"  # the session of the shipped real scan (its folder name)
-REAL_SCAN = Path(
-    str(resources.files("spl") / "data" / "nclt_sample" / REAL_DATE / "velodyne_sync" / "1326652795280148.bin")
-)
+__all__ = ["REAL_DATE", "REAL_SCAN", "comparable_scan", "real_stats", "scan_stats", "session_stats"]
 PERCENTILES = (5, 25, 50, 75, 95)
 
 

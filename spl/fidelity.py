@@ -7,11 +7,13 @@ not from a real session's spread. Return shares are counted per laser in the azi
 real scan's surroundings are comparable with any scene: outside `EXCLUDED_AZIMUTH_DEG`, the rear
 sector the robot blocks (173..193 deg) and its rear fixture (166..175 deg), with margin. The
 Polex detection statistics (real Polex output on the same NCLT session) are 02's
-`polex_vs_real.csv`; the report shows both.
+`polex_vs_real.csv`; the report shows both. It reads scans only, never the twin's code: 01 scores
+every twin run with it, and 01's code (its cache key) must not take in the twin's modules.
 """
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +21,11 @@ import pandas as pd
 
 from spl import sensor
 from spl.datasets.nclt import NCLTSession, ScanPoints, read_scan
-from spl.twin.calibration import REAL_DATE, REAL_SCAN
+
+REAL_DATE = "2012-01-15"  # the session of the shipped real scan (its folder name)
+REAL_SCAN = Path(
+    str(resources.files("spl") / "data" / "nclt_sample" / REAL_DATE / "velodyne_sync" / "1326652795280148.bin")
+)
 
 #: Azimuths (deg, atan2(y_right, x_forward) in the body frame, 0..360) left out of return shares.
 EXCLUDED_AZIMUTH_DEG = (160.0, 200.0)
