@@ -141,17 +141,9 @@ def write_variant_twin(base: Config, config: Config, progress: bool | None) -> N
     """`spl synth` of a variant's own twin (reused where it is complete with the same parameters)."""
     if config.data_root == base.data_root:
         return
-    from spl import twin
+    from spl.reproduce import ensure_twin
 
-    twin.synth(
-        config.twin,
-        config.data_root,
-        config.data.sessions,
-        seed=config.seed,
-        workers=config.workers,
-        progress=progress,
-        parallel=config.parallel,
-    )
+    ensure_twin(config, progress)
 
 
 def _label(value) -> str:

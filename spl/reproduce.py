@@ -27,7 +27,7 @@ def missing_notebooks() -> list[str]:
     return [s.notebook for s in STAGES if not (notebooks_dir() / s.notebook).exists()]
 
 
-def ensure_twin(config: Config) -> None:
+def ensure_twin(config: Config, progress: bool | None = None) -> None:
     """Generate the twin when the configured sessions are the twin's and it is incomplete."""
     if config.data.source != "twin":
         return
@@ -41,6 +41,7 @@ def ensure_twin(config: Config) -> None:
             config.data.sessions,
             seed=config.seed,
             workers=config.workers,
+            progress=progress,
             parallel=config.parallel,
         )
 

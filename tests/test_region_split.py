@@ -123,12 +123,18 @@ def test_the_track_split_is_the_default_and_region_parameters_are_checked():
             load_config("quick", overrides=bad).validate()
 
 
-def test_06_reports_the_new_area_beside_seen_and_unseen(tmp_path):
+def _evaluated_with_a_new_area(tmp_path):
+    """The small study's 06, its split rewritten by hand: tracks 0-11 trained, 12-21 a new area."""
     run = _small_study(tmp_path)
     split = catalog.split(run)
     roles = np.where(split["track_id"] < 12, "train", np.where(split["track_id"] < 22, "new_area", "unseen"))
     split.assign(role=roles).to_parquet(run.path(stages.TRAIN, "split.parquet"), index=False)
     run_stage(stages.EVALUATE, run, progress=False, figures=False)
+    return run
+
+
+def test_06_reports_the_new_area_beside_seen_and_unseen(tmp_path):
+    run = _evaluated_with_a_new_area(tmp_path)
     overall = catalog.recall_tables(run)["recall_overall"]
     main = overall[(overall["database"] == 0) & (overall["method"] == "cl") & (overall["range_bin"] == "all")]
     n = main.set_index("landmarks")["n_query"]
@@ -139,11 +145,7 @@ def test_06_reports_the_new_area_beside_seen_and_unseen(tmp_path):
 
 
 def test_06_gives_every_subset_with_any_observation_as_the_query(tmp_path):
-    run = _small_study(tmp_path)
-    split = catalog.split(run)
-    roles = np.where(split["track_id"] < 12, "train", np.where(split["track_id"] < 22, "new_area", "unseen"))
-    split.assign(role=roles).to_parquet(run.path(stages.TRAIN, "split.parquet"), index=False)
-    run_stage(stages.EVALUATE, run, progress=False, figures=False)
+    run = _evaluated_with_a_new_area(tmp_path)
     held = catalog.all_query_tables(run)
     table = held["recall_all_queries"]
     main = table[(table["database"] == 0) & (table["method"] == "cl") & (table["range_bin"] == "all")]
