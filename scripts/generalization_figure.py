@@ -51,7 +51,10 @@ def main(out: str, specs: list[str]) -> pd.DataFrame:
         for session, queries, paired, overall in tables:
             name = f"{label}, {queries}" + (f", queries {session}" if several else "")
             if len(paired):
-                frames.append(summary.settings_rows(paired, config.evaluate.database_size, name))
+                rows = summary.settings_rows(paired, config.evaluate.database_size, name)
+                if config.unseen_session:  # every landmark is unseen_session: its row is the `all` row
+                    rows = rows[rows["landmarks"] != summary.ALL]
+                frames.append(rows)
             cells = overall[(overall["database"] == config.evaluate.database_size) & (overall["range_bin"] == "all")]
             recalls.append((name, cells[cells["landmarks"] != "all"]))
     if not frames:
