@@ -61,9 +61,14 @@ STATISTICS = {
 }
 
 
+def azimuth_deg(points: ScanPoints) -> np.ndarray:
+    """(N,) body-frame azimuth of each return, atan2(y_right, x_forward), in 0..360 deg."""
+    return np.degrees(np.arctan2(points.xyz[:, 1], points.xyz[:, 0])) % 360.0
+
+
 def comparable(points: ScanPoints) -> np.ndarray:
     """(N,) bool: the return lies in an azimuth where the real scan's scene is comparable."""
-    az = np.degrees(np.arctan2(points.xyz[:, 1], points.xyz[:, 0])) % 360.0
+    az = azimuth_deg(points)
     low, high = EXCLUDED_AZIMUTH_DEG
     return (az < low) | (az > high)
 
@@ -83,7 +88,7 @@ def laser_shares(points: ScanPoints) -> np.ndarray:
 def ground_stretches(points: ScanPoints) -> np.ndarray:
     """(GROUND_LASERS * stretches,) returns per firing of each of the lowest lasers in each
     STRETCH_DEG stretch of azimuth that lies wholly in the comparable azimuths."""
-    az = np.degrees(np.arctan2(points.xyz[:, 1], points.xyz[:, 0])) % 360.0
+    az = azimuth_deg(points)
     starts = np.arange(0.0, 360.0, STRETCH_DEG)
     low, high = EXCLUDED_AZIMUTH_DEG
     kept = (starts + STRETCH_DEG <= low) | (starts >= high)
