@@ -224,11 +224,11 @@ def comparison(base: Run, key: str, variants: list[Variant], seeds: int | None =
     config = base.config
     ev = config.evaluate
     stats = dict(n_resamples=ev.bootstrap, level=ev.ci, seed=config.seed)
-    base_ranks = _headline_ranks(base, seeds)
+    base_ranks = headline_ranks(base, seeds)
     ks = list(ev.ks)
     rows = []
     for variant in variants:
-        ranks = _headline_ranks(variant.run, seeds)
+        ranks = headline_ranks(variant.run, seeds)
         same_queries = _same_queries(base_ranks, ranks)
         for method in _methods(variant.run, ranks):
             mine = ranks[ranks["method"] == method]
@@ -251,7 +251,9 @@ def _methods(run: Run, ranks: pd.DataFrame) -> list[str]:
     return [m for m in order if m in set(ranks["method"])]
 
 
-def _headline_ranks(run: Run, seeds: int | None = None) -> pd.DataFrame:
+def headline_ranks(run: Run, seeds: int | None = None) -> pd.DataFrame:
+    """06's rank rows of the headline cell: SPL queries of the first test session at the headline
+    database size, training seeds 0..seeds-1 where given (untrained methods kept)."""
     ranks = pd.read_parquet(run.dir / stages.EVALUATE.name / "ranks.parquet")
     size = run.config.evaluate.database_size
     keep = (ranks["query_set"] == grid.SPL) & (ranks["database"] == size)

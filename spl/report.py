@@ -221,6 +221,35 @@ def _ablation_sections(out: Path) -> list[str]:
     return parts
 
 
+def _sensitivity_section(out: Path, min_queries: int) -> list[str]:
+    """The verdict on every twin variant (reports/<run id>/sensitivity.csv, written by
+    scripts/sensitivity_table.py with this run as the reference)."""
+    path = out / "sensitivity.csv"
+    if not path.exists():
+        return []
+    from spl import sensitivity
+
+    table = pd.read_csv(path)
+    table["change"] = table["change"].fillna("")
+    verdict = sensitivity.survives(table)
+    agree = (
+        f"Every variant reaches the same conclusion on CL − SL: {next(iter(set(verdict['per_variant'].values())))}."
+        if verdict["all_agree"]
+        else "The variants do not agree on CL − SL: "
+        + "; ".join(f"{html.escape(k)}: {html.escape(v)}" for k, v in verdict["per_variant"].items())
+        + "."
+    )
+    return [
+        "<h2>The verdict under the twin's known errors</h2><p>The whole study on twin variants, this run's "
+        "twin first; ×real: the variant's twin median over the real NCLT scan's value (01's scorecard, first "
+        "test session); SPL queries of the first test session at the headline database; CL − SL paired on "
+        "each variant's own queries with its 95% interval over the training seeds shown, draws and queries. "
+        "Variants' queries differ, so rows are compared by their conclusions, not paired with each other. "
+        f"{agree} Table: <code>{html.escape(path.name)}</code>.</p>",
+        _table(sensitivity.formatted(table, min_queries)),
+    ]
+
+
 def _fidelity_section(run: Run) -> list[str]:
     """The twin's sessions against the real NCLT scan (01's scorecard), where the sessions are the twin's."""
     held = catalog.fidelity(run)
@@ -373,6 +402,7 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
     parts += _sweep_section(run)
     parts += _localize_section(run)
     parts += _ablation_sections(out)
+    parts += _sensitivity_section(out, run.config.evaluate.min_queries)
     detect_summary = run.path(stages.DETECT, "score_summary.parquet")
     if detect_summary.exists():
         parts.append("<h2>Pole detection against the reference map</h2>" + _table(pd.read_parquet(detect_summary)))

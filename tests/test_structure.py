@@ -110,7 +110,16 @@ def test_figure_code_is_not_part_of_a_stage_key():
 #: The packages of the stages 01-08 (the twin is a data source the sweep also renders, not a stage).
 STAGE_ONLY = tuple(dict.fromkeys(s.module.rsplit(".", 1)[0] for s in stages.STAGES))
 #: What runs the stages or reads several: the CLI, the report, reproduce, ablate, doctor, export, score.
-APPLICATION = ("spl.cli", "spl.report", "spl.reproduce", "spl.ablate", "spl.doctor", "spl.export", "spl.score")
+APPLICATION = (
+    "spl.cli",
+    "spl.report",
+    "spl.reproduce",
+    "spl.ablate",
+    "spl.sensitivity",
+    "spl.doctor",
+    "spl.export",
+    "spl.score",
+)
 
 
 def _package_of(module: str) -> str | None:
