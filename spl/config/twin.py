@@ -82,8 +82,9 @@ class TwinConfig(Section):
     pedestrian_density: list[float] = field(default_factory=lambda: [3.0])
     #: share of the ground that returns nothing, per session (drawn anew each session): wet, dark or
     #: specular patches, where the real scan's lowest lasers lose whole stretches of ground
-    #: (issue #29); 0 = none. `scripts/fit_ground_loss.py` fits it and `ground_loss_patch_m` to the real scan
-    ground_loss_share: list[float] = field(default_factory=lambda: [0.0])
+    #: (issue #29); 0 = none. 0.25 with 1 m patches is what `scripts/fit_ground_loss.py` fits to the real
+    #: scan (docs/fit_ground_loss.csv); configs/twin-before-ground-loss.yaml is the twin without it
+    ground_loss_share: list[float] = field(default_factory=lambda: [0.25])
     #: size of those patches: the smoothing (m, a Gaussian's sigma) of the white noise thresholded into them
     ground_loss_patch_m: float = 1.0
 

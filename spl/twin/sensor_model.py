@@ -16,9 +16,9 @@ Measured on the real scan (spl/data/nclt_sample, 23,546 points) and modelled her
 - Lost returns: a return survives with a probability that falls off with the received
   signal reflectivity*cos(incidence)*(20 m / range)^2 (soft threshold), and a small random
   dropout; this is what thins the ground beyond ~15 m and at grazing incidence.
-- Lost ground (`ground_loss_share`, default none): patches of ground that return nothing (wet,
-  dark or specular), so that the lowest lasers lose whole stretches of ground as in the real
-  scan, where a smooth return probability thins them evenly.
+- Lost ground (`ground_loss_share`, fitted to the real scan: a quarter of the ground): patches
+  of ground that return nothing (wet, dark or specular), so that the lowest lasers lose whole
+  stretches of ground as in the real scan, where a smooth return probability thins them evenly.
 - Foliage: crowns are clumps of closed surfaces; a beam goes through a clump with
   probability foliage_transmission (leaf gaps), so crowns return from inside and let part
   of the beams reach what is behind, as real leafy crowns do.
