@@ -156,3 +156,40 @@ def test_06_gives_every_subset_with_any_observation_as_the_query(tmp_path):
     same = sets[(sets["query_set"] == "all") & (sets["method"] == "cl")].iloc[0]
     assert main.set_index("landmarks").loc["all", "R@1"] == pytest.approx(same["R@1"])  # the `all` set's own row
     assert held["recall_all_queries_paired"].empty  # no SL in this run: nothing to pair CL with
+
+
+def test_a_subset_without_queries_is_a_row_of_0_queries_not_absent():
+    from spl.evaluate import summary
+
+    rng = np.random.default_rng(0)
+    rows = [
+        {
+            "method": method,
+            "train_seed": 0,
+            "database": 0,
+            "database_entries": 20,
+            "seed": draw,
+            "obs_id": q,
+            "landmark_id": q,
+            "landmarks": "seen" if q < 6 else "unseen",  # no query of the new area in this session
+            "range_bin": "> 10 m",
+            "rank": int(rng.integers(0, 4)),
+        }
+        for method in ("cl", "sl")
+        for draw in (0, 1)
+        for q in range(10)
+    ]
+    ranks = pd.DataFrame(rows)
+    stats = dict(ks=[1], range_labels=["> 10 m"], n_resamples=50, level=0.95, seed=0)
+    region = summary.subsets_of(region_split=True)
+    table = summary.recall_table(ranks, ["cl", "sl"], by_range=False, subsets=region, **stats)
+    new_area = table[table["landmarks"] == "new_area"].set_index("method")
+    assert list(new_area.index) == ["cl", "sl"] and (new_area["n_query"] == 0).all()
+    assert new_area["R@1"].isna().all()
+    assert set(table["landmarks"]) == {"all", "seen", "unseen", "new_area"}
+    paired = summary.paired_table(ranks, ["cl", "sl"], subsets=region, **stats)
+    cell = paired[(paired["landmarks"] == "new_area") & (paired["range_bin"] == "all")].iloc[0]
+    assert cell["n_query"] == 0 and np.isnan(cell["diff_R@1"]) and cell["mcnemar_b"] == 0
+    # without the run's subsets, the rows decide, as before: the new area does not appear
+    assert "new_area" not in set(summary.recall_table(ranks, ["cl"], by_range=False, **stats)["landmarks"])
+    assert summary.subsets_of(unseen_session=True) == ("all", "unseen_session")

@@ -79,7 +79,7 @@ def compute(ctx: StageContext) -> StageOutput:
     write_parquet(ctx.output("database.parquet"), pd.concat(databases, ignore_index=True))
     write_parquet(ctx.output("queries.parquet"), pd.concat(queries, ignore_index=True))
     write_parquet(ctx.output("ranks.parquet"), ranks)
-    stats, tests = recall_stats(config), config.test_sessions
+    stats, tests = recall_stats(config, groups), config.test_sessions
     spl = ranks[ranks["query_set"] == grid.SPL]  # the paper's queries: Tables I and II, the paired table
     overall = per_session(spl, tests, lambda r: summary.recall_table(r, methods, by_range=False, **stats))
     write_csv(ctx.output("recall_overall.csv"), overall)
@@ -90,7 +90,7 @@ def compute(ctx: StageContext) -> StageOutput:
     curve = per_session(spl, tests, lambda r: _curve(r, ev.database_size, ev.curve_k))
     write_csv(ctx.output("recall_curve.csv"), curve)
     write_csv(ctx.output("recall_sessions.csv"), session_matrix(overall, paired_rows, ev.database_size))
-    out = StageOutput(outputs=_breakdown(ctx, ranks, methods, list(sets)))
+    out = StageOutput(outputs=_breakdown(ctx, ranks, methods, list(sets), stats))
     n_landmarks = int(observations.loc[observations["landmark_id"] >= 0, "landmark_id"].nunique())
     first = pd.concat([q for q in queries if q["seed"].eq(config.seed).all()]) if queries else pd.DataFrame()
     first = first[first["database"] == ev.database_size] if len(first) else first
@@ -161,21 +161,30 @@ def query_sets(config: Config) -> list[str]:
     return list(dict.fromkeys([grid.SPL, *names]))  # spl always: it is the headline
 
 
-def recall_stats(config: Config) -> dict:
-    """The recall and paired tables' parameters: K, range bins, resamples, level, seed."""
+def recall_stats(config: Config, groups: dict | None = None) -> dict:
+    """The recall and paired tables' parameters: K, range bins, resamples, level, seed, and the
+    landmark subsets every table has (a subset without queries is a row of 0 queries, not absent):
+    those of the run's landmark `groups` (landmark id -> subset) where given, else the configuration's."""
     ev = config.evaluate
     labels = protocol.range_bin_labels(ev.range_edges)
-    return dict(ks=list(ev.ks), range_labels=labels, n_resamples=ev.bootstrap, level=ev.ci, seed=config.seed)
+    held = set(groups.values()) if groups is not None else set()
+    subsets = summary.subsets_of(
+        config.unseen_session or summary.UNSEEN_SESSION in held,
+        config.train.split == "region" or summary.NEW_AREA in held,
+    )
+    return dict(
+        ks=list(ev.ks), range_labels=labels, n_resamples=ev.bootstrap, level=ev.ci, seed=config.seed, subsets=subsets
+    )
 
 
-def _breakdown(ctx: StageContext, ranks: pd.DataFrame, methods: list[str], sets: list[str]) -> list[str]:
+def _breakdown(ctx: StageContext, ranks: pd.DataFrame, methods: list[str], sets: list[str], stats: dict) -> list[str]:
     """recall_sets.csv (every query set, headline database, all landmarks), recall_grid.csv (range x
     point band) and, with CL and SL, recall_grid_paired.csv; with the `all` query set,
     recall_all_queries.csv and recall_all_queries_paired.csv (CL - SL): every landmark subset with
     any observation as the query, for subsets whose SPL queries are too few (issue #28)."""
     config, ev = ctx.config, ctx.config.evaluate
     main = ranks[ranks["database"] == ev.database_size]
-    stats, tests = recall_stats(config), config.test_sessions
+    tests = config.test_sessions
 
     def every_set(rows: pd.DataFrame) -> pd.DataFrame:
         return pd.concat(

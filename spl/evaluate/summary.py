@@ -70,16 +70,23 @@ def recall_row(frame: pd.DataFrame, ks: list[int], seeds, draws, n_resamples: in
     return row
 
 
-def _groups(ranks: pd.DataFrame, range_labels: list[str] | None):
+def subsets_of(unseen_session: bool = False, region_split: bool = False) -> tuple[str, ...]:
+    """The landmark subsets every table of a run has, with or without queries: with `train.session`
+    no landmark is a training class (all, unseen_session); with `train.split: region` the held-out
+    area is one more (all, seen, unseen, new_area)."""
+    if unseen_session:
+        return (ALL, UNSEEN_SESSION)
+    return (ALL, "seen", "unseen", NEW_AREA) if region_split else (ALL, "seen", "unseen")
+
+
+def _groups(ranks: pd.DataFrame, range_labels: list[str] | None, subsets: tuple[str, ...] | None = None):
     """(database, landmarks subset, range bin, the database's rows, the cell's rows) of every table
-    cell; every configured range bin is a cell, with or without queries."""
-    present = set(ranks["landmarks"])
-    if UNSEEN_SESSION in present:  # `train.session`: no landmark is a training class
-        subsets = [(ALL, None), (UNSEEN_SESSION, UNSEEN_SESSION)]
-    else:
-        subsets = [(ALL, None), ("seen", "seen"), ("unseen", "unseen")]
-        if NEW_AREA in present:  # `train.split: region`: the held-out area
-            subsets.append((NEW_AREA, NEW_AREA))
+    cell; every configured range bin and every subset of `subsets` is a cell, with or without
+    queries (None: the subsets the rows themselves hold, all, seen and unseen always)."""
+    if subsets is None:
+        present = set(ranks["landmarks"])
+        subsets = subsets_of(UNSEEN_SESSION in present, NEW_AREA in present)
+    subsets = [(name, None if name == ALL else name) for name in subsets]
     for database, frame in ranks.groupby("database", sort=False):
         bins = [(ALL, None)] + [(b, b) for b in (range_labels or [])]
         for (subset, group), (label, value) in itertools.product(subsets, bins):
@@ -97,12 +104,13 @@ def recall_table(
     level: float,
     seed: int,
     by_range: bool,
+    subsets: tuple[str, ...] | None = None,
 ) -> pd.DataFrame:
-    """Recall@K per method, database size and landmark subset (all, seen, unseen) [and range bin]."""
+    """Recall@K per method, database size and landmark subset (`subsets`, see `_groups`) [and range bin]."""
     rows = []
     for method in methods:
         mine = ranks[ranks["method"] == method]
-        for database, subset, label, frame, group in _groups(mine, range_labels if by_range else None):
+        for database, subset, label, frame, group in _groups(mine, range_labels if by_range else None, subsets):
             seeds, draws = np.unique(frame["train_seed"]), np.unique(frame["seed"])
             entries = int(frame["database_entries"].iloc[0])
             row = {
@@ -167,6 +175,7 @@ def paired_table(
     level: float,
     seed: int,
     pairs: list[tuple[str, str]] | None = None,
+    subsets: tuple[str, ...] | None = None,
 ) -> pd.DataFrame:
     """A - B per pair of methods on the same queries (`pairs`, default every pair of `methods`):
     mean paired difference of hit@K with its hierarchical bootstrap interval; McNemar's exact test
@@ -174,7 +183,7 @@ def paired_table(
     rows = []
     for a, b in method_pairs(methods) if pairs is None else pairs:
         pair = ranks[ranks["method"].isin([a, b])]
-        for database, subset, label, frame, group in _groups(pair, range_labels):
+        for database, subset, label, frame, group in _groups(pair, range_labels, subsets):
             draws = np.unique(frame["seed"])
             seeds = tuple(np.unique(frame.loc[frame["method"] == m, "train_seed"]) for m in (a, b))
             landmarks = np.unique(group["landmark_id"])
