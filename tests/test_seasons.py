@@ -255,3 +255,20 @@ def test_an_older_runs_config_with_single_value_twin_fields_still_loads(tmp_path
         [0.0, 0.02],
     )
     assert (twin.car_density, twin.pedestrian_density) == ([2.0], [1.0])
+
+
+def test_a_twin_field_added_since_takes_its_old_value_only_in_a_recorded_configuration(tmp_path):
+    from spl.config import read_config
+    from spl.config.twin import ADDED_FIELDS, TwinConfig
+
+    default = TwinConfig().ground_loss_share
+    assert default != ADDED_FIELDS["ground_loss_share"]  # the case that matters: the default changed since
+    # an override (`--set`, a YAML file) sets what it names; every other field is today's default
+    assert load_config("quick", overrides={"twin.max_scans": 3}).twin.ground_loss_share == default
+    partial = tmp_path / "override.yaml"
+    partial.write_text("twin:\n  range_noise_m: 0.04\n")
+    assert load_config(config_file=partial).twin.ground_loss_share == default
+    # a run's config.yaml written before the field existed: its twin had the old value
+    recorded = tmp_path / "config.yaml"
+    recorded.write_text("profile: quick\ntwin:\n  max_scans: 3\n")
+    assert read_config(recorded).twin.ground_loss_share == ADDED_FIELDS["ground_loss_share"]

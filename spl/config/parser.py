@@ -19,7 +19,7 @@ import yaml
 
 from spl.config.checks import coerce
 from spl.config.study import Config, profile_defaults
-from spl.config.twin import with_session_lists
+from spl.config.twin import session_lists, with_session_lists
 from spl.errors import ConfigError
 
 
@@ -52,7 +52,7 @@ def _build(cls: type, values: dict[str, Any], prefix: str = "", base: Any = None
         )
         values = {k: v for k, v in values.items() if k != name}
     if prefix == "twin.":  # an older run's single-value twin fields, as today's per-session lists
-        values = with_session_lists(values)
+        values = session_lists(values)
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(values) - names)
@@ -139,8 +139,11 @@ def load_config(
 
 
 def config_from_dict(values: dict[str, Any]) -> Config:
-    """Rebuild a saved configuration (the `config.yaml` of a run)."""
+    """Rebuild a saved configuration (the `config.yaml` of a run; a twin field it lacks was added
+    since, and the run's twin had that field's value of before)."""
     values = dict(values)
+    if isinstance(values.get("twin"), dict):
+        values["twin"] = with_session_lists(values["twin"])
     cfg = _build(Config, values, base=profile_defaults(values.pop("profile", "quick")))
     cfg.validate()
     return cfg

@@ -282,14 +282,20 @@ ONE_TEST_SESSION_FIELDS = {
 ADDED_FIELDS = {"session_route": [""], "branches_per_tree": 0, "ground_loss_share": [0.0], "ground_loss_patch_m": 1.0}
 
 
-def with_session_lists(values: dict) -> dict:
-    """`values` (twin field -> value) with every old single-value field as today's list, and the
-    fields added since at the value a twin written before them had."""
-    values = {**ADDED_FIELDS, **values}
+def session_lists(values: dict) -> dict:
+    """`values` (twin field -> value) with every old single-value field as today's list."""
+    values = dict(values)
     for old, (new, as_list) in ONE_TEST_SESSION_FIELDS.items():
         if old in values and not isinstance(values[old], list):
             values[new] = as_list(values.pop(old))
     return values
+
+
+def with_session_lists(values: dict) -> dict:
+    """A *recorded* twin section (a twin.json's, a run's config.yaml): its old single-value fields as
+    today's lists, and the fields added since at the value a twin written before them had. Never
+    for a partial override (a YAML file, `--set`): its missing fields take today's defaults."""
+    return session_lists({**ADDED_FIELDS, **values})
 
 
 #: quick: a 130 m stretch of the path (67 poles within 30 m of the route), ~235 scans per session.
