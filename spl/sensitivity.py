@@ -99,6 +99,7 @@ def verdict(run: Run, seeds: int | None) -> dict:
         out.update({f"{method}_{c}": row[c] for c in ("R@1", "R@1_ci_low", "R@1_ci_high")})
     a, b = (by_method[m] for m in PAIR)
     out["train_seeds"] = int(len(np.unique(a["train_seed"]))) if len(a) else 0
+    out["cl_minus_sl_per_seed"] = " / ".join(f"{d:+.2f}" for d in per_seed_differences(a, b))
     if a.empty or b.empty:
         out.update({"cl_minus_sl_R@1": np.nan, "cl_minus_sl_ci_low": np.nan, "cl_minus_sl_ci_high": np.nan})
         return out
@@ -114,6 +115,17 @@ def verdict(run: Run, seeds: int | None) -> dict:
             "mcnemar_p_median": cell.get("mcnemar_p_median", np.nan),
         }
     )
+    return out
+
+
+def per_seed_differences(a: pd.DataFrame, b: pd.DataFrame) -> list[float]:
+    """CL - SL R@1 of each training seed on its own (both methods rank the same queries in every
+    draw, so the paired mean is the difference of the recalls): how far one seed's verdict moves."""
+    out = []
+    for seed in np.unique(a["train_seed"]):
+        mine, theirs = a[a["train_seed"] == seed], b[b["train_seed"] == seed]
+        if len(mine) and len(theirs):
+            out.append(100.0 * ((mine["rank"] < 1).mean() - (theirs["rank"] < 1).mean()))
     return out
 
 
@@ -174,5 +186,6 @@ def formatted(frame: pd.DataFrame, min_queries: int) -> pd.DataFrame:
         interval(r, "cl_minus_sl_R@1", "cl_minus_sl_ci_low", "cl_minus_sl_ci_high", signed=True)
         for _, r in frame.iterrows()
     ]
+    out["CL − SL per seed"] = frame["cl_minus_sl_per_seed"].fillna("")
     out["McNemar p (median)"] = frame["mcnemar_p_median"].map(lambda v: f"{v:.3g}")
     return out

@@ -109,6 +109,10 @@ def test_one_seed_rows_are_computed_over_seed_0_only(runs):
     assert row["cl_R@1"] == pytest.approx(100.0 * hits["cl"].mean())
     # paired on the same queries: the difference of the two recalls
     assert row["cl_minus_sl_R@1"] == pytest.approx(row["cl_R@1"] - row["sl_R@1"])
+    assert row["cl_minus_sl_per_seed"] == f"{row['cl_minus_sl_R@1']:+.2f}"
+    both = sensitivity.table([sensitivity.Variant("both", reference)]).iloc[0]
+    per_seed = [float(v) for v in both["cl_minus_sl_per_seed"].split(" / ")]
+    assert len(per_seed) == 2 and np.mean(per_seed) == pytest.approx(both["cl_minus_sl_R@1"], abs=0.01)
 
 
 def test_a_variant_names_the_twin_parameters_it_changes(runs, tmp_path):
