@@ -101,7 +101,8 @@ def verdict(run: Run, seeds: int | None) -> dict:
     out["train_seeds"] = int(len(np.unique(a["train_seed"]))) if len(a) else 0
     out["cl_minus_sl_per_seed"] = " / ".join(f"{d:+.2f}" for d in per_seed_differences(a, b))
     if a.empty or b.empty:
-        out.update({"cl_minus_sl_R@1": np.nan, "cl_minus_sl_ci_low": np.nan, "cl_minus_sl_ci_high": np.nan})
+        missing = ("cl_minus_sl_R@1", "cl_minus_sl_ci_low", "cl_minus_sl_ci_high", "mcnemar_p_median")
+        out.update(dict.fromkeys(missing, np.nan))
         return out
     draws = np.unique(a["seed"])
     landmarks = np.unique(pd.concat([a, b])["landmark_id"])
