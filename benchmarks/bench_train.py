@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from spl.config import TrainConfig
-from spl.encoders.model import PoleEncoder, images_to_tensor
+from spl.encoders.model import PoleEncoder, images_to_tensor, uint8_tensor
 from spl.parallel import PASSIVE_OPENMP, fixed_worker_threads, imap_spawned
 from spl.train.augment import augment
 from spl.train.losses import classification, nt_xent
@@ -54,7 +54,7 @@ def train_rate(args: tuple[str, int, int, str, bool]) -> float:
         if step == 2:
             _sync(device)
             start = time.perf_counter()  # two warm-up steps
-        x = augment(images_to_tensor(images), cfg.augment_shift_deg, cfg.augment_dropout, generator)
+        x = images_to_tensor(augment(uint8_tensor(images), cfg.augment_shift_deg, cfg.augment_dropout, generator))
         x = x.pin_memory().to(device, non_blocking=True) if device.type == "cuda" else x
         with torch.autocast(device.type, dtype=torch.float16, enabled=mixed):
             z = encoder(x)
@@ -120,7 +120,7 @@ def epoch_profile(run_dir: str) -> None:
             t0 = time.perf_counter()
             batch = read_batch(images, ts.rows[positions])
             t1 = time.perf_counter()
-            x = augment(images_to_tensor(batch), cfg.augment_shift_deg, cfg.augment_dropout, generator)
+            x = images_to_tensor(augment(uint8_tensor(batch), cfg.augment_shift_deg, cfg.augment_dropout, generator))
             t2 = time.perf_counter()
             z = encoder(x)
             t3 = time.perf_counter()
@@ -159,8 +159,9 @@ def main() -> None:
     parser.add_argument("--no-amp", action="store_true", help="on CUDA: float32 instead of mixed precision")
     parser.add_argument("--jobs", type=int, default=0, help="also train this many encoders at once (spawned pool)")
     parser.add_argument("--run", default=None, help="also profile one full-size epoch of this run folder")
+    parser.add_argument("--threads", type=int, default=TrainConfig.threads, help="torch threads per encoder")
     args = parser.parse_args()
-    cfg = TrainConfig()
+    cfg = TrainConfig(threads=args.threads)
     torch.set_num_threads(cfg.threads)
     device = torch.device(args.device)
     amp = not args.no_amp

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from spl import DATA_DIR, catalog, stages
@@ -14,8 +14,9 @@ from spl.config import DetectConfig, load_config
 from spl.detect.scoring import merge_detections, score_merged
 from spl.detect.stage import COLUMNS
 from spl.errors import ConfigError, InputFormatError
+from spl.extractors import extractor
 from spl.extractors.canopy import reject_canopied
-from spl.extractors.extractor import extract_poles, fit_centre_radius
+from spl.extractors.extractor import extract_poles, fit_centre_radius, heights_above_ground
 from spl.local_maps import local_maps
 from spl.pipeline import run_stage
 from spl.pole_map import load_pole_map, match
@@ -128,6 +129,54 @@ def test_centre_and_radius_from_the_visible_arc(radius, distance, bearing, seed)
     cx, cy, r = fit_centre_radius(xy, np.zeros_like(xy), np.zeros(len(xy), np.int64), 1, 0.01, 1.0)
     assert np.hypot(cx[0] - centre[0], cy[0] - centre[1]) < 0.1 * radius + 0.005
     assert abs(r[0] - radius) < 0.1 * radius + 0.005
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(1, 60), cell=st.sampled_from([0.5, 1.0, 2.0]), seed=st.integers(0, 2**16))
+def test_heights_are_above_the_lowest_return_of_the_cell_against_a_loop(n, cell, seed):
+    rng = np.random.default_rng(seed)
+    points = np.column_stack([rng.uniform(-4, 4, (n, 2)), rng.normal(0, 1, n)])
+    origin = np.array([-5.0, -5.0])
+    cells = np.floor((points[:, :2] - origin) / cell).astype(int)
+    expected = [
+        points[i, 2] - min(points[j, 2] for j in range(n) if tuple(cells[j]) == tuple(cells[i])) for i in range(n)
+    ]
+    side = int(np.ceil(10 / cell)) + 1
+    assert heights_above_ground(points, origin, (side, side), cell).tolist() == expected
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**16), half_width=st.floats(0.05, 3.2))
+@example(seed=0, half_width=3.2)
+@example(seed=1, half_width=3.2)
+def test_the_grid_cut_about_the_points_finds_what_the_whole_grid_finds(seed, half_width):
+    # poles under crowns, posts beside walls, anywhere in the map (its edges too), seen whole or
+    # through a sector of azimuths as 07 casts them: the cut grid must change no value
+    rng = np.random.default_rng(seed)
+    parts = [ground(extent=31.0, step=0.5)]
+    for _ in range(8):
+        centre = rng.uniform(-30.5, 30.5, 2)
+        parts.append(visible_cylinder(tuple(centre), rng.uniform(0.05, 0.3), 0.0, rng.uniform(1.0, 7.0)))
+        if rng.random() < 0.5:  # a crown or an arm over it, or a wall beside it
+            parts.append(
+                box(centre + rng.uniform(-1.5, 1.5, 2), rng.uniform(0.3, 3.0, 2), rng.uniform(2.5, 5.0), 5.5, step=0.2)
+            )
+    points = np.vstack(parts)
+    keep = (
+        np.abs(np.angle(np.exp(1j * (np.arctan2(points[:, 1], points[:, 0]) - rng.uniform(-np.pi, np.pi)))))
+        <= half_width
+    )
+    points = points[keep]
+    cut = detect_in(points)
+    cut_grid = extractor.grid_cells
+    try:
+        extractor.grid_cells = lambda *args: cut_grid(*args, whole=True)
+        whole = detect_in(points)
+    finally:
+        extractor.grid_cells = cut_grid
+    pd.testing.assert_frame_equal(cut, whole)
+    if half_width >= 3.0 and seed < 8:  # seen whole (the explicit examples): the scene has poles to find
+        assert len(cut)
 
 
 @pytest.mark.parametrize(

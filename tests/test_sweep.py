@@ -190,6 +190,18 @@ def test_rays_left_out_cannot_pass_near_the_pole(distance, neighbourhood, pole_a
     assert (closest[~kept] > neighbourhood).all()
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.floats(3.5, 45.0), st.floats(-np.pi, np.pi), st.booleans())
+def test_the_sector_is_the_rays_the_complex_wrap_keeps(distance, pole_azimuth, on_a_ray):
+    # the sector found by a real remainder is the one the complex wrap over every ray gave
+    azimuth = np.angle(np.exp(1j * np.radians(np.arange(0, 360, 0.12))))
+    if on_a_ray:  # the pole exactly on a ray's azimuth or at the sector's edge: the ties
+        pole_azimuth = float(azimuth[int((pole_azimuth + np.pi) / (2 * np.pi) * (len(azimuth) - 1))])
+    half = np.arcsin(3.0 / distance) + np.radians(0.12)
+    expected = np.flatnonzero(np.abs(np.angle(np.exp(1j * (azimuth - pole_azimuth)))) <= half)
+    np.testing.assert_array_equal(sector_rays(azimuth, pole_azimuth, distance, 3.0, np.radians(0.12)), expected)
+
+
 # --------------------------------------------------------------------------- choosing bearings
 
 

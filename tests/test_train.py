@@ -6,6 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+import torch.nn.functional as F
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from spl import catalog, stages
 from spl.artifacts import Run, write_parquet
@@ -13,9 +16,10 @@ from spl.config import TrainConfig, load_config
 from spl.descriptors.raw import raw_embeddings
 from spl.encoders.checkpoint import load_encoder
 from spl.encoders.embedding import embed
-from spl.encoders.model import PoleEncoder, RingConv, images_to_tensor
+from spl.encoders.model import PoleEncoder, RingConv, images_to_tensor, max_pool_2x2, ring_max_pool_3x3, uint8_tensor
 from spl.errors import ConfigError
 from spl.pipeline import run_stage
+from spl.train.augment import augment
 from spl.train.loop import replay, train_encoder
 from spl.train.losses import nt_xent, supcon
 from spl.train.objectives import SupervisedObjective
@@ -114,6 +118,44 @@ def test_encoder_gives_unit_norm_128d_embeddings():
         z = encoder(images_to_tensor(np.random.default_rng(0).integers(0, 256, (3, 80, 360), dtype=np.uint8)))
     assert z.shape == (3, 128)
     assert torch.allclose(z.norm(dim=1), torch.ones(3), atol=1e-6)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    rows=st.integers(1, 9),
+    cols=st.integers(2, 12),
+    occupied=st.floats(0.05, 0.95),
+    seed=st.integers(0, 2**16),
+)
+def test_the_fast_pools_are_max_pool2d_value_for_value_and_gradient_for_gradient(rows, cols, occupied, seed):
+    # the encoder's pools, against the calls they replace: the same maxima (odd sizes floored),
+    # and the same element of each window chosen, ties included (ReLU zeros tie in most windows)
+    g = torch.Generator().manual_seed(seed)
+    x = torch.where(
+        torch.rand(3, 1, 2 * rows + 1, 2 * cols, generator=g) < occupied,
+        torch.rand(3, 1, 2 * rows + 1, 2 * cols, generator=g),
+        0.0,
+    )
+    assert torch.equal(max_pool_2x2(x), F.max_pool2d(x, 2))
+    y = torch.relu(torch.randn(2, 5, 2 * rows, 2 * cols + 2, generator=g))
+    y.masked_fill_(torch.rand(y.shape, generator=g) > occupied, 0.0)
+    a, b = y.clone().requires_grad_(), y.clone().requires_grad_()
+    fast = ring_max_pool_3x3(a)
+    reference = F.max_pool2d(F.pad(b, (1, 1, 0, 0), mode="circular"), 3, stride=2, padding=(1, 0))
+    assert torch.equal(fast, reference) and fast.is_contiguous()
+    upstream = torch.randn(reference.shape, generator=g)
+    fast.backward(upstream)
+    reference.backward(upstream)
+    assert torch.equal(a.grad, b.grad)
+
+
+def test_augmenting_the_uint8_images_gives_the_values_of_augmenting_their_floats():
+    images = np.random.default_rng(3).integers(0, 256, (6, 80, 360), dtype=np.uint8)
+    images[images < 230] = 0
+    as_uint8 = images_to_tensor(augment(uint8_tensor(images), 3, 0.1, torch.Generator().manual_seed(5)))
+    as_float = augment(images_to_tensor(images), 3, 0.1, torch.Generator().manual_seed(5))
+    assert torch.equal(as_uint8, as_float)
+    assert not torch.equal(as_uint8, images_to_tensor(images))  # it did augment
 
 
 def synthetic_tracks(n_tracks=6, per_track=4, seed=0):

@@ -60,20 +60,49 @@ class PoleEncoder(nn.Module):
         self.head = nn.Linear(w[3], dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = F.max_pool2d(x, 2)  # (B, 1, 40, 180)
+        x = max_pool_2x2(x)  # (B, 1, 40, 180)
         x = self.stem(x)  # (B, w0, 20, 90)
-        x = F.max_pool2d(F.pad(x, (1, 1, 0, 0), mode="circular"), 3, stride=2, padding=(1, 0))  # (B, w0, 10, 45)
+        x = ring_max_pool_3x3(x)  # (B, w0, 10, 45)
         x = self.stages(x)
         x = x.mean(dim=(2, 3))  # global average pool: (B, w3)
         return F.normalize(self.head(x), dim=1)
 
 
-def images_to_tensor(images, device: torch.device | str = "cpu") -> torch.Tensor:
-    """uint8 (B, 80, 360) array -> float (B, 1, 80, 360) in [0, 1]."""
+def max_pool_2x2(x: torch.Tensor) -> torch.Tensor:
+    """`F.max_pool2d(x, 2)`, value for value, as the maximum of four strided views: ~2x faster on
+    one channel, where PyTorch's pooling kernel runs one window at a time. Only without a gradient
+    to the input (the images never need one); with one, max_pool2d's own routing of ties is kept."""
+    if x.requires_grad:
+        return F.max_pool2d(x, 2)
+    h, w = x.shape[-2] // 2 * 2, x.shape[-1] // 2 * 2
+    top, bottom = x[..., 0:h:2, :w], x[..., 1:h:2, :w]
+    upper = torch.maximum(top[..., 0::2], top[..., 1::2])
+    return torch.maximum(upper, torch.maximum(bottom[..., 0::2], bottom[..., 1::2]))
+
+
+def ring_max_pool_3x3(x: torch.Tensor) -> torch.Tensor:
+    """3 x 3 max-pool, stride 2, circular along the columns and padded along the rows.
+
+    Pooled in channels-last layout, where PyTorch's kernel is vectorised over the channels (~7x
+    faster at 16 channels); the layout changes neither a value nor which element of a window
+    is its maximum (both kernels keep the first in window order), so the gradient is the same."""
+    x = F.pad(x, (1, 1, 0, 0), mode="circular").contiguous(memory_format=torch.channels_last)
+    return F.max_pool2d(x, 3, stride=2, padding=(1, 0)).contiguous()
+
+
+def uint8_tensor(images) -> torch.Tensor:
+    """uint8 (B, rows, cols) array -> uint8 (B, 1, rows, cols) tensor (a copy of a read-only memmap slice)."""
     array = np.asarray(images)
     if not array.flags.writeable:  # a slice of the read-only memmap: torch wants its own copy
         array = array.copy()
-    t = torch.from_numpy(array)
+    return torch.from_numpy(array).unsqueeze(1)
+
+
+def images_to_tensor(images, device: torch.device | str = "cpu") -> torch.Tensor:
+    """uint8 (B, rows, cols) array or (B, 1, rows, cols) tensor -> float (B, 1, rows, cols) in [0, 1]."""
+    t = images if isinstance(images, torch.Tensor) else uint8_tensor(images)
+    if t.dim() == 3:
+        t = t.unsqueeze(1)
     if torch.device(device).type == "cuda":  # uint8 over the bus (a quarter of float32), from pinned memory
         t = t.pin_memory().to(device, non_blocking=True)
-    return t.to(device=device, dtype=torch.float32).unsqueeze(1).div_(255.0)
+    return t.to(device=device, dtype=torch.float32).div_(255.0)

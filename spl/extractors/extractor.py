@@ -4,8 +4,8 @@ Polex (Schaefer et al., ECMR 2019) marks a voxel column as a pole where an occup
 surrounded by a free ring over a vertical run. This extractor keeps that idea and changes
 what made Polex slow, biased or blind to thin, distant poles:
 
-1. Ground: the lowest return per `ground_cell` cell (holes filled from the nearest cell)
-   gives the terrain height, so heights are above the local ground, not above the sensor.
+1. Ground: the lowest return per `ground_cell` cell gives the terrain height, so heights are
+   above the local ground, not above the sensor.
 2. Cores: returns between `band_low` and `band_high` above the ground are rasterised on a
    2-D grid (`voxel`); 8-connected components of occupied cells no wider than
    `max_core_width` are pole candidates. Collapsing the band makes a sparse, distant pole
@@ -43,20 +43,37 @@ from spl.config import DetectConfig
 DETECTION_COLUMNS = ["x", "y", "z_min", "z_max", "radius", "n_points", "score", "canopied"]
 
 
-def ground_height(points: np.ndarray, origin: np.ndarray, shape: tuple[int, int], cell: float) -> np.ndarray:
-    """(H, W) terrain height: lowest return per cell, empty cells filled from the nearest one."""
+def heights_above_ground(points: np.ndarray, origin: np.ndarray, shape: tuple[int, int], cell: float) -> np.ndarray:
+    """(N,) each return's height above the lowest return of its ground cell (the terrain's height there).
+
+    Every return's own cell holds a return, so no empty cell is ever read: none is filled."""
     ij = np.floor((points[:, :2] - origin) / cell).astype(np.int64)
     flat = ij[:, 0] * shape[1] + ij[:, 1]
     low = np.full(shape[0] * shape[1], np.inf)
     np.minimum.at(low, flat, points[:, 2])
-    low = low.reshape(shape)
-    empty = ~np.isfinite(low)
-    if empty.all():
-        return np.zeros(shape)
-    if empty.any():
-        nearest = ndimage.distance_transform_edt(empty, return_distances=False, return_indices=True)
-        low = low[tuple(nearest)]
-    return low
+    return points[:, 2] - low[flat]
+
+
+def grid_cells(
+    points: np.ndarray, used: np.ndarray, origin: np.ndarray, p: DetectConfig, whole: bool = False
+) -> tuple[np.ndarray, tuple[int, int]]:
+    """(each point's cell of the core grid, the grid's shape): the map's `voxel` grid from `origin`,
+    cut to the cells about the `used` points' cells.
+
+    A scan cut to a sector (07's sweep) fills a few per cent of a local map's grid. Every test
+    below reads the used points' cells, the boxes and free rings about their components (empty
+    beyond them) and the canopy annulus about a core; the margin holds that annulus, so where the
+    grid is cut it gives the same result as the whole grid (where the whole grid ends, it ends too);
+    `whole`: the whole grid (tests)."""
+    n = int(np.ceil(2 * (p.max_range + p.canopy_ring + p.ground_cell) / p.voxel)) + 1
+    cell = np.floor((points[:, :2] - origin) / p.voxel).astype(np.int64)
+    margin = (
+        int(np.ceil(p.canopy_ring / p.voxel)) + int(round(p.ring_gap / p.voxel)) + int(round(p.free_ring / p.voxel)) + 2
+    )
+    low = np.zeros(2, np.int64) if whole else np.maximum(cell[used].min(axis=0) - margin, 0)
+    low -= low % 2  # even: a core's centre, a half cell at times, rounds half to even as on the whole grid
+    high = np.full(2, n) if whole else np.minimum(cell[used].max(axis=0) + margin + 1, n)
+    return cell - low, (int(high[0] - low[0]), int(high[1] - low[1]))
 
 
 def _box_sums(table: np.ndarray, r0: np.ndarray, c0: np.ndarray, r1: np.ndarray, c1: np.ndarray) -> np.ndarray:
@@ -99,21 +116,20 @@ def extract_poles(
     extent = p.max_range + p.canopy_ring + p.ground_cell
     origin = np.asarray(centre, dtype=np.float64) - extent
     n_ground = int(np.ceil(2 * extent / p.ground_cell)) + 1
-    ground = ground_height(points, origin, (n_ground, n_ground), p.ground_cell)
-    gij = np.floor((points[:, :2] - origin) / p.ground_cell).astype(np.int64)
-    height = points[:, 2] - ground[gij[:, 0], gij[:, 1]]
+    height = heights_above_ground(points, origin, (n_ground, n_ground), p.ground_cell)
 
-    n = int(np.ceil(2 * extent / p.voxel)) + 1
-    vij = np.floor((points[:, :2] - origin) / p.voxel).astype(np.int64)
-    flat = vij[:, 0] * n + vij[:, 1]
     in_band = (height >= p.band_low) & (height <= p.band_high)
-    band = np.bincount(flat[in_band], minlength=n * n).reshape(n, n) > 0
+    above = (height >= p.band_low) & (height <= p.canopy_high)
+    if not (in_band | above).any():
+        return empty
+    vij, (rows, cols) = grid_cells(points, in_band | above, origin, p)
+    flat = vij[:, 0] * cols + vij[:, 1]
+    band = np.bincount(flat[in_band], minlength=rows * cols).reshape(rows, cols) > 0
     # Lowest return above the band's floor per cell: a cell whose lowest return is at least
     # canopy_low up overhangs open ground (a crown, an arm), unlike a wall, car or bush.
-    lowest = np.full(n * n, np.inf)
-    above = (height >= p.band_low) & (height <= p.canopy_high)
+    lowest = np.full(rows * cols, np.inf)
     np.minimum.at(lowest, flat[above], height[above])
-    overhang = (lowest >= p.canopy_low).reshape(n, n) & np.isfinite(lowest).reshape(n, n)
+    overhang = (lowest >= p.canopy_low).reshape(rows, cols) & np.isfinite(lowest).reshape(rows, cols)
 
     labels, n_components = ndimage.label(band, structure=np.ones((3, 3), dtype=bool))
     if n_components == 0:
@@ -155,7 +171,8 @@ def extract_poles(
         return empty
 
     # Returns on each kept core: inside its footprint, from the band up to canopy_high.
-    point_label = labels[np.clip(vij[:, 0], 0, n - 1), np.clip(vij[:, 1], 0, n - 1)]
+    on_grid = (vij[:, 0] >= 0) & (vij[:, 0] < rows) & (vij[:, 1] >= 0) & (vij[:, 1] < cols)
+    point_label = np.where(on_grid, labels[np.clip(vij[:, 0], 0, rows - 1), np.clip(vij[:, 1], 0, cols - 1)], 0)
     remap = np.zeros(n_components + 1, dtype=np.int64)
     remap[comp_id[keep]] = np.arange(1, keep.sum() + 1)
     cand = remap[point_label]

@@ -77,8 +77,11 @@ def sector_rays(
     if distance <= neighbourhood:
         return np.arange(len(azimuth))
     half = np.arcsin(neighbourhood / distance) + step
-    offset = np.angle(np.exp(1j * (azimuth - pole_azimuth)))
-    return np.flatnonzero(np.abs(offset) <= half)
+    # A real remainder finds the few candidates; the complex wrap decides among them, as it
+    # decided over every ray (the two wraps differ in the last bits, never by 1e-9 rad)
+    near = np.flatnonzero(np.abs(np.remainder(azimuth - pole_azimuth + np.pi, 2 * np.pi) - np.pi) <= half + 1e-9)
+    offset = np.angle(np.exp(1j * (azimuth[near] - pole_azimuth)))
+    return near[np.abs(offset) <= half]
 
 
 def cast(caster, pose: np.ndarray, pole_xy: np.ndarray, neighbourhood: float, rng: np.random.Generator):

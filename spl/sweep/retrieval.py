@@ -39,9 +39,11 @@ RANK_COLUMNS = [
     "detected",
     "rank",
 ]
-QUERY_CHUNK = 8192
+#: Queries per ranking task: a chunk's `fourier` descriptors are float64 (2,048 x 14,480 values:
+#: 237 MB), and two workers hold one each. A multiple of ringkey's own chunk of 64.
+QUERY_CHUNK = 2048
 #: Fewer sweep observations are ranked in-process: each worker's start (torch) takes seconds.
-POOL_MIN_QUERIES = QUERY_CHUNK
+POOL_MIN_QUERIES = 8192
 
 
 def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_path: Path) -> pd.DataFrame:

@@ -6,7 +6,10 @@ import torch
 
 
 def augment(x: torch.Tensor, shift_deg: int, dropout: float, generator: torch.Generator) -> torch.Tensor:
-    """Random column roll (yaw error) per image and random emptying of occupied pixels."""
+    """Random column roll (yaw error) per image and random emptying of occupied pixels.
+
+    `x`: (B, 1, rows, cols) of any dtype (the loop augments the uint8 images, a quarter of the
+    bytes of float32; rolling and emptying are exact in both, so either gives the same values)."""
     if shift_deg:
         shifts = torch.randint(-shift_deg, shift_deg + 1, (x.shape[0],), generator=generator)
         cols = x.shape[-1]

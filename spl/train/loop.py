@@ -19,7 +19,7 @@ from torch import nn
 from spl.config import TrainConfig
 from spl.encoders import checkpoint
 from spl.encoders.embedding import pick_device
-from spl.encoders.model import PoleEncoder, images_to_tensor
+from spl.encoders.model import PoleEncoder, images_to_tensor, uint8_tensor
 from spl.train.augment import augment
 from spl.train.objectives import TRAINED, build_objective
 from spl.train.sampler import TrainingSet, epoch_batches
@@ -200,8 +200,8 @@ def _epoch(
     start, losses, correct, seen = time.perf_counter(), [], 0, 0
     for positions in epoch_batches(ts, cfg.batch_tracks, rng, objective.views):
         batch = read_batch(images, ts.rows[positions])
-        x = augment(images_to_tensor(batch), cfg.augment_shift_deg, cfg.augment_dropout, generator)
-        x = x.pin_memory().to(device, non_blocking=True) if device.type == "cuda" else x
+        views = augment(uint8_tensor(batch), cfg.augment_shift_deg, cfg.augment_dropout, generator)
+        x = images_to_tensor(views, device)
         labels = torch.as_tensor(ts.labels[positions], device=device)
         with torch.autocast(device.type, dtype=torch.float16, enabled=mixed):
             result = objective(encoder(x), labels)
