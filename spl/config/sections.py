@@ -303,8 +303,10 @@ class TrainConfig(Section):
     amp: bool = True  # on CUDA: mixed precision (float16 autocast, a loss scale); the CPU always trains in float32
     # torch CPU threads while any stage computes. A result, not only a speed: a convolution's
     # weight gradient sums in an order set by the thread count (spl doctor), so the same value
-    # gives the same encoder on a 2-core and a 64-core machine; 0 = one per core (not portable)
-    threads: int = 2
+    # gives the same encoder on a 2-core and a 64-core machine; 0 = one per core (not portable).
+    # One: the stages run their encoders in `workers` processes, and one small network per core
+    # trains x1.3 faster in all than two sharing both (benchmarks/bench_train.py --jobs 2)
+    threads: int = 1
     eval_batch: int = 256
 
     def check(self) -> None:
