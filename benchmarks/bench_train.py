@@ -3,23 +3,31 @@ the training of several encoders at once as 05_train runs them (a pool of spawne
 
     python benchmarks/bench_train.py [--steps 10] [--batch-tracks 32] [--device cpu|cuda] [--no-amp]
     python benchmarks/bench_train.py --jobs 2          # + 2 encoders at once vs one at a time
+    python benchmarks/bench_train.py --jobs 2 --against-threads 2   # + those jobs at 2 threads each
+    python benchmarks/bench_train.py --pools           # + the encoder's pools vs F.max_pool2d's
     python benchmarks/bench_train.py --run runs/paper  # + a full-size epoch of the run, per step
 
 Random 80 x 360 Pole-Images (7% occupied) in batches of 2B images, the study's default
 encoder; ratios are against a baseline measured in the same run: training against forward-only
 (embedding) throughput; `--jobs`: the pool's total training images/s against one encoder at a
 time in this process (the same thread count per encoder, so the same bytes either way: the
-speed-up comes from filling the cores that one small network leaves idle). `--run`: one epoch
-of the run's training set through 05's own loop pieces, with the share of time per step.
+speed-up comes from filling the cores that one small network leaves idle); `--against-threads N`:
+the same pool with N threads per encoder (another result, not only another speed: the weight
+gradients sum in another order). `--pools`: training and embedding with the encoder's pools
+against the same network pooling with `F.max_pool2d` as it did before (the same bytes),
+alternated, medians of 7. `--run`: one epoch of the run's training set through 05's own loop
+pieces, with the share of time per step.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+import types
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from spl.config import TrainConfig
 from spl.encoders.model import PoleEncoder, images_to_tensor, uint8_tensor
@@ -88,6 +96,62 @@ def embed_rate(device: torch.device) -> float:
             encoder(images_to_tensor(images, device))
         _sync(device)
     return 4 * len(images) / (time.perf_counter() - start)
+
+
+def reference_forward(self: PoleEncoder, x: torch.Tensor) -> torch.Tensor:
+    """The encoder's forward with `F.max_pool2d` for both pools, as before (the same values)."""
+    x = self.stem(F.max_pool2d(x, 2))
+    x = F.max_pool2d(F.pad(x, (1, 1, 0, 0), mode="circular"), 3, stride=2, padding=(1, 0))
+    return F.normalize(self.head(self.stages(x).mean(dim=(2, 3))), dim=1)
+
+
+def pool_ratios(batch_tracks: int, repeats: int = 7) -> None:
+    """SL training and embedding images/s, the encoder's pools against `reference_forward`'s."""
+    cfg = TrainConfig()
+    images = synthetic_images(cfg.eval_batch)
+    labels = torch.arange(2 * batch_tracks) % batch_tracks
+    models = {}
+    for name in ("reference", "encoder"):
+        torch.manual_seed(0)
+        encoder = PoleEncoder(cfg.widths, cfg.embedding_dim)
+        if name == "reference":
+            encoder.forward = types.MethodType(reference_forward, encoder)
+        head = SupervisedObjective(cfg.embedding_dim, 1000, cfg.sl_head, cfg.sl_scale)
+        models[name] = (encoder, head, torch.optim.Adam(list(encoder.parameters()) + list(head.parameters())))
+
+    def train(name: str, steps: int = 6) -> float:
+        encoder, head, optimizer = models[name]
+        encoder.train()
+        generator = torch.Generator().manual_seed(0)
+        start = time.perf_counter()
+        for _ in range(steps):
+            views = augment(uint8_tensor(images[: 2 * batch_tracks]), 3, 0.1, generator)
+            loss = classification(head.logits(encoder(images_to_tensor(views))), labels)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        return steps * 2 * batch_tracks / (time.perf_counter() - start)
+
+    def embed(name: str) -> float:
+        encoder = models[name][0].eval()
+        with torch.no_grad():
+            start = time.perf_counter()
+            encoder(images_to_tensor(images))
+        return len(images) / (time.perf_counter() - start)
+
+    rates = {key: [] for key in ("train reference", "train encoder", "embed reference", "embed encoder")}
+    for name in models:
+        train(name, 2)
+    for _ in range(repeats):
+        for name in models:
+            rates[f"train {name}"].append(train(name))
+            rates[f"embed {name}"].append(embed(name))
+    median = {key: float(np.median(values)) for key, values in rates.items()}
+    for step in ("train", "embed"):
+        print(
+            f"{step} SL with the encoder's pools {median[f'{step} encoder']:8.1f} images/s, with F.max_pool2d "
+            f"{median[f'{step} reference']:8.1f}: ratio {median[f'{step} encoder'] / median[f'{step} reference']:.2f}"
+        )
 
 
 def epoch_profile(run_dir: str) -> None:
@@ -160,6 +224,8 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=0, help="also train this many encoders at once (spawned pool)")
     parser.add_argument("--run", default=None, help="also profile one full-size epoch of this run folder")
     parser.add_argument("--threads", type=int, default=TrainConfig.threads, help="torch threads per encoder")
+    parser.add_argument("--against-threads", type=int, default=0, help="with --jobs: also at this many threads each")
+    parser.add_argument("--pools", action="store_true", help="also the encoder's pools against F.max_pool2d's")
     args = parser.parse_args()
     cfg = TrainConfig(threads=args.threads)
     torch.set_num_threads(cfg.threads)
@@ -192,6 +258,25 @@ def main() -> None:
                 f"{args.jobs} {method.upper()} encoders at once: {pooled:8.1f} images/s in all (spawn included), "
                 f"one at a time {alone:8.1f}: ratio {pooled / alone:.2f}"
             )
+            if args.against_threads:
+                start = time.perf_counter()
+                list(
+                    imap_spawned(
+                        train_rate,
+                        work,
+                        workers=args.jobs,
+                        initializer=fixed_worker_threads,
+                        initargs=(args.against_threads,),
+                        env=PASSIVE_OPENMP,
+                    )
+                )
+                other = args.jobs * args.steps * 3 * n / (time.perf_counter() - start)
+                print(
+                    f"{args.jobs} {method.upper()} encoders at once at {args.against_threads} threads each: "
+                    f"{other:8.1f} images/s in all; at {cfg.threads}: ratio {pooled / other:.2f}"
+                )
+    if args.pools:
+        pool_ratios(args.batch_tracks)
     if args.run:
         epoch_profile(args.run)
 
