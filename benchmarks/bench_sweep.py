@@ -1,12 +1,16 @@
 """07_range_sweep's scans: positions/s cast and observed in-process against a pool of spawned workers.
 
-    python benchmarks/bench_sweep.py [--run runs/paper] [--landmarks 40] [--workers 2]
+    python benchmarks/bench_sweep.py [--run runs/paper] [--landmarks 40] [--workers 2] [--rank]
 
 Uses the run's stages 01–04 (the sweep's targets and the twin it was cast from); places the
 sensors for a seeded subset of landmarks, then casts and observes them once in this process
 (the stage's caster, all cores for the ray casts) and once on `workers` spawned workers (one
 thread each, the scene loaded once per worker, its start included), checks both wrote the same
-bytes, and prints the ratio with each step's share of the in-process time.
+bytes, and prints the ratio with each step's share of the in-process time. `--rank`: then every
+method's ranking of those observations against 06's draws (one task per method and training seed,
+in this process at `train.threads`), with its share of the ranking time and the seconds it would
+take for the run's whole sweep (scaled by the landmarks swept; the database work of each task is
+a fixed cost, so a few landmarks overstate it).
 """
 
 from __future__ import annotations
@@ -38,9 +42,11 @@ def main() -> None:
     parser.add_argument("--run", default="runs/paper")
     parser.add_argument("--landmarks", type=int, default=40)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--rank", action="store_true", help="also time each method's ranking")
     args = parser.parse_args()
     run = Run.open(args.run)
-    config = dataclasses.replace(run.config, sweep=dataclasses.replace(run.config.sweep, max_landmarks=args.landmarks))
+    full = run.config
+    config = dataclasses.replace(full, sweep=dataclasses.replace(full.sweep, max_landmarks=args.landmarks))
     from spl.twin.sensor_model import Caster
 
     start = time.perf_counter()
@@ -49,7 +55,7 @@ def main() -> None:
     built = time.perf_counter() - start
     run = Run(config, run.dir)
     ctx = _Scratch(stages.RANGE_SWEEP, run, progress=False)
-    targets, _ = sweep.sweep_targets(ctx, world.poles)
+    targets, eligible = sweep.sweep_targets(ctx, world.poles)
     env = sweep._surroundings(config, world, routes[sweep._session_index(config)], caster)
     start = time.perf_counter()
     positions, _ = sweep.place_sensors(env, targets, config.sweep, config.seed)
@@ -71,8 +77,9 @@ def main() -> None:
     ctx.folder = Path(tempfile.mkdtemp())
     ctx.run = Run(dataclasses.replace(config, workers=1), run.dir)
     casting.POOL_MIN_POSITIONS = len(positions) + 1
+    observed = {}
     shares = step_shares(
-        lambda: sweep._observe_all(ctx, caster, scene, positions, targets),
+        lambda: observed.update(frame=sweep._observe_all(ctx, caster, scene, positions, targets)),
         [
             ("cast (rays, foliage, NCLT grid)", "cast"),
             ("  Open3D ray casts", "_cast"),
@@ -83,6 +90,37 @@ def main() -> None:
         ],
     )
     print_shares(shares, "in-process, share of time per step:")
+    if args.rank:
+        swept = full.sweep.max_landmarks or eligible  # landmarks the run's own sweep observes
+        rank_shares(ctx.run, observed["frame"], ctx.folder / "images.npy", min(swept, eligible) / len(targets))
+
+
+def rank_shares(run: Run, observations, images: Path, scale: float) -> None:
+    """Each method's ranking of the cast observations against 06's draws."""
+    import torch
+
+    from spl import catalog, protocol
+    from spl.descriptors.methods import available_methods, training_seeds
+    from spl.sweep import retrieval
+
+    torch.set_num_threads(run.config.train.threads or 1)
+    config = run.config
+    database = catalog.draws(run)[0]
+    database = database[database["database"] == config.evaluate.database_size]
+    groups = protocol.landmark_groups(catalog.landmarks(run), catalog.split(run), config.unseen_session)
+    shared = retrieval.RankInputs(
+        run, observations.assign(landmarks=observations["landmark_id"].map(groups)), database, images
+    )
+    seconds = {}
+    for method in available_methods(config, run, images_only=True):
+        seeds = training_seeds(config, method)
+        start = time.perf_counter()
+        retrieval.rank_task(retrieval.RankTask(shared, method, *seeds[0], 0, len(observations)))
+        seconds[method] = (time.perf_counter() - start) * len(seeds)  # every seed costs the same
+    total = sum(seconds.values())
+    print(f"ranking {len(observations)} observations, every method and seed: {total:.1f} s")
+    for method, spent in seconds.items():
+        print(f"  {method:<10}{100 * spent / total:5.1f} %   {spent * scale:7.0f} s for the whole sweep (one thread)")
 
 
 if __name__ == "__main__":
