@@ -14,7 +14,8 @@ time in this process (the same thread count per encoder, so the same bytes eithe
 speed-up comes from filling the cores that one small network leaves idle); `--against-threads N`:
 the same pool with N threads per encoder (another result, not only another speed: the weight
 gradients sum in another order). `--pools`: training and embedding with the encoder's pools
-against the same network pooling with `F.max_pool2d` as it did before (the same bytes),
+against the same network pooling with `F.max_pool2d` as it did before (the same bytes); the embedding
+rate is also printed against passes of 256 images (the default before; the same bytes),
 alternated, medians of 7. `--run`: one epoch of the run's training set through 05's own loop
 pieces, with the share of time per step.
 """
@@ -84,18 +85,19 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize()
 
 
-def embed_rate(device: torch.device) -> float:
+def embed_rate(device: torch.device, batch: int = TrainConfig.eval_batch, images: int = 1024) -> float:
+    """Embedding images/s of the default encoder, `batch` images per pass (`train.eval_batch`)."""
     cfg = TrainConfig()
     encoder = PoleEncoder(cfg.widths, cfg.embedding_dim).to(device).eval()
-    images = synthetic_images(cfg.eval_batch)
+    data = synthetic_images(images)
     with torch.inference_mode():
-        encoder(images_to_tensor(images, device))
+        encoder(images_to_tensor(data[:batch], device))
         _sync(device)
         start = time.perf_counter()
-        for _ in range(4):
-            encoder(images_to_tensor(images, device))
+        for first in range(0, images, batch):
+            encoder(images_to_tensor(data[first : first + batch], device))
         _sync(device)
-    return 4 * len(images) / (time.perf_counter() - start)
+    return images / (time.perf_counter() - start)
 
 
 def reference_forward(self: PoleEncoder, x: torch.Tensor) -> torch.Tensor:
@@ -239,6 +241,8 @@ def main() -> None:
     for method, rate in rates.items():
         print(f"train {method.upper()}   {rate:8.1f} images/s   ratio to embedding {rate / embedding:.3f}")
     print(f"embed      {embedding:8.1f} images/s")
+    larger = embed_rate(device, 256)
+    print(f"embed in passes of {cfg.eval_batch} (train.eval_batch) against 256: ratio {embedding / larger:.2f}")
     if args.jobs > 1:
         for method in ("sl", "cl"):
             work = [(method, args.steps * 3, args.batch_tracks, args.device, amp)] * args.jobs

@@ -15,12 +15,12 @@ from spl.artifacts import Run, write_parquet
 from spl.config import TrainConfig, load_config
 from spl.descriptors.raw import raw_embeddings
 from spl.encoders.checkpoint import load_encoder
-from spl.encoders.embedding import embed
+from spl.encoders.embedding import MIN_PASS, embed, passes
 from spl.encoders.model import PoleEncoder, RingConv, images_to_tensor, max_pool_2x2, ring_max_pool_3x3, uint8_tensor
 from spl.errors import ConfigError
 from spl.pipeline import run_stage
 from spl.train.augment import augment
-from spl.train.loop import replay, train_encoder
+from spl.train.loop import recalibrate_batchnorm, replay, train_encoder
 from spl.train.losses import nt_xent, supcon
 from spl.train.objectives import SupervisedObjective
 from spl.train.sampler import epoch_batches, training_set
@@ -156,6 +156,34 @@ def test_augmenting_the_uint8_images_gives_the_values_of_augmenting_their_floats
     as_float = augment(images_to_tensor(images), 3, 0.1, torch.Generator().manual_seed(5))
     assert torch.equal(as_uint8, as_float)
     assert not torch.equal(as_uint8, images_to_tensor(images))  # it did augment
+
+
+def test_embeddings_are_the_same_bytes_whatever_the_inference_batch(tmp_path):
+    # train.eval_batch says how many images a pass takes, not what comes out (checkpoint.HOW_NOT_WHAT),
+    # at the default one thread and batches of 7 or more (one image alone differs in its last bits)
+    torch.manual_seed(0)
+    encoder = PoleEncoder()
+    recalibrate = np.random.default_rng(1).integers(0, 256, (300, 80, 360), dtype=np.uint8)
+    recalibrate[recalibrate < 240] = 0
+    recalibrate_batchnorm(encoder, recalibrate, np.arange(300))  # statistics unlike the initial ones
+    images = recalibrate[::-1].copy()
+    written, previous = {}, torch.get_num_threads()
+    torch.set_num_threads(TrainConfig().threads)
+    try:
+        for batch in (7, 64, 256):
+            embed(encoder, images, tmp_path / f"{batch}.npy", batch=batch)
+            written[batch] = (tmp_path / f"{batch}.npy").read_bytes()
+    finally:
+        torch.set_num_threads(previous)
+    assert written[7] == written[64] == written[256]
+
+
+@given(n=st.integers(0, 600), batch=st.integers(1, 300))
+def test_inference_passes_cover_every_image_once_and_none_is_short(n, batch):
+    parts = passes(n, batch)
+    assert [i for part in parts for i in range(part.start, part.stop)] == list(range(n))
+    assert all(len(range(n)[part]) <= max(batch, MIN_PASS) + MIN_PASS - 1 for part in parts)
+    assert all(len(range(n)[part]) >= min(MIN_PASS, n) for part in parts)
 
 
 def synthetic_tracks(n_tracks=6, per_track=4, seed=0):

@@ -307,7 +307,10 @@ class TrainConfig(Section):
     # One: the stages run their encoders in `workers` processes, and one small network per core
     # trains x1.3 faster in all than two sharing both (benchmarks/bench_train.py --jobs 2)
     threads: int = 1
-    eval_batch: int = 256
+    # images per inference pass (validation, embeddings, 07's new images): how, not what (at one
+    # thread the bytes are the same for batches of 7 or more, tested; the paper run's embeddings
+    # too); 64 keeps a pass's activations in cache: x1.6 the images/s of 256 on one core
+    eval_batch: int = 64
 
     def check(self) -> None:
         unknown = [m for m in self.methods if m not in METHODS]

@@ -30,12 +30,11 @@ class Encoder(Descriptor):
     def describe(self, batch: np.ndarray) -> np.ndarray:
         """Embeddings of new images by the encoder's `model.pt`, `train.eval_batch` at a time."""
         from spl.encoders import checkpoint  # torch is loaded only where new images are embedded
-        from spl.encoders.embedding import embed_batch, pick_device
+        from spl.encoders.embedding import embed_batch, passes, pick_device
 
         config = self.run.config
         if self._encoder is None:
             path = self.run.input(stages.TRAIN, f"{self.name}/seed{self.k}/model.pt")
             self._encoder = checkpoint.load_encoder(path, pick_device(config.train.device))
-        step = config.train.eval_batch
-        parts = [embed_batch(self._encoder, batch[i : i + step]) for i in range(0, len(batch), step)]
+        parts = [embed_batch(self._encoder, batch[part]) for part in passes(len(batch), config.train.eval_batch)]
         return np.concatenate(parts) if parts else np.zeros((0, self._encoder.head.out_features), np.float32)

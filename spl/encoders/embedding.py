@@ -18,18 +18,32 @@ def pick_device(name: str = "auto") -> torch.device:
     return torch.device("cpu")
 
 
+#: The fewest images an inference pass takes where there are that many: on the CPU a pass of one to
+#: three images gives other last bits than the same images among more (oneDNN's kernels), so a
+#: shorter last pass joins the one before it.
+MIN_PASS = 8
+
+
+def passes(n: int, batch: int) -> list[slice]:
+    """The inference passes over n images, `batch` (at least MIN_PASS) at a time, none shorter than
+    MIN_PASS (unless n is)."""
+    starts = list(range(0, n, max(batch, MIN_PASS)))
+    if len(starts) > 1 and n - starts[-1] < MIN_PASS:
+        starts.pop()
+    return [slice(a, b) for a, b in zip(starts, starts[1:] + [n])]
+
+
 @torch.no_grad()
-def embed(encoder: PoleEncoder, images: np.ndarray, out_path: Path, batch: int = 256, progress: bool = False) -> None:
+def embed(encoder: PoleEncoder, images: np.ndarray, out_path: Path, batch: int = 64, progress: bool = False) -> None:
     """Embeddings of every image, streamed in order into `out_path` (float32, N x dim)."""
     from tqdm.auto import tqdm
 
     encoder.eval()
     dim = encoder.head.out_features
     with atomic_path(out_path) as tmp, NpyRowWriter(tmp, (len(images), dim), np.float32) as out:
-        starts = tqdm(range(0, len(images), batch), desc="embed", disable=not progress, unit="batch")
-        for start in starts:
-            block = embed_batch(encoder, images[start : start + batch])
-            out.write(np.arange(start, start + len(block)), block)
+        for part in tqdm(passes(len(images), batch), desc="embed", disable=not progress, unit="batch"):
+            block = embed_batch(encoder, images[part])
+            out.write(np.arange(part.start, part.start + len(block)), block)
 
 
 @torch.no_grad()

@@ -18,7 +18,7 @@ from torch import nn
 
 from spl.config import TrainConfig
 from spl.encoders import checkpoint
-from spl.encoders.embedding import pick_device
+from spl.encoders.embedding import passes, pick_device
 from spl.encoders.model import PoleEncoder, images_to_tensor, uint8_tensor
 from spl.train.augment import augment
 from spl.train.objectives import TRAINED, build_objective
@@ -109,7 +109,7 @@ def train_encoder(
         kept = checkpoint.load(best_path, device)
         encoder.load_state_dict(kept["encoder"])
         objective.load_state_dict(kept["objective"])
-    recalibrate_batchnorm(encoder, images, ts.rows, cfg.eval_batch, seed=seed)
+    recalibrate_batchnorm(encoder, images, ts.rows, seed=seed)
     for row in history:
         row["chosen"] = row["epoch"] == chosen
     checkpoint.save(final, ident, encoder, objective, None, chosen, history, ts.track_ids, best=rule.state())
@@ -169,8 +169,8 @@ def validate(encoder: nn.Module, images: np.ndarray, validation: ValidationSet, 
     rows = np.concatenate([validation.db_rows, validation.query_rows])
     z = np.concatenate(
         [
-            encoder(images_to_tensor(read_batch(images, rows[i : i + batch]), device)).cpu().numpy()
-            for i in range(0, len(rows), batch)
+            encoder(images_to_tensor(read_batch(images, rows[part]), device)).cpu().numpy()
+            for part in passes(len(rows), batch)
         ]
     )
     recall = validation.recall(z[: len(validation.db_rows)], z[len(validation.db_rows) :])
@@ -223,9 +223,19 @@ def _epoch(
     }
 
 
+#: Images per batch of the BatchNorm re-estimate: a result (each batch's variance is averaged), so
+#: fixed, unlike `train.eval_batch`, which only says how many images an inference pass takes.
+BATCHNORM_BATCH = 256
+
+
 @torch.no_grad()
 def recalibrate_batchnorm(
-    encoder: PoleEncoder, images: np.ndarray, rows: np.ndarray, batch: int = 256, max_images: int = 4096, seed: int = 0
+    encoder: PoleEncoder,
+    images: np.ndarray,
+    rows: np.ndarray,
+    batch: int = BATCHNORM_BATCH,
+    max_images: int = 4096,
+    seed: int = 0,
 ) -> None:
     """Recompute BatchNorm statistics as exact averages over (at most `max_images`, drawn
     with `seed`) training images.

@@ -206,7 +206,7 @@ def train_and_embed(job: EncoderJob) -> float:
     if method == "random":
         encoder, _ = build(method, cfg, ts.n_classes, seed)
         encoder.to(pick_device(cfg.device))
-        recalibrate_batchnorm(encoder, images, ts.rows, cfg.eval_batch, seed=seed)  # as trained ones
+        recalibrate_batchnorm(encoder, images, ts.rows, seed=seed)  # as trained ones
         row = {
             "epoch": 0,
             "chosen": True,
