@@ -220,8 +220,8 @@ def test_a_cli_only_run_reports_every_key_figure(study, capsys):
 def test_the_range_sweep_is_reproducible_byte_for_byte(study, tmp_path, monkeypatch, pooled):
     """The sweep computed again (same run, same seed) into another folder writes the same bytes,
     with BLAS and torch at other thread counts than the notebook's kernel had, and either
-    in-process (workers=1) or with its casting and its ranking in spawned workers (the quick
-    run itself is too small for either pool): results depend on none of it (`pipeline.compute`
+    in-process (workers=1) or with its casting and its ranking in spawned workers and in chunks of
+    queries (the quick run itself is too small for either pool): results depend on none of it (`pipeline.compute`
     fixes the thread counts; ringkey's near-ties once flipped with them)."""
     import dataclasses
 
@@ -239,7 +239,9 @@ def test_the_range_sweep_is_reproducible_byte_for_byte(study, tmp_path, monkeypa
     if pooled:
         monkeypatch.setattr(casting, "POOL_MIN_POSITIONS", 1)
         monkeypatch.setattr(casting, "CHUNK", 5)  # several tasks per worker, a short last one
-        monkeypatch.setattr(retrieval, "POOL_MIN_QUERIES", 1)  # one task per method and seed here
+        monkeypatch.setattr(retrieval, "POOL_MIN_QUERIES", 1)
+        monkeypatch.setattr(retrieval, "QUERY_CHUNK", 128)  # several tasks per method and seed: the rows
+        # come back in draw order whatever the chunks
 
     class Elsewhere(StageContext):
         def output(self, name: str) -> Path:

@@ -12,6 +12,7 @@ whose landmark is not in a draw's database (a subsampled database) is left out o
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,7 +53,8 @@ def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_pat
     One task per method, training seed and chunk of queries (never all queries at once: `raw`
     embeddings are the images themselves), each ranked against every draw's database, on
     `workers` spawned processes at the stage's thread counts (from POOL_MIN_QUERIES observations);
-    the tasks' frames are concatenated in task order, so the bytes do not depend on the workers.
+    the frames are concatenated by method, training seed and draw (`in_draw_order`), so the bytes
+    depend neither on the workers nor on the chunks.
     """
     database = catalog.draws(run)[0]
     database = database[database["database"] == config.evaluate.database_size]
@@ -73,10 +75,21 @@ def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_pat
         initargs=(config.train.threads,),
         env=parallel.PASSIVE_OPENMP,
     )
-    frames = [frame for frames in out for frame in frames]
+    frames = in_draw_order(tasks, list(out))
     if not frames:
         return pd.DataFrame({c: pd.Series(dtype="int64") for c in RANK_COLUMNS})
     return pd.concat(frames, ignore_index=True)[RANK_COLUMNS]
+
+
+def in_draw_order(tasks: list[RankTask], results: list[list[pd.DataFrame]]) -> list[pd.DataFrame]:
+    """The tasks' frames (one per draw each) as method, training seed, draw, then query order: the
+    same rows in the same order whatever the chunks of queries."""
+    ordered = []
+    for _, block in itertools.groupby(range(len(tasks)), key=lambda i: (tasks[i].method, tasks[i].train_seed)):
+        block = list(block)
+        for draw in range(len(results[block[0]])):
+            ordered += [results[i][draw] for i in block]
+    return ordered
 
 
 @dataclass
