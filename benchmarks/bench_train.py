@@ -217,6 +217,22 @@ def epoch_profile(run_dir: str) -> None:
     print(f"embedding every observation ({len(images)}): {len(images) / rate:.0f} s at {rate:.0f} images/s")
 
 
+def pooled_rate(work: list[tuple], threads: int, batch_images: int) -> float:
+    """Training images/s in all of `work`'s encoders trained at once on spawned workers of `threads`
+    torch threads each (the pool's start included)."""
+    start = time.perf_counter()
+    pool = imap_spawned(
+        train_rate,
+        work,
+        workers=len(work),
+        initializer=fixed_worker_threads,
+        initargs=(threads,),
+        env=PASSIVE_OPENMP,
+    )
+    list(pool)
+    return sum(steps for _, steps, *_ in work) * batch_images / (time.perf_counter() - start)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=10)
@@ -246,35 +262,14 @@ def main() -> None:
     if args.jobs > 1:
         for method in ("sl", "cl"):
             work = [(method, args.steps * 3, args.batch_tracks, args.device, amp)] * args.jobs
-            start = time.perf_counter()
-            pool = imap_spawned(
-                train_rate,
-                work,
-                workers=args.jobs,
-                initializer=fixed_worker_threads,
-                initargs=(cfg.threads,),
-                env=PASSIVE_OPENMP,
-            )
-            list(pool)
-            pooled = args.jobs * args.steps * 3 * n / (time.perf_counter() - start)  # pool start-up included
+            pooled = pooled_rate(work, cfg.threads, n)
             alone = train_rate(work[0])
             print(
                 f"{args.jobs} {method.upper()} encoders at once: {pooled:8.1f} images/s in all (spawn included), "
                 f"one at a time {alone:8.1f}: ratio {pooled / alone:.2f}"
             )
             if args.against_threads:
-                start = time.perf_counter()
-                list(
-                    imap_spawned(
-                        train_rate,
-                        work,
-                        workers=args.jobs,
-                        initializer=fixed_worker_threads,
-                        initargs=(args.against_threads,),
-                        env=PASSIVE_OPENMP,
-                    )
-                )
-                other = args.jobs * args.steps * 3 * n / (time.perf_counter() - start)
+                other = pooled_rate(work, args.against_threads, n)
                 print(
                     f"{args.jobs} {method.upper()} encoders at once at {args.against_threads} threads each: "
                     f"{other:8.1f} images/s in all; at {cfg.threads}: ratio {pooled / other:.2f}"
