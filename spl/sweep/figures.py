@@ -57,8 +57,9 @@ def recall_by_distance(recall: pd.DataFrame, effective: pd.DataFrame, ks=(1, 5))
         fontsize=9,
     )
     handles, labels = np.atleast_1d(axes)[0].get_legend_handles_labels()
-    fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=4, bbox_to_anchor=(0.5, -0.08))
-    fig.tight_layout()
+    fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=4, bbox_to_anchor=(0.5, 0.0))
+    rows = -(-len(labels) // 4)
+    fig.tight_layout(rect=(0, 0.055 * rows, 1, 1))  # the legend's rows below the axes' labels
     return fig
 
 
