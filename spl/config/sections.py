@@ -304,8 +304,9 @@ class TrainConfig(Section):
     # torch CPU threads while any stage computes. A result, not only a speed: a convolution's
     # weight gradient sums in an order set by the thread count (spl doctor), so the same value
     # gives the same encoder on a 2-core and a 64-core machine; 0 = one per core (not portable).
-    # One: the stages run their encoders in `workers` processes, and one small network per core
-    # trains x1.3 faster in all than two sharing both (benchmarks/bench_train.py --jobs 2)
+    # One: the stages run their encoders in `workers` processes, one small network per core (the
+    # paper study's two one-thread jobs ran 3.8-4.5 s per epoch each, two-thread pairs 5.3-5.9 s;
+    # `benchmarks/bench_train.py --jobs 2 --against-threads 2` measures x1.03 on synthetic images)
     threads: int = 1
     # images per inference pass (validation, embeddings, 07's new images): how, not what (at one
     # thread the bytes are the same for batches of 7 or more, tested; the paper run's embeddings
