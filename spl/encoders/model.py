@@ -101,8 +101,6 @@ def uint8_tensor(images) -> torch.Tensor:
 def images_to_tensor(images, device: torch.device | str = "cpu") -> torch.Tensor:
     """uint8 (B, rows, cols) array or (B, 1, rows, cols) tensor -> float (B, 1, rows, cols) in [0, 1]."""
     t = images if isinstance(images, torch.Tensor) else uint8_tensor(images)
-    if t.dim() == 3:
-        t = t.unsqueeze(1)
     if torch.device(device).type == "cuda":  # uint8 over the bus (a quarter of float32), from pinned memory
         t = t.pin_memory().to(device, non_blocking=True)
     return t.to(device=device, dtype=torch.float32).div_(255.0)

@@ -55,17 +55,16 @@ def heights_above_ground(points: np.ndarray, origin: np.ndarray, shape: tuple[in
 
 
 def grid_cells(
-    points: np.ndarray, used: np.ndarray, origin: np.ndarray, p: DetectConfig, whole: bool = False
+    points: np.ndarray, used: np.ndarray, origin: np.ndarray, n: int, p: DetectConfig, whole: bool = False
 ) -> tuple[np.ndarray, tuple[int, int]]:
-    """(each point's cell of the core grid, the grid's shape): the map's `voxel` grid from `origin`,
-    cut to the cells about the `used` points' cells.
+    """(each point's cell of the core grid, the grid's shape): the map's n x n `voxel` grid from
+    `origin`, cut to the cells about the `used` points' cells.
 
     A scan cut to a sector (07's sweep) fills a few per cent of a local map's grid. Every test
     below reads the used points' cells, the boxes and free rings about their components (empty
     beyond them) and the canopy annulus about a core; the margin holds that annulus, so where the
     grid is cut it gives the same result as the whole grid (where the whole grid ends, it ends too);
     `whole`: the whole grid (tests)."""
-    n = int(np.ceil(2 * (p.max_range + p.canopy_ring + p.ground_cell) / p.voxel)) + 1
     cell = np.floor((points[:, :2] - origin) / p.voxel).astype(np.int64)
     margin = (
         int(np.ceil(p.canopy_ring / p.voxel)) + int(round(p.ring_gap / p.voxel)) + int(round(p.free_ring / p.voxel)) + 2
@@ -122,7 +121,8 @@ def extract_poles(
     above = (height >= p.band_low) & (height <= p.canopy_high)
     if not (in_band | above).any():
         return empty
-    vij, (rows, cols) = grid_cells(points, in_band | above, origin, p)
+    n = int(np.ceil(2 * extent / p.voxel)) + 1
+    vij, (rows, cols) = grid_cells(points, in_band | above, origin, n, p)
     flat = vij[:, 0] * cols + vij[:, 1]
     band = np.bincount(flat[in_band], minlength=rows * cols).reshape(rows, cols) > 0
     # Lowest return above the band's floor per cell: a cell whose lowest return is at least

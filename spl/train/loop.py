@@ -18,7 +18,7 @@ from torch import nn
 
 from spl.config import TrainConfig
 from spl.encoders import checkpoint
-from spl.encoders.embedding import passes, pick_device
+from spl.encoders.embedding import embed_batch, passes, pick_device
 from spl.encoders.model import PoleEncoder, images_to_tensor, uint8_tensor
 from spl.train.augment import augment
 from spl.train.objectives import TRAINED, build_objective
@@ -163,16 +163,9 @@ def history_frame(history: list[dict]) -> pd.DataFrame:
 @torch.no_grad()
 def validate(encoder: nn.Module, images: np.ndarray, validation: ValidationSet, batch: int) -> dict[str, float]:
     """Validation Recall@1/5/10 (%) of the encoder as it is now (eval mode, running BatchNorm)."""
-    was_training = encoder.training
-    encoder.eval()
-    device = next(encoder.parameters()).device
+    was_training = encoder.training  # embed_batch puts it in eval mode
     rows = np.concatenate([validation.db_rows, validation.query_rows])
-    z = np.concatenate(
-        [
-            encoder(images_to_tensor(read_batch(images, rows[part]), device)).cpu().numpy()
-            for part in passes(len(rows), batch)
-        ]
-    )
+    z = np.concatenate([embed_batch(encoder, read_batch(images, rows[part])) for part in passes(len(rows), batch)])
     recall = validation.recall(z[: len(validation.db_rows)], z[len(validation.db_rows) :])
     encoder.train(was_training)
     return recall
