@@ -88,11 +88,18 @@ def imap(
     chunksize: int = 16,
     progress: bool | None = None,
     backend: ParallelConfig | None = None,
+    initializer: Callable[..., None] | None = None,
+    initargs: tuple = (),
 ) -> Iterator[R]:
-    """Yield fn(item) for every item, in order, on `workers` processes (or the Dask cluster)."""
+    """Yield fn(item) for every item, in order, on `workers` processes (or the Dask cluster).
+
+    `initializer(*initargs)` sets up each local worker once (and this process, with one worker):
+    forked, the workers inherit `initargs` without pickling them. Not with Dask."""
     bar = tqdm(total=total, desc=desc, disable=not progress_enabled(progress), unit="scan")
     try:
         if backend is not None and backend.backend == "dask":
+            if initializer is not None:
+                raise ValueError("parallel.imap: an initializer needs the local backend, not Dask")
             from spl import dask_backend
 
             for result in dask_backend.imap(fn, items, backend, workers, chunksize):
@@ -100,6 +107,8 @@ def imap(
                 bar.update()
             return
         if workers <= 1:
+            if initializer is not None:
+                initializer(*initargs)
             for item in items:
                 yield fn(item)
                 bar.update()
@@ -109,12 +118,18 @@ def imap(
         # Per-scan stages run numpy/Open3D only, which are fork-safe; elsewhere, spawn.
         method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
         ctx = multiprocessing.get_context(method)
-        with ctx.Pool(workers, one_thread_per_worker) as pool:
+        with ctx.Pool(workers, _start_worker, (initializer, initargs)) as pool:
             for result in pool.imap(fn, items, chunksize=chunksize):
                 yield result
                 bar.update()
     finally:
         bar.close()
+
+
+def _start_worker(initializer: Callable[..., None] | None, initargs: tuple) -> None:
+    one_thread_per_worker()
+    if initializer is not None:
+        initializer(*initargs)
 
 
 def check_reachable(backend: ParallelConfig | None, workers: int, folders: Sequence[str | os.PathLike]) -> None:

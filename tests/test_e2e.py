@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spl import catalog, machine, reproduce, stages
+from spl import catalog, machine, protocol, reproduce, stages
 from spl.artifacts import Run
 from spl.cli import main
 from spl.config import load_config
@@ -262,6 +262,38 @@ def test_the_range_sweep_is_reproducible_byte_for_byte(study, tmp_path, monkeypa
         assert (tmp_path / name).read_bytes() == (first / name).read_bytes(), name
 
 
+def test_a_sweep_ranking_task_describes_only_the_answered_queries(study, monkeypatch):
+    """A missed detection ranks last whatever its descriptor, so none is described; the ranks are the run's."""
+    from spl.sweep import retrieval
+
+    cfg, _ = study
+    run = Run.open(cfg.run_dir)
+    sweep = cfg.run_dir / stages.RANGE_SWEEP.name
+    observations = pd.read_parquet(sweep / "observations.parquet")
+    database = catalog.draws(run)[0]
+    database = database[database["database"] == cfg.evaluate.database_size]
+    groups = protocol.landmark_groups(catalog.landmarks(run), catalog.split(run), cfg.unseen_session)
+    observations = observations.assign(landmarks=observations["landmark_id"].map(groups))
+    described = []
+    real = retrieval.descriptor
+
+    def counting(*args):
+        made = real(*args)
+        describe = made.describe
+        made.describe = lambda images: (described.append(len(images)), describe(images))[1]
+        return made
+
+    monkeypatch.setattr(retrieval, "descriptor", counting)
+    shared = retrieval.RankInputs(run, observations, database, sweep / "images.npy")
+    frames = retrieval.rank_task(retrieval.RankTask(shared, "fourier", -1, 0, 0, len(observations)))
+    answered = observations["detected"] | (observations["variant"] == "true")
+    assert described == [int(answered.sum())] and answered.sum() < len(observations)
+    ranks = pd.read_parquet(sweep / "ranks.parquet")
+    ranks = ranks[ranks["method"] == "fourier"].reset_index(drop=True)
+    mine = pd.concat(frames, ignore_index=True)[retrieval.RANK_COLUMNS]
+    pd.testing.assert_frame_equal(mine, ranks)
+
+
 def test_the_sweep_observes_every_landmark_from_every_distance(study):
     cfg, _ = study
     sweep = cfg.run_dir / stages.RANGE_SWEEP.name
@@ -315,6 +347,31 @@ def test_localization_places_fixes_and_tables(study):
     assert len(summary) == len(cfg.localize.views) * len(methods["methods"])
     page = (Path(cfg.output_root).parent / "reports" / cfg.resolved_run_id / "index.html").read_text()
     assert "Localization: is the recall enough to find the robot?" in page
+
+
+def test_localization_in_one_process_writes_the_pooled_runs_bytes(study, tmp_path):
+    """08's tasks (method, training seed, draw) ran on the run's two forked workers; in this
+    process they give the same places and tables (the summary's places/s aside: a timing)."""
+    from spl.pipeline import StageContext, compute
+
+    cfg, _ = study
+    assert cfg.workers == 2
+
+    class Elsewhere(StageContext):
+        def output(self, name: str) -> Path:
+            return tmp_path / name
+
+    run = Run.open(cfg.run_dir)
+    run = Run(dataclasses.replace(run.config, workers=1), run.dir)
+    out = compute(Elsewhere(stages.LOCALIZE, run, progress=False))
+    first = cfg.run_dir / stages.LOCALIZE.name
+    for name in ("places.parquet", "localize_breakdown.csv", "localize_paired.csv"):
+        assert (tmp_path / name).read_bytes() == (first / name).read_bytes(), name
+    summary = [
+        pd.read_csv(folder / "localize_summary.csv").drop(columns="places_per_s") for folder in (tmp_path, first)
+    ]
+    pd.testing.assert_frame_equal(*summary)
+    assert set(out.counts["seconds_by_method"]) == set(out.counts["methods"])
 
 
 def test_a_place_whose_poles_are_all_retrieved_at_rank_one_is_found_at_its_true_pose(study):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import multiprocessing
 
 import numpy as np
+import pytest
 from threadpoolctl import threadpool_info
 
 from spl import parallel
@@ -28,6 +29,49 @@ def test_local_pool_workers_run_one_blas_thread():
 
 def test_imap_keeps_item_order_on_the_pool():
     assert list(parallel.imap(abs, [-3, 1, -2, 5, -4], workers=2, chunksize=2, progress=False)) == [3, 1, 2, 5, 4]
+
+
+_HELD: dict = {}
+
+
+def _hold(value) -> None:
+    _HELD["value"] = value
+
+
+def _held_plus(item: int):
+    return _HELD["value"](item), _blas_threads()
+
+
+def test_imap_sets_each_worker_up_once_and_forked_workers_inherit_what_cannot_be_pickled():
+    offset = 10
+    unpicklable = lambda item: item + offset  # noqa: E731  a lambda: pickling it fails
+    for workers in (1, 2):
+        _HELD.clear()
+        out = list(
+            parallel.imap(
+                _held_plus,
+                range(5),
+                workers=workers,
+                chunksize=1,
+                progress=False,
+                initializer=_hold,
+                initargs=(unpicklable,),
+            )
+        )
+        assert [value for value, _ in out] == [10, 11, 12, 13, 14]
+        if workers == 1:  # in-process: set up here
+            assert _HELD["value"] is unpicklable
+        else:  # in the workers only; they still run one BLAS thread
+            assert not _HELD and all(threads and set(threads) == {1} for _, threads in out)
+
+
+def test_imap_refuses_an_initializer_on_dask():
+    from spl.config import ParallelConfig
+
+    with pytest.raises(ValueError, match="initializer needs the local backend"):
+        list(
+            parallel.imap(abs, [1], workers=2, backend=ParallelConfig(backend="dask"), initializer=_hold, initargs=(1,))
+        )
 
 
 def test_the_twins_spawned_casters_run_one_blas_thread(tmp_path):

@@ -15,13 +15,16 @@ how many the method retrieved, the fix and its errors), `localize_summary.csv`,
 from __future__ import annotations
 
 import itertools
+import multiprocessing
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from spl import catalog, protocol
+from spl import catalog, parallel, protocol
 from spl.artifacts import write_csv, write_parquet
+from spl.config import Config
 from spl.descriptors import registry
 from spl.descriptors.methods import RowDescriptors, available_methods, descriptor, point_methods, training_seeds
 from spl.descriptors.points import PointDescriptors
@@ -61,24 +64,36 @@ def compute(ctx: StageContext) -> StageOutput:
     if by_points:
         points.start(rows)
     describer = RowDescriptors(ctx.run, rows, points)
-    groups = _place_groups(seen)
-    outcomes, seconds = [], {}
-    for method in methods:
+    seconds = {}
+    for method in methods:  # described here, once: a pool's worker could not start fpfh's own pool
         start = time.perf_counter()
-        for train_seed, k in training_seeds(config, method):
-            for draw in draws:
-                db = database[database["seed"] == draw].sort_values("landmark_id", kind="stable")
-                top, correct = _retrieve(describer, method, k, seen, db, lc.top_k)
-                positions = landmarks.loc[db["landmark_id"], ["x", "y"]].to_numpy(np.float64)
-                outcomes.append(
-                    _localize(config, groups, seen, where, top, correct, positions, db, method, train_seed, draw)
-                )
+        for _, k in training_seeds(config, method):
+            describer.get(method, describer.rows, k)
         seconds[method] = time.perf_counter() - start
+    tasks = [
+        (method, seed, k, int(draw))
+        for method in methods
+        for seed, k in training_seeds(config, method)
+        for draw in draws
+    ]
     if lc.geometry and len(seen):
-        start = time.perf_counter()
-        outcomes += _geometry(config, groups, seen, where, landmarks, database, draws)
-        seconds[summary.GEOMETRY] = time.perf_counter() - start
+        tasks.insert(0, (summary.GEOMETRY, -1, 0, -1))  # the longest task first: the workers finish together
         methods = [*methods, summary.GEOMETRY]
+    inputs = LocalizeInputs(config, _place_groups(seen), seen, where, landmarks, database, draws, describer)
+    workers = config.workers if "fork" in multiprocessing.get_all_start_methods() else 1
+    try:
+        results = parallel.imap(
+            _localize_task, tasks, workers=workers, chunksize=1, progress=False, initializer=_share, initargs=(inputs,)
+        )
+        done = dict(zip(tasks, results))
+    finally:
+        _SHARED.clear()
+    outcomes = []
+    for method in methods:  # the places by method, training seed and draw, as `tasks` lists them
+        for task in (t for t in tasks if t[0] == method):
+            frames, spent = done[task]
+            outcomes += frames
+            seconds[method] = seconds.get(method, 0.0) + spent
     result = summary.outcome_columns(pd.concat(outcomes, ignore_index=True), list(lc.success_m))
     write_parquet(ctx.output("places.parquet"), result)
     ev = config.evaluate
@@ -106,6 +121,45 @@ def compute(ctx: StageContext) -> StageOutput:
     if where.empty:
         ctx.warn(out, "no test-session place to localize")
     return out
+
+
+@dataclass
+class LocalizeInputs:
+    """What every localization task reads: the places, the poles seen there, the map and draws, and
+    every method's descriptors (made before the workers fork, which inherit them unpickled)."""
+
+    config: Config
+    groups: list[tuple[tuple[str, str, int], np.ndarray]]
+    seen: pd.DataFrame
+    where: pd.DataFrame
+    landmarks: pd.DataFrame
+    database: pd.DataFrame
+    draws: np.ndarray
+    describer: RowDescriptors
+
+
+#: The localization tasks' inputs in this process (`_share`: each worker's initializer).
+_SHARED: dict[str, LocalizeInputs] = {}
+
+
+def _share(inputs: LocalizeInputs) -> None:
+    _SHARED["inputs"] = inputs
+
+
+def _localize_task(task: tuple[str, int, int, int]) -> tuple[list[pd.DataFrame], float]:
+    """(the places of one method, training seed and draw, or of the geometry baseline over every
+    draw; the seconds it took)."""
+    method, train_seed, k, draw = task
+    inputs, start = _SHARED["inputs"], time.perf_counter()
+    config, groups, seen, where = inputs.config, inputs.groups, inputs.seen, inputs.where
+    if method == summary.GEOMETRY:
+        frames = _geometry(config, groups, seen, where, inputs.landmarks, inputs.database, inputs.draws)
+        return frames, time.perf_counter() - start
+    db = inputs.database[inputs.database["seed"] == draw].sort_values("landmark_id", kind="stable")
+    top, correct = _retrieve(inputs.describer, method, k, seen, db, config.localize.top_k)
+    positions = inputs.landmarks.loc[db["landmark_id"], ["x", "y"]].to_numpy(np.float64)
+    frame = _localize(config, groups, seen, where, top, correct, positions, db, method, train_seed, draw)
+    return [frame], time.perf_counter() - start
 
 
 def _pairs(methods: list[str]) -> list[tuple[str, str]]:

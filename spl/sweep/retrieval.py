@@ -113,36 +113,46 @@ class RankTask:
 
 
 def rank_task(task: RankTask) -> list[pd.DataFrame]:
-    """One chunk of sweep queries of one method and seed, ranked against every draw (in draw order)."""
+    """One chunk of sweep queries of one method and seed, ranked against every draw (in draw order).
+
+    Only the answered queries are read and described: a `detected` one whose pole the detector
+    missed ranks last whatever its descriptor (~14 % of the paper sweep's observations)."""
     run, observations = task.inputs.run, task.inputs.observations
     method, k = task.method, task.k
     draws = [(int(seed), entries) for seed, entries in task.inputs.database.groupby("seed", sort=True)]
     answered = observations["detected"].to_numpy() | (observations["variant"] == "true").to_numpy()
     landmark = observations["landmark_id"].to_numpy()
     rows = np.arange(task.start, task.stop)
-    images = NpyRows(task.inputs.images)[rows]
     described = descriptor(run, method, k)
-    query = described.describe(images)  # `raw`'s sparse: ~1 % of a Pole-Image's cells hold a return
-    del images
+    query = None  # a chunk of missed detections only: nothing to describe
+    if answered[rows].any():
+        images = NpyRows(task.inputs.images)[rows[answered[rows]]]
+        query = described.describe(images)  # `raw`'s sparse: ~1 % of a Pole-Image's cells hold a return
+        del images
+    # row i of the chunk -> its row of `query` (where answered)
+    query_index = np.cumsum(answered[rows]) - 1
     out = []
     for seed, entries in draws:
         db = RowDescriptors(run, entries["row"].to_numpy()).get(method, entries["row"].to_numpy(), k)
-        frame = _rank_chunk(observations, rows, query, (db, described.similarity), entries, answered, landmark)
+        frame = _rank_chunk(
+            observations, rows, (query, query_index), (db, described.similarity), entries, answered, landmark
+        )
         out.append(frame.assign(method=method, train_seed=task.train_seed, seed=seed))
     return out
 
 
-def _rank_chunk(observations, rows, query, db_of_method, entries, answered, landmark) -> pd.DataFrame:
+def _rank_chunk(observations, rows, queries, db_of_method, entries, answered, landmark) -> pd.DataFrame:
     """Ranks of one chunk of sweep queries against one draw's database descriptors of one method
-    (queries of landmarks outside it left out; unanswered `detected` queries last)."""
-    db, similarity = db_of_method
+    (queries of landmarks outside it left out; unanswered `detected` queries last). `queries`:
+    (the answered rows' descriptors, each chunk row's index among them)."""
+    (query, query_index), (db, similarity) = queries, db_of_method
     landmarks = entries["landmark_id"].to_numpy()
-    held = np.flatnonzero(np.isin(landmark[rows], landmarks))  # indices: `raw`'s queries are a sparse matrix
-    rows, query = rows[held], query[held]
+    held = np.flatnonzero(np.isin(landmark[rows], landmarks))
+    rows = rows[held]
     rank = np.full(len(rows), len(entries), dtype=np.int64)
     ok = answered[rows]
     if ok.any():
-        picked = np.flatnonzero(ok)
+        picked = query_index[held[ok]]  # indices: `raw`'s queries are a sparse matrix
         rank[ok] = protocol.correct_ranks(query[picked], db, landmark[rows[ok]], landmarks, similarity)
     meta = observations.iloc[rows]
     return pd.DataFrame(
