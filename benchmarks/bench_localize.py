@@ -1,18 +1,26 @@
 """RANSAC of 08_localize: places per second, vectorised against one hypothesis at a time.
 
     python benchmarks/bench_localize.py [--places 200] [--poles 18] [--k 5]
+    python benchmarks/bench_localize.py --run runs/paper [--workers 2]
 
 Synthetic places like the paper profile's (18 poles in view, 5 candidates each, a third of the
 poles' true landmark among them, the rest wrong): `spl.localize.pose.ransac` (every pair
 hypothesis's consensus in blocks of arrays) against the same search written per hypothesis, in
 this process, on the same places. Prints places per second of each and their ratio, and checks
 that both give the same inlier counts.
+
+`--run`: the whole 08 stage on a run's 01–06, once in this process and once with its tasks
+(method, training seed, draw) on `workers` forked workers, into scratch folders; checks that
+both wrote the same places and tables and prints the seconds of each and their ratio.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -42,12 +50,46 @@ def ransac_one_at_a_time(observed, candidates, inlier_m):
     return best
 
 
+def stage_seconds(run_dir: str, workers: int, folder: Path) -> float:
+    """Seconds of 08's compute on the run with `workers`, its outputs written to `folder`."""
+    from spl import stages
+    from spl.artifacts import Run
+    from spl.pipeline import StageContext, compute
+
+    class Scratch(StageContext):
+        def output(self, name: str) -> Path:
+            return folder / name
+
+    run = Run.open(run_dir)
+    run = Run(dataclasses.replace(run.config, workers=workers), run.dir)
+    start = time.perf_counter()
+    compute(Scratch(stages.LOCALIZE, run, progress=False))
+    return time.perf_counter() - start
+
+
+def stage_ratio(run_dir: str, workers: int) -> None:
+    with tempfile.TemporaryDirectory() as one, tempfile.TemporaryDirectory() as pooled:
+        alone = stage_seconds(run_dir, 1, Path(one))
+        shared = stage_seconds(run_dir, workers, Path(pooled))
+        for name in ("places.parquet", "localize_breakdown.csv", "localize_paired.csv"):
+            assert (Path(one) / name).read_bytes() == (Path(pooled) / name).read_bytes(), f"{name} differs"
+    print(f"08_localize on {run_dir}: the same places and tables")
+    print(f"  in this process: {alone:7.1f} s")
+    print(f"  {workers} workers:       {shared:7.1f} s")
+    print(f"  ratio: {alone / shared:.2f} x")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--places", type=int, default=200)
     parser.add_argument("--poles", type=int, default=18)
     parser.add_argument("--k", type=int, default=5)
+    parser.add_argument("--run", help="time the whole 08 stage on this run instead")
+    parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
+    if args.run:
+        stage_ratio(args.run, args.workers)
+        return
     rng = np.random.default_rng(0)
     places = [place(rng, args.poles, args.k) for _ in range(args.places)]
     start = time.perf_counter()
