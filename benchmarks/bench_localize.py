@@ -11,7 +11,9 @@ that both give the same inlier counts.
 
 `--run`: the whole 08 stage on a run's 01–06, once in this process and once with its tasks
 (method, training seed, draw) on `workers` forked workers, into scratch folders; checks that
-both wrote the same places and tables and prints the seconds of each and their ratio.
+both wrote the same places and tables and prints the seconds of each and their ratio. The
+in-process run reads fpfh's scans in-process too (the stage's map follows `workers`), and runs
+first, on a colder file cache: the ratio is the stage's, not the task pool's alone.
 """
 
 from __future__ import annotations

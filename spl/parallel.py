@@ -94,7 +94,8 @@ def imap(
     """Yield fn(item) for every item, in order, on `workers` processes (or the Dask cluster).
 
     `initializer(*initargs)` sets up each local worker once (and this process, with one worker):
-    forked, the workers inherit `initargs` without pickling them. Not with Dask."""
+    forked, the workers inherit `initargs` without pickling them. Not with Dask. It must not
+    raise: `multiprocessing.Pool` replaces a worker whose initializer failed, over and over."""
     bar = tqdm(total=total, desc=desc, disable=not progress_enabled(progress), unit="scan")
     try:
         if backend is not None and backend.backend == "dask":
@@ -115,7 +116,7 @@ def imap(
             return
         # fork where the platform has it: workers start in milliseconds and a plain script
         # needs no `if __name__ == "__main__"` guard (spawn re-imports the caller's module).
-        # Per-scan stages run numpy/Open3D only, which are fork-safe; elsewhere, spawn.
+        # Per-scan stages (and 08's tasks) run numpy/Open3D only, which are fork-safe; elsewhere, spawn.
         method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
         ctx = multiprocessing.get_context(method)
         with ctx.Pool(workers, _start_worker, (initializer, initargs)) as pool:

@@ -372,6 +372,17 @@ def test_localization_in_one_process_writes_the_pooled_runs_bytes(study, tmp_pat
     ]
     pd.testing.assert_frame_equal(*summary)
     assert set(out.counts["seconds_by_method"]) == set(out.counts["methods"])
+    # the places by method (the study's order), training seed and draw, the geometry baseline's last
+    from spl.descriptors.methods import available_methods, training_seeds
+
+    database = catalog.draws(run)[0]
+    draws = np.unique(database.loc[database["database"] == cfg.evaluate.database_size, "seed"])
+    draws = draws[: cfg.localize.draws] if cfg.localize.draws else draws
+    wanted = [(m, s, d) for m in available_methods(cfg, run) for s, _ in training_seeds(cfg, m) for d in draws]
+    wanted += [("geometry", -1, d) for d in draws]
+    places = pd.read_parquet(first / "places.parquet")
+    blocks = places[["method", "train_seed", "seed"]].drop_duplicates()
+    assert [(m, int(s), int(d)) for m, s, d in blocks.itertuples(index=False)] == wanted
 
 
 def test_a_place_whose_poles_are_all_retrieved_at_rank_one_is_found_at_its_true_pose(study):

@@ -42,7 +42,7 @@ def _held_plus(item: int):
     return _HELD["value"](item), _blas_threads()
 
 
-def test_imap_sets_each_worker_up_once_and_forked_workers_inherit_what_cannot_be_pickled():
+def test_imap_sets_the_workers_up_and_forked_workers_inherit_what_cannot_be_pickled():
     offset = 10
     unpicklable = lambda item: item + offset  # noqa: E731  a lambda: pickling it fails
     for workers in (1, 2):

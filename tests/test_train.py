@@ -15,7 +15,7 @@ from spl.artifacts import Run, write_parquet
 from spl.config import TrainConfig, load_config
 from spl.descriptors.raw import raw_embeddings
 from spl.encoders.checkpoint import load_encoder
-from spl.encoders.embedding import MIN_PASS, embed, passes
+from spl.encoders.embedding import MIN_PASS, embed, embed_batch, passes
 from spl.encoders.model import PoleEncoder, RingConv, images_to_tensor, max_pool_2x2, ring_max_pool_3x3, uint8_tensor
 from spl.errors import ConfigError
 from spl.pipeline import run_stage
@@ -176,6 +176,24 @@ def test_embeddings_are_the_same_bytes_whatever_the_inference_batch(tmp_path):
     finally:
         torch.set_num_threads(previous)
     assert written[7] == written[64] == written[256]
+
+
+def test_a_few_images_embedded_alone_are_the_bytes_of_the_same_images_among_many():
+    # unpadded, one image alone gives other last bits on this machine's oneDNN kernels (measured)
+    torch.manual_seed(0)
+    encoder = PoleEncoder()
+    images = np.random.default_rng(2).integers(0, 256, (64, 80, 360), dtype=np.uint8)
+    images[images < 240] = 0
+    previous = torch.get_num_threads()
+    torch.set_num_threads(TrainConfig().threads)
+    try:
+        among_many = embed_batch(encoder, images)
+        alone = [embed_batch(encoder, images[:n]) for n in range(1, MIN_PASS + 1)]
+    finally:
+        torch.set_num_threads(previous)
+    for n, few in enumerate(alone, start=1):
+        assert few.tobytes() == among_many[:n].tobytes(), n
+    assert embed_batch(encoder, images[:0]).shape == (0, 128)
 
 
 @given(n=st.integers(0, 600), batch=st.integers(1, 300))

@@ -29,7 +29,7 @@ BUILT_IN: dict[str, type[Descriptor]] = {d.name: d for d in (Raw, Fourier, Ringk
 ENTRY_POINT_GROUP = "spl.descriptors"
 NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 #: Names a descriptor may not take: 05_train's methods and the tables' own words.
-RESERVED = frozenset({"sl", "cl", "random", "supcon", "all", "spl"})
+RESERVED = frozenset({"sl", "cl", "random", "supcon", "all", "spl", "geometry"})
 
 
 def registered() -> dict[str, metadata.EntryPoint]:

@@ -18,9 +18,9 @@ def pick_device(name: str = "auto") -> torch.device:
     return torch.device("cpu")
 
 
-#: The fewest images an inference pass takes where there are that many: on the CPU a pass of one to
-#: three images gives other last bits than the same images among more (oneDNN's kernels), so a
-#: shorter last pass joins the one before it.
+#: The fewest images an inference pass takes: on the CPU a pass of one to three images gives other
+#: last bits than the same images among more (oneDNN's kernels), so a shorter last pass joins the
+#: one before it, and a batch of fewer images is padded with empty ones (`embed_batch`).
 MIN_PASS = 8
 
 
@@ -48,6 +48,12 @@ def embed(encoder: PoleEncoder, images: np.ndarray, out_path: Path, batch: int =
 
 @torch.no_grad()
 def embed_batch(encoder: PoleEncoder, images: np.ndarray) -> np.ndarray:
-    """(n, dim) float32 unit embeddings of a batch of uint8 images (the encoder in eval mode)."""
+    """(n, dim) float32 unit embeddings of a batch of uint8 images (the encoder in eval mode).
+
+    Fewer than MIN_PASS images are embedded among empty ones up to MIN_PASS, so an image's bytes
+    never depend on how few others it came with (a descriptor's contract)."""
     device = next(encoder.parameters()).device
-    return encoder.eval()(images_to_tensor(images, device)).cpu().numpy()
+    images, n = np.asarray(images), len(images)
+    if 0 < n < MIN_PASS:
+        images = np.concatenate([images, np.zeros((MIN_PASS - n, *images.shape[1:]), images.dtype)])
+    return encoder.eval()(images_to_tensor(images, device)).cpu().numpy()[:n]

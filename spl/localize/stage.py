@@ -71,9 +71,9 @@ def compute(ctx: StageContext) -> StageOutput:
             describer.get(method, describer.rows, k)
         seconds[method] = time.perf_counter() - start
     tasks = [
-        (method, seed, k, int(draw))
+        (method, train_seed, k, int(draw))
         for method in methods
-        for seed, k in training_seeds(config, method)
+        for train_seed, k in training_seeds(config, method)
         for draw in draws
     ]
     if lc.geometry and len(seen):
@@ -85,15 +85,14 @@ def compute(ctx: StageContext) -> StageOutput:
         results = parallel.imap(
             _localize_task, tasks, workers=workers, chunksize=1, progress=False, initializer=_share, initargs=(inputs,)
         )
-        done = dict(zip(tasks, results))
+        done = list(results)
     finally:
         _SHARED.clear()
     outcomes = []
-    for method in methods:  # the places by method, training seed and draw, as `tasks` lists them
-        for task in (t for t in tasks if t[0] == method):
-            frames, spent = done[task]
-            outcomes += frames
-            seconds[method] = seconds.get(method, 0.0) + spent
+    for i in sorted(range(len(tasks)), key=lambda i: tasks[i][0] == summary.GEOMETRY):  # geometry's last
+        frames, spent = done[i]
+        outcomes += frames
+        seconds[tasks[i][0]] = seconds.get(tasks[i][0], 0.0) + spent  # work, summed over the workers
     result = summary.outcome_columns(pd.concat(outcomes, ignore_index=True), list(lc.success_m))
     write_parquet(ctx.output("places.parquet"), result)
     ev = config.evaluate

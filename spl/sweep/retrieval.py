@@ -123,14 +123,13 @@ def rank_task(task: RankTask) -> list[pd.DataFrame]:
     answered = observations["detected"].to_numpy() | (observations["variant"] == "true").to_numpy()
     landmark = observations["landmark_id"].to_numpy()
     rows = np.arange(task.start, task.stop)
-    described = descriptor(run, method, k)
+    described, mine = descriptor(run, method, k), answered[rows]
     query = None  # a chunk of missed detections only: nothing to describe
-    if answered[rows].any():
-        images = NpyRows(task.inputs.images)[rows[answered[rows]]]
+    if mine.any():
+        images = NpyRows(task.inputs.images)[rows[mine]]
         query = described.describe(images)  # `raw`'s sparse: ~1 % of a Pole-Image's cells hold a return
         del images
-    # row i of the chunk -> its row of `query` (where answered)
-    query_index = np.cumsum(answered[rows]) - 1
+    query_index = np.cumsum(mine) - 1  # row i of the chunk -> its row of `query` (where answered)
     out = []
     for seed, entries in draws:
         db = RowDescriptors(run, entries["row"].to_numpy()).get(method, entries["row"].to_numpy(), k)
