@@ -1,12 +1,15 @@
-"""Peak memory of a stage: the resident set of this process and its worker processes, together.
+"""Peak memory of a stage: the resident memory of this process and its worker processes, together.
 
 A stage's per-scan work runs in pool workers (children) whose memory the parent's own peak
-does not show, so a background thread samples the resident set size of the whole process tree
-(this process plus every descendant, via psutil) every `interval` seconds while the stage
-computes; the peak of those sums is what the manifest records (`peak_rss_bytes`). This
-process's own peak is exact on Linux (VmHWM, reset at the start through /proc/self/clear_refs)
-and is taken when it is larger than every sample. Dask workers of another machine are not in
-the tree and are not counted.
+does not show, so a background thread samples the whole process tree (this process plus every
+descendant, via psutil) every `interval` seconds while the stage computes; the peak of those
+sums is what the manifest records (`peak_rss_bytes`). Each process counts its proportional set
+size (PSS: a page shared by n processes counts 1/n in each), where /proc gives it: a forked
+worker maps its parent's pages without copying them, and summing resident set sizes counted
+them once per process (08's three processes read 8.2 GB so, the same pages thrice). This
+process's own peak (VmHWM, reset at the start through /proc/self/clear_refs; exact on Linux)
+is taken when it is larger than every sample: the tree holds at least its pages. Dask workers
+of another machine are not in the tree and are not counted.
 """
 
 from __future__ import annotations
@@ -20,14 +23,22 @@ CLEAR_REFS = Path("/proc/self/clear_refs")
 STATUS = Path("/proc/self/status")
 
 
-def _tree_rss(process: psutil.Process) -> int:
+def _tree_resident(process: psutil.Process) -> int:
+    """Bytes resident for the process tree, each shared page counted once (PSS; RSS without it)."""
     total = 0
     for p in [process, *process.children(recursive=True)]:
         try:
-            total += p.memory_info().rss
-        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            total += _resident(p)
+        except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
             continue  # a worker that ended between listing and reading
     return total
+
+
+def _resident(process: psutil.Process) -> int:
+    try:
+        return process.memory_full_info().pss  # /proc/<pid>/smaps_rollup
+    except (AttributeError, psutil.AccessDenied):  # no PSS on this platform, or smaps not readable
+        return process.memory_info().rss
 
 
 def _own_peak() -> int:
@@ -53,7 +64,7 @@ class PeakMemory:
 
     def _sample(self) -> None:
         while True:
-            self.bytes = max(self.bytes, _tree_rss(self._process))
+            self.bytes = max(self.bytes, _tree_resident(self._process))
             if self._stop.wait(self.interval):
                 return
 
@@ -68,4 +79,4 @@ class PeakMemory:
     def __exit__(self, *exc) -> None:
         self._stop.set()
         self._thread.join()
-        self.bytes = max(self.bytes, _tree_rss(self._process), _own_peak())
+        self.bytes = max(self.bytes, _tree_resident(self._process), _own_peak())

@@ -37,3 +37,30 @@ def _hold_long(megabytes: int) -> int:
     block = np.ones(megabytes * 1024 * 1024 // 8)
     time.sleep(0.3)  # long enough for a sample of the worker
     return int(block.size)
+
+
+_INHERITED: list[np.ndarray] = []
+
+
+def _read_inherited(_: int) -> float:
+    import time
+
+    total = float(_INHERITED[0].sum())  # every page read, none written: still the parent's pages
+    time.sleep(0.3)
+    return total
+
+
+def test_pages_forked_workers_only_read_count_once():
+    """Two forked workers reading a 400 MB array of their parent: resident set sizes summed would
+    count it three times (1,200 MB), proportional set sizes once."""
+    _INHERITED.append(np.ones(400 * 1024 * 1024 // 8))
+    try:
+        with PeakMemory(interval=0.01) as holding:
+            pass
+        ctx = multiprocessing.get_context("fork")
+        with PeakMemory(interval=0.01) as peak, ctx.Pool(2) as pool:
+            assert pool.map(_read_inherited, [0, 1], chunksize=1) == [_INHERITED[0].size] * 2
+    finally:
+        _INHERITED.clear()
+    assert holding.bytes > 400 * 1024 * 1024
+    assert peak.bytes < holding.bytes + 250 * 1024 * 1024
