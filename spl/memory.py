@@ -7,8 +7,9 @@ sums is what the manifest records (`peak_rss_bytes`). Each process counts its pr
 size (PSS: a page shared by n processes counts 1/n in each), where /proc gives it: a forked
 worker maps its parent's pages without copying them, and summing resident set sizes counted
 them once per process (08's three processes read 8.2 GB so, the same pages thrice). This
-process's own peak (VmHWM, reset at the start through /proc/self/clear_refs; exact on Linux)
-is taken when it is larger than every sample: the tree holds at least its pages. Dask workers
+process's own peak (VmHWM, reset at the start through /proc/self/clear_refs; exact on Linux,
+less the pages it shares with other processes at the end) is taken when it is larger than every
+sample: the tree holds at least its pages. Dask workers
 of another machine are not in the tree and are not counted.
 """
 
@@ -41,12 +42,14 @@ def _resident(process: psutil.Process) -> int:
         return process.memory_info().rss
 
 
-def _own_peak() -> int:
-    """VmHWM of this process in bytes (0 where /proc does not say)."""
+def _own_peak(process: psutil.Process) -> int:
+    """VmHWM of this process in bytes (0 where /proc does not say), less what its resident set now
+    counts beyond its proportional share: the high-water mark counts pages shared with other
+    processes (libraries other Python processes map too) in full, the samples do not."""
     try:
         for line in STATUS.read_text().splitlines():
             if line.startswith("VmHWM:"):
-                return int(line.split()[1]) * 1024
+                return max(0, int(line.split()[1]) * 1024 - (process.memory_info().rss - _resident(process)))
     except OSError:
         pass
     return 0
@@ -79,4 +82,4 @@ class PeakMemory:
     def __exit__(self, *exc) -> None:
         self._stop.set()
         self._thread.join()
-        self.bytes = max(self.bytes, _tree_resident(self._process), _own_peak())
+        self.bytes = max(self.bytes, _tree_resident(self._process), _own_peak(self._process))
