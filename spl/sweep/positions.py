@@ -28,6 +28,7 @@ gets fewer positions (counted as unplaced).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import pandas as pd
@@ -94,6 +95,11 @@ class Surroundings:
     route_yaw: np.ndarray  # (M,)
     overhead_classes: tuple[int, ...] = ()  # what may hang over a free position (crowns, lamp heads)
 
+    @cached_property
+    def route_tree(self) -> cKDTree:
+        """The route's instants, indexed once: every candidate circle looks up its nearest."""
+        return cKDTree(self.route_xy)
+
 
 def free_ground(env: Surroundings, xy: np.ndarray, clearance: float) -> np.ndarray:
     """(N,) True where a robot standing at xy has `clearance` free around it (module doc)."""
@@ -131,7 +137,7 @@ def occluded_share(env: Surroundings, apex: np.ndarray, pole: pd.Series) -> np.n
 
 def headings(env: Surroundings, xy: np.ndarray, pole_xy: np.ndarray) -> np.ndarray:
     """(N,) yaw along the test route at its nearest instant, turned to face the pole's half-plane."""
-    _, nearest = cKDTree(env.route_xy).query(xy)
+    _, nearest = env.route_tree.query(xy)
     yaw = env.route_yaw[nearest]
     towards = np.arctan2(pole_xy[1] - xy[:, 1], pole_xy[0] - xy[:, 0])
     behind = np.cos(towards - yaw) < 0
