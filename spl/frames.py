@@ -70,12 +70,31 @@ def transform(points: np.ndarray, rotation: np.ndarray, translation: np.ndarray 
     now and then (`spl doctor`: OpenBLAS's Sandybridge kernels changed 02_detect's detections)."""
     points = np.asarray(points)
     r = np.asarray(rotation, dtype=points.dtype)
-    out = points[:, 0, None] * r[:, 0]
-    out += points[:, 1, None] * r[:, 1]
-    out += points[:, 2, None] * r[:, 2]
-    if translation is not None:
-        out += np.asarray(translation, dtype=points.dtype)
+    t = None if translation is None else np.asarray(translation, dtype=points.dtype)
+    if len(points) < COLUMNWISE_FROM or (t is not None and t.ndim > 1):
+        out = points[:, 0, None] * r[:, 0]
+        out += points[:, 1, None] * r[:, 1]
+        out += points[:, 2, None] * r[:, 2]
+        if t is not None:
+            out += t
+        return out
+    # The same products and sums in the same order, one output column at a time: NumPy's loops
+    # then run along the points, not along rows of three (x4 on a scan's 21,000 rays)
+    x, y, z = (np.ascontiguousarray(points[:, j]) for j in range(3))
+    out = np.empty((len(points), len(r)), dtype=points.dtype)
+    column, term = np.empty(len(points), dtype=points.dtype), np.empty(len(points), dtype=points.dtype)
+    for k in range(len(r)):
+        np.multiply(x, r[k, 0], out=column)
+        column += np.multiply(y, r[k, 1], out=term)
+        column += np.multiply(z, r[k, 2], out=term)
+        if t is not None:
+            column += t[k]
+        out[:, k] = column
     return out
+
+
+#: Points from which `transform` works column by column (below, rows of three cost less to start).
+COLUMNWISE_FROM = 512
 
 
 def body_to_world(points_body: np.ndarray, xyz_w: np.ndarray, rpy_w: np.ndarray) -> np.ndarray:

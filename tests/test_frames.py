@@ -82,3 +82,35 @@ def test_robot_returns_equal_the_distance_to_the_apex(points, radius):
     expected = (d * d).sum(axis=1) < radius**2
     np.testing.assert_array_equal(frames.robot_returns(points, radius), expected)
     np.testing.assert_array_equal(frames.robot_returns(points.astype(np.float64), radius), expected)
+
+
+def _transform_by_loop(points, rotation, translation):
+    """frames.transform's sums written out point by point: ((x r0 + y r1) + z r2) + t, each rounded."""
+    dtype = points.dtype.type
+    r = rotation.astype(points.dtype)
+    t = None if translation is None else translation.astype(points.dtype)
+    out = np.empty((len(points), len(r)), dtype=points.dtype)
+    for i, (x, y, z) in enumerate(points):
+        for k in range(len(r)):
+            value = dtype(dtype(dtype(x * r[k, 0]) + dtype(y * r[k, 1])) + dtype(z * r[k, 2]))
+            out[i, k] = value if t is None else dtype(value + t[k])
+    return out
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.sampled_from([3, 40, frames.COLUMNWISE_FROM - 1, frames.COLUMNWISE_FROM, 1500]),
+    st.sampled_from([np.float32, np.float64]),
+    st.integers(2, 3),
+    st.booleans(),
+    st.integers(0, 2**31),
+)
+def test_transform_rounds_as_the_sums_written_out_on_both_sides_of_its_switch(n, dtype, k, translated, seed):
+    rng = np.random.default_rng(seed)
+    points = (rng.normal(size=(n, 3)) * rng.choice([1e-3, 1.0, 1e3])).astype(dtype)
+    rotation = Rotation.random(random_state=seed).as_matrix()[:k] / rng.uniform(0.01, 1.0)
+    translation = rng.normal(size=k) * 100 if translated else None
+    expected = _transform_by_loop(points, rotation, translation)
+    got = frames.transform(points, rotation, translation)
+    assert got.dtype == points.dtype and got.flags.c_contiguous
+    np.testing.assert_array_equal(got, expected)

@@ -18,8 +18,8 @@ def test_the_peak_sees_an_allocation_that_is_gone_by_the_end():
     with PeakMemory(interval=0.01) as before:
         pass
     with PeakMemory(interval=0.01) as peak:
-        _hold(300)
-    assert peak.bytes > before.bytes + 250 * 1024 * 1024
+        _hold(600)  # above spl.heap.MMAP_THRESHOLD: never a freed block this process kept
+    assert peak.bytes > before.bytes + 550 * 1024 * 1024
 
 
 def test_the_peak_counts_worker_processes():

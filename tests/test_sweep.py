@@ -12,14 +12,14 @@ from hypothesis import strategies as st
 
 from spl import frames
 from spl.config import SweepConfig, load_config
-from spl.config.twin import twin_profile
+from spl.config.twin import TwinConfig, twin_profile
 from spl.datasets.nclt import decode_scan, encode_scan
 from spl.paired import resample_weights
 from spl.sweep import summary
 from spl.sweep.positions import Probe, Surroundings, free_ground, pick_bearings, place_sensors
 from spl.sweep.render import SweepTarget, cast, observe, sector_rays
 from spl.twin.meshes import CLASS_ID, MATERIAL_ID, MeshSoup
-from spl.twin.sensor_model import Caster
+from spl.twin.sensor_model import Caster, RayPattern
 
 NOISELESS = dict(
     range_noise_m=0.0, dropout_prob=0.0, signal_threshold=0.0, intensity_noise=0.0, foliage_transmission=0.0
@@ -318,3 +318,22 @@ def test_a_position_whose_scan_returns_nothing_is_a_miss_not_a_crash(quick_world
     short = Caster(_open_field(), dataclasses.replace(cfg.twin, max_range_m=2.5))  # nothing within 2.5 m
     body, n_rays, _ = cast(short, np.array([-20.0, 0, 0, 0, 0, 0]), np.zeros(2), 4.0, np.random.default_rng(0))
     assert body.shape == (0, 3) and n_rays > 0
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.floats(3.5, 45.0), st.floats(0.5, 6.0), st.floats(-np.pi, np.pi), st.sampled_from(["any", "ray", "pi", "-pi"])
+)
+def test_the_sorted_search_finds_the_sector_that_every_ray_gives(distance, neighbourhood, pole_azimuth, where):
+    # a pattern's azimuths: columns of 32 lasers, each laser's atan2 a little off in the last bits
+    pattern = RayPattern.build(TwinConfig())
+    azimuth = pattern.azimuth
+    if where == "ray":  # the pole exactly on a ray's azimuth: the ties at the sector's edges
+        pole_azimuth = float(azimuth[int((pole_azimuth + np.pi) / (2 * np.pi) * (len(azimuth) - 1))])
+    elif where != "any":  # the sector across the wrap
+        pole_azimuth = float(where.replace("pi", "1")) * np.pi
+    step = pattern.azimuth_step
+    every = sector_rays(azimuth, pole_azimuth, distance, neighbourhood, step)
+    searched = sector_rays(azimuth, pole_azimuth, distance, neighbourhood, step, pattern.by_azimuth)
+    assert len(every) and len(every) < len(azimuth) or distance <= neighbourhood
+    np.testing.assert_array_equal(searched, every)

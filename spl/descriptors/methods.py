@@ -104,6 +104,21 @@ class RowDescriptors:
             return made
         return made[self._order[np.searchsorted(self.rows[self._order], rows)]]
 
+    def forget(self, keep: tuple[str, int] | None = None) -> None:
+        """Drop the descriptors made so far (except those of `keep`, a (method, k)); the rows'
+        images stay."""
+        self._made = {key: made for key, made in self._made.items() if key == keep}
+        self._descriptors = {key: d for key, d in self._descriptors.items() if key == keep}
+
+    def made_bytes(self, method: str, k: int = 0) -> int:
+        """Bytes held by the method's descriptors made so far (0: not made)."""
+        made = self._made.get((method, k))
+        if made is None:
+            return 0
+        if isinstance(made, np.ndarray):
+            return made.nbytes
+        return sum(getattr(made, part).nbytes for part in ("data", "indices", "indptr"))  # a CSR matrix
+
     def similarity(self, method: str, k: int = 0):
         """How `get`'s descriptors of a method compare: (query, database) -> (Q, D)."""
         return self.descriptor(method, k).similarity

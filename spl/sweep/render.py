@@ -69,19 +69,43 @@ class Observed:
 
 
 def sector_rays(
-    azimuth: np.ndarray, pole_azimuth: float, distance: float, neighbourhood: float, step: float
+    azimuth: np.ndarray,
+    pole_azimuth: float,
+    distance: float,
+    neighbourhood: float,
+    step: float,
+    by_azimuth: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Indices of the rays (body-frame azimuths, firing columns `step` apart) that can pass within
     `neighbourhood` of a pole at `distance` in direction `pole_azimuth` (all of them when the
-    sensor is that close)."""
+    sensor is that close). `by_azimuth`: (the rays in order of azimuth, their sorted azimuths), to
+    look at the few rays near the sector only (a pattern's `by_azimuth`; the same rays)."""
     if distance <= neighbourhood:
         return np.arange(len(azimuth))
     half = np.arcsin(neighbourhood / distance) + step
+    near = np.arange(len(azimuth)) if by_azimuth is None else _around(*by_azimuth, pole_azimuth, half + 1e-6)
     # A real remainder finds the few candidates; the complex wrap decides among them, as it
     # decided over every ray (the two wraps differ in the last bits, never by 1e-9 rad)
-    near = np.flatnonzero(np.abs(np.remainder(azimuth - pole_azimuth + np.pi, 2 * np.pi) - np.pi) <= half + 1e-9)
+    near = near[np.abs(np.remainder(azimuth[near] - pole_azimuth + np.pi, 2 * np.pi) - np.pi) <= half + 1e-9]
     offset = np.angle(np.exp(1j * (azimuth[near] - pole_azimuth)))
     return near[np.abs(offset) <= half]
+
+
+def _around(order: np.ndarray, sorted_azimuth: np.ndarray, centre: float, width: float) -> np.ndarray:
+    """Indices (increasing) of every ray whose azimuth (in [-pi, pi]) lies within `width` of `centre`
+    on the circle, and maybe a few more: a sorted search on each side of the wrap."""
+    if width >= np.pi:
+        return np.arange(len(order))
+    spans = [(centre - width, centre + width)]
+    if centre - width < -np.pi:
+        spans.append((centre - width + 2 * np.pi, np.inf))
+    if centre + width > np.pi:
+        spans.append((-np.inf, centre + width - 2 * np.pi))
+    found = [
+        order[np.searchsorted(sorted_azimuth, a, "left") : np.searchsorted(sorted_azimuth, b, "right")]
+        for a, b in spans
+    ]
+    return np.sort(np.concatenate(found))  # the spans never overlap: together under a whole turn
 
 
 def cast(caster, pose: np.ndarray, pole_xy: np.ndarray, neighbourhood: float, rng: np.random.Generator):
@@ -91,9 +115,8 @@ def cast(caster, pose: np.ndarray, pole_xy: np.ndarray, neighbourhood: float, rn
     towards = frames.transform(np.array([[pole_xy[0] - apex[0], pole_xy[1] - apex[1], 0.0]]), rotation.T)[0]
     distance = float(np.hypot(*(pole_xy - apex[:2])))
     pattern = caster.pattern  # its azimuths and column step are computed once per caster
-    rays = sector_rays(
-        pattern.azimuth, float(np.arctan2(towards[1], towards[0])), distance, neighbourhood, pattern.azimuth_step
-    )
+    pole_azimuth = float(np.arctan2(towards[1], towards[0]))
+    rays = sector_rays(pattern.azimuth, pole_azimuth, distance, neighbourhood, pattern.azimuth_step, pattern.by_azimuth)
     result = caster.scan(pose[:3], pose[3:], rng, rays=rays)
     if not len(result["xyz"]):  # nothing came back (all beyond range or lost): an empty scan, not an error
         return np.zeros((0, 3), np.float32), len(rays), result

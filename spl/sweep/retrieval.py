@@ -75,7 +75,10 @@ def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_pat
         initargs=(config.train.threads,),
         env=parallel.PASSIVE_OPENMP,
     )
-    frames = in_draw_order(tasks, list(out))
+    try:
+        frames = in_draw_order(tasks, list(out))
+    finally:
+        _KEPT.clear()  # ranked in this process (one worker): nothing outlives the stage
     if not frames:
         return pd.DataFrame({c: pd.Series(dtype="int64") for c in RANK_COLUMNS})
     return pd.concat(frames, ignore_index=True)[RANK_COLUMNS]
@@ -117,13 +120,14 @@ def rank_task(task: RankTask) -> list[pd.DataFrame]:
 
     Only the answered queries are read and described: a `detected` one whose pole the detector
     missed ranks last whatever its descriptor (~14 % of the paper sweep's observations)."""
-    run, observations = task.inputs.run, task.inputs.observations
+    observations = task.inputs.observations
     method, k = task.method, task.k
     draws = [(int(seed), entries) for seed, entries in task.inputs.database.groupby("seed", sort=True)]
     answered = observations["detected"].to_numpy() | (observations["variant"] == "true").to_numpy()
     landmark = observations["landmark_id"].to_numpy()
     rows = np.arange(task.start, task.stop)
-    described, mine = descriptor(run, method, k), answered[rows]
+    databases = _kept_databases(task.inputs, draws, (method, k))
+    described, mine = descriptor(task.inputs.run, method, k), answered[rows]
     query = None  # a chunk of missed detections only: nothing to describe
     if mine.any():
         images = NpyRows(task.inputs.images)[rows[mine]]
@@ -131,13 +135,37 @@ def rank_task(task: RankTask) -> list[pd.DataFrame]:
         del images
     query_index = np.cumsum(mine) - 1  # row i of the chunk -> its row of `query` (where answered)
     out = []
-    for seed, entries in draws:
-        db = RowDescriptors(run, entries["row"].to_numpy()).get(method, entries["row"].to_numpy(), k)
+    for (seed, entries), database in zip(draws, databases):
+        db = database.get(method, entries["row"].to_numpy(), k)
         frame = _rank_chunk(
             observations, rows, (query, query_index), (db, described.similarity), entries, answered, landmark
         )
         out.append(frame.assign(method=method, train_seed=task.train_seed, seed=seed))
+        if database.made_bytes(method, k) > KEEP_BYTES:
+            database.forget()  # made again by the next task: cheaper than holding it (fourier's float64)
     return out
+
+
+#: This process's database of each draw (its images, read once) and the descriptors of the method it
+#: ranks now, kept from task to task: a worker ranks chunk after chunk of one method against the same
+#: draws, and each fresh read of a draw's 1,122 images through a new memory map faults every page in
+#: again (~0.13 s, a third of `raw`'s task).
+_KEPT: dict = {}
+#: The most bytes of one draw's database descriptors kept for the next task (`fourier`'s are 130 MB).
+KEEP_BYTES = 32 * 2**20
+
+
+def _kept_databases(inputs: RankInputs, draws: list[tuple[int, pd.DataFrame]], method: tuple[str, int]) -> list:
+    """One `RowDescriptors` per draw of this process (made for the first task of these draws),
+    holding the descriptors of `method` (a (name, k)) alone. A row's descriptors do not depend on
+    the rows described with it (the descriptor contract), so keeping them changes no byte."""
+    key = (str(inputs.run.dir), tuple((seed, entries["row"].to_numpy().tobytes()) for seed, entries in draws))
+    if _KEPT.get("key") != key:
+        _KEPT.clear()
+        _KEPT.update(key=key, databases=[RowDescriptors(inputs.run, e["row"].to_numpy()) for _, e in draws])
+    for database in _KEPT["databases"]:
+        database.forget(keep=method)
+    return _KEPT["databases"]
 
 
 def _rank_chunk(observations, rows, queries, db_of_method, entries, answered, landmark) -> pd.DataFrame:

@@ -89,6 +89,12 @@ class RayPattern:
         return np.arctan2(self.dirs_body[:, 1], self.dirs_body[:, 0])
 
     @functools.cached_property
+    def by_azimuth(self) -> tuple[np.ndarray, np.ndarray]:
+        """(the ray indices in order of azimuth, their azimuths sorted): a sector's rays by search."""
+        order = np.argsort(self.azimuth, kind="stable")
+        return order, self.azimuth[order]
+
+    @functools.cached_property
     def azimuth_step(self) -> float:
         """The angle between neighbouring firing columns (rad)."""
         return 2 * np.pi / max(len(np.unique(np.round(self.azimuth, 6))), 1)

@@ -38,11 +38,19 @@ def _building_fits(p: Placement, center: np.ndarray, half: np.ndarray, yaw: floa
     """Whether the whole footprint keeps the setback from the path and clears poles and buildings."""
     pts = rect_points(center, half, yaw, layout.BUILDING_SAMPLE_SPACING_M)
     too_close = (
-        p.path_tree.query(pts)[0].min() < p.cfg.building_setback_m
-        or p.pole_tree.query(pts)[0].min() < layout.BUILDING_POLE_CLEAR_M
+        _nearer_than(p.path_tree, pts, p.cfg.building_setback_m)
+        or _nearer_than(p.pole_tree, pts, layout.BUILDING_POLE_CLEAR_M)
         or p.footprints.distance(pts).min() < layout.BUILDING_GAP_M
     )
     return not too_close
+
+
+def _nearer_than(tree, pts: np.ndarray, clearance: float) -> bool:
+    """Whether any point has a tree point nearer than `clearance`: the nearest distances as a full
+    search gives them, searched only a little beyond the clearance (a 2-ms search per candidate
+    footprint over the whole corridor otherwise, 9.6 s of the paper world's 13.6 s)."""
+    distance = tree.query(pts, distance_upper_bound=clearance * (1 + 1e-9) + 1e-9)[0]
+    return bool(distance.min() < clearance)  # beyond the bound: inf
 
 
 def _mesh_buildings(p: Placement, bc: np.ndarray, bh: np.ndarray, by: np.ndarray, bz: np.ndarray) -> None:
