@@ -4,11 +4,9 @@ __version__ = "0.1.0"
 
 from pathlib import Path as _Path
 
-from spl import heap as _heap
 from spl import machine as _machine
 
 _machine.apply_portable()  # SPL_PORTABLE=1: before NumPy loads (spl/machine.py)
-_heap.keep_freed_memory()  # large arrays made again reuse freed memory (spl/heap.py)
 
 #: The public data files shipped with the package (see spl/data/README.md).
 DATA_DIR = _Path(__file__).resolve().parent / "data"

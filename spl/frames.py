@@ -71,7 +71,7 @@ def transform(points: np.ndarray, rotation: np.ndarray, translation: np.ndarray 
     points = np.asarray(points)
     r = np.asarray(rotation, dtype=points.dtype)
     t = None if translation is None else np.asarray(translation, dtype=points.dtype)
-    if len(points) < COLUMNWISE_FROM or (t is not None and t.ndim > 1):
+    if len(points) < COLUMNWISE_FROM or (t is not None and t.shape != (len(r),)):
         out = points[:, 0, None] * r[:, 0]
         out += points[:, 1, None] * r[:, 1]
         out += points[:, 2, None] * r[:, 2]

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from spl import machine, stages
+from spl import heap, machine, stages
 from spl.artifacts import (
     Run,
     StageResult,
@@ -197,8 +197,12 @@ def run_stage(
         for text in result.counts.get("warnings", []):
             warnings.warn(text, StageWarning, stacklevel=2)
     else:
-        with timed() as clock, PeakMemory() as peak:
-            output = compute(ctx, module)
+        heap.release_freed_memory()  # the peak counts this stage's blocks, not those an earlier one freed
+        try:
+            with timed() as clock, PeakMemory() as peak:
+                output = compute(ctx, module)
+        finally:
+            heap.release_freed_memory()  # nor does the process (a notebook's kernel) keep them after
         result = _result(stage, run, output, key, clock["seconds"])
         result.peak_rss_bytes = peak.bytes
         result.platform_key = machine.current_key()

@@ -114,3 +114,11 @@ def test_transform_rounds_as_the_sums_written_out_on_both_sides_of_its_switch(n,
     got = frames.transform(points, rotation, translation)
     assert got.dtype == points.dtype and got.flags.c_contiguous
     np.testing.assert_array_equal(got, expected)
+
+
+def test_transform_broadcasts_any_other_translation_as_before():
+    points = np.random.default_rng(3).normal(size=(frames.COLUMNWISE_FROM + 88, 3))
+    rotation = Rotation.from_euler("z", 0.3).as_matrix()
+    for translation in (np.array(2.5), np.array([2.5]), np.arange(len(points) * 3.0).reshape(-1, 3)):
+        expected = _transform_by_loop(points, rotation, None) + translation
+        np.testing.assert_array_equal(frames.transform(points, rotation, translation), expected)

@@ -115,9 +115,12 @@ class RowDescriptors:
         made = self._made.get((method, k))
         if made is None:
             return 0
-        if isinstance(made, np.ndarray):
-            return made.nbytes
-        return sum(getattr(made, part).nbytes for part in ("data", "indices", "indptr"))  # a CSR matrix
+        if hasattr(made, "nbytes"):
+            return int(made.nbytes)
+        parts = [getattr(made, part, None) for part in ("data", "indices", "indptr", "row", "col")]
+        if any(part is not None for part in parts):  # a SciPy sparse matrix
+            return sum(int(part.nbytes) for part in parts if part is not None)
+        return 2**63 - 1  # a user's descriptor of unknown size: never kept
 
     def similarity(self, method: str, k: int = 0):
         """How `get`'s descriptors of a method compare: (query, database) -> (Q, D)."""

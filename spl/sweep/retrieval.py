@@ -13,13 +13,14 @@ whose landmark is not in a draw's database (a subsampled database) is left out o
 from __future__ import annotations
 
 import itertools
+import multiprocessing
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from spl import catalog, parallel, protocol
+from spl import catalog, heap, parallel, protocol
 from spl.artifacts import Run
 from spl.config import Config
 from spl.descriptors.methods import RowDescriptors, available_methods, descriptor, training_seeds
@@ -71,7 +72,7 @@ def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_pat
         rank_task,
         tasks,
         workers=config.workers if len(observations) >= POOL_MIN_QUERIES else 1,
-        initializer=parallel.fixed_worker_threads,
+        initializer=start_ranking_worker,
         initargs=(config.train.threads,),
         env=parallel.PASSIVE_OPENMP,
     )
@@ -82,6 +83,16 @@ def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_pat
     if not frames:
         return pd.DataFrame({c: pd.Series(dtype="int64") for c in RANK_COLUMNS})
     return pd.concat(frames, ignore_index=True)[RANK_COLUMNS]
+
+
+def start_ranking_worker(torch_threads: int) -> None:
+    """Pool initializer: the stage's thread counts and, in a worker of its own (not in the stage's
+    process), freed blocks kept for the next arrays of their size (spl/heap.py: a chunk makes its
+    similarities, ringkey's products and fourier's float64 descriptors draw after draw); each task
+    gives back what it freed, so a worker holds its draws' images and one task's arrays at most."""
+    parallel.fixed_worker_threads(torch_threads)
+    if multiprocessing.parent_process() is not None:
+        heap.keep_freed_memory()
 
 
 def in_draw_order(tasks: list[RankTask], results: list[list[pd.DataFrame]]) -> list[pd.DataFrame]:
@@ -143,6 +154,8 @@ def rank_task(task: RankTask) -> list[pd.DataFrame]:
         out.append(frame.assign(method=method, train_seed=task.train_seed, seed=seed))
         if database.made_bytes(method, k) > KEEP_BYTES:
             database.forget()  # made again by the next task: cheaper than holding it (fourier's float64)
+    del query
+    heap.release_freed_memory()
     return out
 
 
