@@ -27,6 +27,7 @@ is changed) and does nothing on another C library.
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 
 MMAP_THRESHOLD = 512 * 2**20
@@ -50,6 +51,7 @@ def glibc_version() -> tuple[int, int] | None:
     return int(parts[0]), int(parts[1])
 
 
+@functools.cache  # looked up once: each ranking task and each stage gives memory back through it
 def _libc() -> ctypes.CDLL | None:
     version = glibc_version()
     if version is None or version < OLDEST_GLIBC:
