@@ -64,3 +64,32 @@ def test_pages_forked_workers_only_read_count_once():
         _INHERITED.clear()
     assert holding.bytes > 400 * 1024 * 1024
     assert peak.bytes < holding.bytes + 250 * 1024 * 1024
+
+
+def test_a_tree_that_does_not_grow_is_not_read_again_until_the_refresh():
+    # reading the PSS walks a process's page tables (~12 ms for a training worker): a steady tree is
+    # read once, then every `refresh` seconds, while its resident sets are sampled every tick
+    import time
+
+    with PeakMemory(interval=0.01, refresh=60.0) as steady:
+        time.sleep(0.5)
+    assert steady.ticks >= 10 and steady.reads == 1
+    with PeakMemory(interval=0.01, refresh=0.1) as refreshed:
+        time.sleep(0.5)
+    assert 3 <= refreshed.reads < refreshed.ticks
+
+
+def test_growth_beyond_the_margin_is_read_at_the_next_tick():
+    import time
+
+    with PeakMemory(interval=0.01, refresh=60.0) as before:
+        time.sleep(0.05)
+    with PeakMemory(interval=0.01, refresh=60.0) as peak:
+        time.sleep(0.05)
+        block = np.ones(200 * 1024 * 1024 // 8)  # 200 MB, touched
+        time.sleep(0.1)
+        reads_while_held, held = peak.reads, peak.bytes
+        del block
+        time.sleep(0.05)
+    assert reads_while_held >= 2
+    assert held > before.bytes + 150 * 1024 * 1024  # the sample saw it, not only the high-water mark at the end

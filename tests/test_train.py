@@ -120,16 +120,21 @@ def test_encoder_gives_unit_norm_128d_embeddings():
     assert torch.allclose(z.norm(dim=1), torch.ones(3), atol=1e-6)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(
     rows=st.integers(1, 9),
     cols=st.integers(2, 12),
+    odd_rows=st.booleans(),
+    odd_cols=st.booleans(),
     occupied=st.floats(0.05, 0.95),
     seed=st.integers(0, 2**16),
 )
-def test_the_fast_pools_are_max_pool2d_value_for_value_and_gradient_for_gradient(rows, cols, occupied, seed):
-    # the encoder's pools, against the calls they replace: the same maxima (odd sizes floored),
-    # and the same element of each window chosen, ties included (ReLU zeros tie in most windows)
+def test_the_fast_pools_are_max_pool2d_value_for_value_and_gradient_for_gradient(
+    rows, cols, odd_rows, odd_cols, occupied, seed
+):
+    # the encoder's pools, against the calls they replace: the same maxima (odd sizes floored, or
+    # wrapped at the ring's seam), and the same element of each window chosen, ties included (ReLU
+    # zeros tie in most windows); the ring pool with a gradient (training) and without (inference)
     g = torch.Generator().manual_seed(seed)
     x = torch.where(
         torch.rand(3, 1, 2 * rows + 1, 2 * cols, generator=g) < occupied,
@@ -137,16 +142,30 @@ def test_the_fast_pools_are_max_pool2d_value_for_value_and_gradient_for_gradient
         0.0,
     )
     assert torch.equal(max_pool_2x2(x), F.max_pool2d(x, 2))
-    y = torch.relu(torch.randn(2, 5, 2 * rows, 2 * cols + 2, generator=g))
+    y = torch.relu(torch.randn(2, 5, 2 * rows + odd_rows, 2 * cols + 2 + odd_cols, generator=g))
     y.masked_fill_(torch.rand(y.shape, generator=g) > occupied, 0.0)
     a, b = y.clone().requires_grad_(), y.clone().requires_grad_()
     fast = ring_max_pool_3x3(a)
     reference = F.max_pool2d(F.pad(b, (1, 1, 0, 0), mode="circular"), 3, stride=2, padding=(1, 0))
     assert torch.equal(fast, reference) and fast.is_contiguous()
+    with torch.no_grad():
+        assert torch.equal(ring_max_pool_3x3(y), reference)
     upstream = torch.randn(reference.shape, generator=g)
     fast.backward(upstream)
     reference.backward(upstream)
     assert torch.equal(a.grad, b.grad)
+
+
+def test_the_inference_pools_keep_max_pool2ds_nan_and_infinities():
+    x = torch.zeros(1, 2, 6, 8)
+    x[0, 0, 2, 3], x[0, 1, 0, 7], x[0, 1, 5, 0] = torch.nan, -torch.inf, torch.inf
+    with torch.no_grad():
+        for fast, reference in (
+            (max_pool_2x2(x), F.max_pool2d(x, 2)),
+            (ring_max_pool_3x3(x), F.max_pool2d(F.pad(x, (1, 1, 0, 0), mode="circular"), 3, 2, (1, 0))),
+        ):
+            assert torch.equal(fast.isnan(), reference.isnan()) and fast.isnan().any()
+            assert torch.equal(torch.nan_to_num(fast), torch.nan_to_num(reference))
 
 
 def test_augmenting_the_uint8_images_gives_the_values_of_augmenting_their_floats():

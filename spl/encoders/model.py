@@ -69,25 +69,78 @@ class PoleEncoder(nn.Module):
 
 
 def max_pool_2x2(x: torch.Tensor) -> torch.Tensor:
-    """`F.max_pool2d(x, 2)`, value for value, as the maximum of four strided views: ~2x faster on
-    one channel, where PyTorch's pooling kernel runs one window at a time. Only without a gradient
+    """`F.max_pool2d(x, 2)`, value for value, as elementwise maxima of strided views: ~3x faster on
+    one channel, where PyTorch's pooling kernel runs one window at a time. The rows' maxima come
+    first, of whole rows (contiguous), then the columns' of half as many. Only without a gradient
     to the input (the images never need one); with one, max_pool2d's own routing of ties is kept."""
     if x.requires_grad:
         return F.max_pool2d(x, 2)
     h, w = x.shape[-2] // 2 * 2, x.shape[-1] // 2 * 2
-    top, bottom = x[..., 0:h:2, :w], x[..., 1:h:2, :w]
-    upper = torch.maximum(top[..., 0::2], top[..., 1::2])
-    return torch.maximum(upper, torch.maximum(bottom[..., 0::2], bottom[..., 1::2]))
+    rows = torch.maximum(x[..., 0:h:2, :w], x[..., 1:h:2, :w])
+    return torch.maximum(rows[..., 0::2], rows[..., 1::2])
 
 
 def ring_max_pool_3x3(x: torch.Tensor) -> torch.Tensor:
     """3 x 3 max-pool, stride 2, circular along the columns and padded along the rows.
 
-    Pooled in channels-last layout, where PyTorch's kernel is vectorised over the channels (~7x
-    faster at 16 channels); the layout changes neither a value nor which element of a window
-    is its maximum (both kernels keep the first in window order), so the gradient is the same."""
-    x = F.pad(x, (1, 1, 0, 0), mode="circular").contiguous(memory_format=torch.channels_last)
-    return F.max_pool2d(x, 3, stride=2, padding=(1, 0)).contiguous()
+    Without a gradient (validation, embeddings), elementwise maxima of strided views (`_ring_pool_views`,
+    ~4x faster); with one, `RingMaxPool`: PyTorch's pooling kernel and its backward in channels-last
+    layout, where the kernel is vectorised over the channels (~7x faster at 16 channels than in
+    NCHW). Both give max_pool2d's values, and the kernel chooses the same element of every window
+    in either layout (the first in window order), so the gradient is the same too."""
+    if torch.is_grad_enabled() and x.requires_grad:
+        return RingMaxPool.apply(x)
+    return _ring_pool_views(x)
+
+
+class RingMaxPool(torch.autograd.Function):
+    """The circular pad, the layout change and the pool in one step, forward and backward.
+
+    Padding, then converting to channels-last, then pooling (as autograd composes them) copies the
+    activations twice forward and three times backward, with a zeroed gradient each way; here the
+    padded channels-last tensor is written once, and the gradient of its wrapped columns is added to
+    the columns they copy. The kernels are PyTorch's own, so every value and gradient is the same
+    (two-term sums at the wrapped columns, as the pad's backward makes them; tested against it)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        w = x.shape[-1]
+        padded = torch.empty((*x.shape[:-1], w + 2), dtype=x.dtype, device=x.device, memory_format=torch.channels_last)
+        padded[..., 1 : w + 1] = x
+        padded[..., 0] = x[..., w - 1]
+        padded[..., w + 1] = x[..., 0]
+        out, index = torch.ops.aten.max_pool2d_with_indices(padded, [3, 3], [2, 2], [1, 0])
+        ctx.save_for_backward(padded, index)
+        return out.contiguous()
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        padded, index = ctx.saved_tensors
+        w = padded.shape[-1] - 2
+        padded_grad = torch.ops.aten.max_pool2d_with_indices_backward(
+            grad, padded, [3, 3], [2, 2], [1, 0], [1, 1], False, index
+        )
+        x_grad = padded_grad[..., 1 : w + 1].contiguous()
+        x_grad[..., w - 1] += padded_grad[..., 0]
+        x_grad[..., 0] += padded_grad[..., w + 1]
+        return x_grad
+
+
+def _ring_pool_views(x: torch.Tensor) -> torch.Tensor:
+    """`ring_max_pool_3x3`'s values from strided views: output (r, c) is the maximum of rows
+    2r-1..2r+1 (those that exist) and columns 2c-1..2c+1 (mod the width). Rows first (whole rows,
+    contiguous), then the columns of half as many."""
+    h, w = x.shape[-2:]
+    out_h, out_w = (h + 1) // 2, (w + 1) // 2
+    centre, odd = x[..., 0::2, :], x[..., 1::2, :]  # rows 2r and 2r+1
+    edge = torch.full_like(centre[..., :1, :], -torch.inf)  # the pad's rows
+    below = torch.cat([odd, edge], -2) if h % 2 else odd
+    above = torch.cat([edge, odd[..., : out_h - 1, :]], -2)
+    rows = torch.maximum(torch.maximum(above, centre), below)
+    centre, odd = rows[..., 0::2], rows[..., 1::2]  # columns 2c and 2c+1
+    right = torch.cat([odd, rows[..., :1]], -1) if w % 2 else odd
+    left = torch.cat([rows[..., -1:], odd[..., : out_w - 1]], -1)
+    return torch.maximum(torch.maximum(left, centre), right)
 
 
 def uint8_tensor(images) -> torch.Tensor:

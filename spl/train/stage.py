@@ -22,13 +22,14 @@ NT-Xent to the B pairs. Every method runs under the same budget rule (spl/train/
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from spl import catalog, parallel
+from spl import catalog, heap, parallel
 from spl.artifacts import write_csv, write_json, write_parquet
 from spl.config import TrainConfig
 from spl.descriptors.raw import raw_embeddings
@@ -88,7 +89,7 @@ def compute(ctx: StageContext) -> StageOutput:
         train_and_embed,
         jobs,
         workers=workers,
-        initializer=parallel.fixed_worker_threads,
+        initializer=start_training_worker,
         initargs=(cfg.threads,),
         env=parallel.PASSIVE_OPENMP,
     )
@@ -198,8 +199,26 @@ def _raw(ctx: StageContext, images: np.ndarray, validation: ValidationSet | None
     return "raw/method.json"
 
 
+def start_training_worker(torch_threads: int) -> None:
+    """Pool initializer: the stage's thread counts and, in a worker of its own, freed blocks kept for
+    the next tensors of their size (spl/heap.py): every step makes the same activations and gradients
+    again, each a fresh mapping that faults in page by page otherwise (two SL/CL jobs at once, six
+    epochs of the paper run: 24.1 s against 22.4 s, system time 2.1 s against 0.2 s, the same peak
+    resident set of ~650 MB each, the same losses). Each job gives back what it freed at its end."""
+    parallel.fixed_worker_threads(torch_threads)
+    if multiprocessing.parent_process() is not None:
+        heap.keep_freed_memory()
+
+
 def train_and_embed(job: EncoderJob) -> float:
     """Train (or resume, or reuse) one encoder and write its embeddings; seconds taken."""
+    try:
+        return _train_and_embed(job)
+    finally:
+        heap.release_freed_memory()
+
+
+def _train_and_embed(job: EncoderJob) -> float:
     start = time.perf_counter()
     method, seed, cfg, folder, ts, validation = job.method, job.seed, job.cfg, job.folder, job.ts, job.validation
     images, progress = NpyRows(job.images), job.progress
