@@ -1,13 +1,15 @@
-"""glibc's default heap against the one 07's ranking workers set (spl/heap.py): seconds and kernel
-seconds of 07's ranking on a finished paper run, each in a fresh process, alternated.
+"""glibc's default heap against the one 05's training and 07's ranking workers set (spl/heap.py):
+seconds and kernel seconds on a finished paper run, each piece in a fresh process, alternated.
 
-    python benchmarks/bench_heap.py [--run runs/paper] [--queries 8192] [--repeats 2]
+    python benchmarks/bench_heap.py [--run runs/paper] [--queries 8192] [--epochs 6] [--repeats 2]
 
-07's ranking of the first `queries` sweep observations on the run's `workers` (every method and
-seed, the stage's own function), once with `SPL_MALLOC=default` (glibc's thresholds) and once with
-the workers' own, both giving the same bytes (a digest of the ranks); the ratio is the default's
-seconds over the workers' (medians of `repeats`). The kernel seconds are the process's and its
-workers'.
+07 ranking: the first `queries` sweep observations on the run's `workers` (every method and seed,
+the stage's own function). 05 training: an SL and a CL encoder at once on two spawned workers with
+05's initializer, `epochs` epochs of the run's training set through 05's loop (validated every
+`train.validate_every`). Each once with `SPL_MALLOC=default` (glibc's thresholds) and once with the
+workers' own, both giving the same bytes (a digest of the ranks, of the weights); the ratio is the
+default's seconds over the workers' (medians of `repeats`). The kernel seconds are the process's
+and its workers'.
 """
 
 from __future__ import annotations
@@ -35,7 +37,49 @@ def _rank(run_dir: str, n: int) -> str:
     return hashlib.sha256(pd.util.hash_pandas_object(ranks).to_numpy().tobytes()).hexdigest()
 
 
-PIECES = {"07 ranking": _rank}
+def _train(run_dir: str, epochs: int) -> str:
+    from spl import parallel
+    from spl.artifacts import Run
+    from spl.train.stage import start_training_worker
+
+    threads = Run.open(run_dir).config.train.threads
+    digests = parallel.imap_spawned(
+        _train_one,
+        [(run_dir, method, epochs) for method in ("sl", "cl")],
+        workers=2,
+        initializer=start_training_worker,
+        initargs=(threads,),
+        env=parallel.PASSIVE_OPENMP,
+    )
+    return hashlib.sha256("".join(digests).encode()).hexdigest()
+
+
+def _train_one(args: tuple[str, str, int]) -> str:
+    """`epochs` epochs of one method as 05 trains it; a digest of the weights."""
+    import torch
+
+    from spl import catalog
+    from spl.artifacts import Run
+    from spl.npy_rows import NpyRows
+    from spl.stages import POLE_IMAGE
+    from spl.train.loop import _epoch, build, validate
+    from spl.train.stage import training_inputs
+
+    run_dir, method, epochs = args
+    run = Run.open(run_dir)
+    config, cfg = run.config, run.config.train
+    images = NpyRows(run.input(POLE_IMAGE, "images.npy"))
+    _, ts, validation = training_inputs(catalog.observations(run), config)
+    encoder, objective = build(method, cfg, ts.n_classes, config.seed)
+    optimizer = torch.optim.Adam(list(encoder.parameters()) + list(objective.parameters()), lr=cfg.lr)
+    for epoch in range(1, epochs + 1):
+        _epoch(encoder, objective, optimizer, images, ts, cfg, config.seed, epoch, torch.device("cpu"))
+        if validation is not None and epoch % cfg.validate_every == 0:
+            validate(encoder, images, validation, cfg.eval_batch)
+    return hashlib.sha256(b"".join(v.numpy().tobytes() for v in encoder.state_dict().values())).hexdigest()
+
+
+PIECES = {"05 training": _train, "07 ranking": _rank}
 
 
 def child(piece: str, run_dir: str, n: int) -> None:
@@ -66,6 +110,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", default="runs/paper")
     parser.add_argument("--queries", type=int, default=8192)
+    parser.add_argument("--epochs", type=int, default=6)
+    parser.add_argument("--pieces", nargs="+", choices=list(PIECES), default=list(PIECES))
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--child", choices=list(PIECES), help=argparse.SUPPRESS)
     parser.add_argument("--n", type=int, default=0, help=argparse.SUPPRESS)
@@ -73,9 +119,10 @@ def main() -> None:
     if args.child:
         child(args.child, args.run, args.n)
         return
-    sizes = {"07 ranking": args.queries}
+    sizes = {"05 training": args.epochs, "07 ranking": args.queries}
     print(f"{args.run}: each piece in a fresh process, glibc's heap (SPL_MALLOC=default) against spl's")
-    for piece, n in sizes.items():
+    for piece in args.pieces:
+        n = sizes[piece]
         runs = {True: [], False: []}
         for _ in range(args.repeats):
             for default in (True, False):

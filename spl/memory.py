@@ -15,11 +15,14 @@ Reading a process's PSS is dear: the kernel walks its page tables (/proc/<pid>/s
 11.7 ms of system time for a 650 MB training worker), and reading the tree's every 0.2 s cost
 the paper study ~330 CPU seconds, 8 % of all it did (05: 206 s of system time). Its resident set
 size is cheap (/proc/<pid>/statm, ~20 us). So every `interval` the sampler reads each process's
-RSS, and reads the tree's PSS only when it can have grown: a process came or went, one's RSS
-rose more than `margin` above what it was at the last PSS read (a process's PSS grows by at most
-the pages it maps), or `refresh` seconds passed (pages another process stopped sharing). The
-peak so misses at most `margin` per process of growth between reads (8 MB each, against peaks of
-1-5 GB), besides what any sampling misses between two ticks.
+RSS, and reads the tree's PSS when it is likely to have grown: a process came or went, one's RSS
+rose more than `margin` above what it was at the last PSS read (the pages it maps), or `refresh`
+seconds passed. Between reads the tree can grow by `margin` per process unseen (8 MB each,
+against peaks of 1-5 GB), and for up to `refresh` seconds by what no resident set shows: pages
+that stop being shared (a forked worker writing its parent's pages, copy on write; another
+process unmapping what it shared). The tree is listed every `LIST_EVERY` ticks, so a new worker
+is first counted up to a second after it starts, and one that lives less is not; and any
+sampling misses what comes and goes between two ticks.
 """
 
 from __future__ import annotations

@@ -159,6 +159,21 @@ def fixed_worker_threads(torch_threads: int) -> None:
     torch.set_num_threads(torch_threads or os.cpu_count() or 1)
 
 
+_IN_SPAWNED_WORKER = False
+
+
+def in_spawned_worker() -> bool:
+    """True in a worker `imap_spawned` started (not where it runs its items in the calling process):
+    what only a process of its own may change (spl/heap.py's thresholds) is set there alone."""
+    return _IN_SPAWNED_WORKER
+
+
+def _start_spawned_worker(initializer: Callable[..., None], initargs: tuple) -> None:
+    global _IN_SPAWNED_WORKER
+    _IN_SPAWNED_WORKER = True
+    initializer(*initargs)
+
+
 def imap_spawned(
     fn: Callable[[T], R],
     items: Sequence[T],
@@ -186,8 +201,8 @@ def imap_spawned(
     pool = ProcessPoolExecutor(
         min(workers, len(items)),
         mp_context=multiprocessing.get_context("spawn"),
-        initializer=initializer,
-        initargs=initargs,
+        initializer=_start_spawned_worker,
+        initargs=(initializer, initargs),
     )
     saved = {name: os.environ.get(name) for name in env or {}}
     os.environ.update(env or {})

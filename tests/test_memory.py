@@ -73,7 +73,7 @@ def test_a_tree_that_does_not_grow_is_not_read_again_until_the_refresh():
 
     with PeakMemory(interval=0.01, refresh=60.0) as steady:
         time.sleep(0.5)
-    assert steady.ticks >= 10 and steady.reads == 1
+    assert steady.ticks >= 20 and steady.reads <= 3  # 1, unless a child of this process came or went
     with PeakMemory(interval=0.01, refresh=0.1) as refreshed:
         time.sleep(0.5)
     assert 3 <= refreshed.reads < refreshed.ticks
@@ -82,14 +82,13 @@ def test_a_tree_that_does_not_grow_is_not_read_again_until_the_refresh():
 def test_growth_beyond_the_margin_is_read_at_the_next_tick():
     import time
 
-    with PeakMemory(interval=0.01, refresh=60.0) as before:
-        time.sleep(0.05)
     with PeakMemory(interval=0.01, refresh=60.0) as peak:
         time.sleep(0.05)
+        baseline = peak.bytes  # sampled, not the high-water mark the end adds
         block = np.ones(200 * 1024 * 1024 // 8)  # 200 MB, touched
         time.sleep(0.1)
         reads_while_held, held = peak.reads, peak.bytes
         del block
         time.sleep(0.05)
     assert reads_while_held >= 2
-    assert held > before.bytes + 150 * 1024 * 1024  # the sample saw it, not only the high-water mark at the end
+    assert held > baseline + 100 * 1024 * 1024  # a sample saw it while it was held

@@ -97,3 +97,19 @@ def test_the_main_process_keeps_its_blas_threads():
     assert before
     list(parallel.imap(abs, [-1, -2], workers=2, progress=False))
     assert _blas_threads() == before
+
+
+def _worker_flag(_item) -> bool:
+    return parallel.in_spawned_worker()
+
+
+def _no_setup() -> None:
+    pass
+
+
+def test_only_a_spawned_worker_says_it_is_one():
+    # what only a process of its own may set (spl/heap.py's thresholds) asks this, and the items
+    # of a one-worker call run in the calling process, which must not be changed for its later work
+    assert list(parallel.imap_spawned(_worker_flag, [0, 1], workers=2, initializer=_no_setup)) == [True, True]
+    assert list(parallel.imap_spawned(_worker_flag, [0, 1], workers=1, initializer=_no_setup)) == [False, False]
+    assert not parallel.in_spawned_worker()

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.autograd.function import once_differentiable
 
 
 class RingConv(nn.Conv2d):
@@ -87,7 +88,10 @@ def ring_max_pool_3x3(x: torch.Tensor) -> torch.Tensor:
     ~4x faster); with one, `RingMaxPool`: PyTorch's pooling kernel and its backward in channels-last
     layout, where the kernel is vectorised over the channels (~7x faster at 16 channels than in
     NCHW). Both give max_pool2d's values, and the kernel chooses the same element of every window
-    in either layout (the first in window order), so the gradient is the same too."""
+    in either layout (the first in window order), so the gradient is the same too. One difference:
+    where +0 and -0 tie as a window's maximum, the views may keep the other zero (equal under ==).
+    The stem's BatchNorm makes a -0 only where a channel's mean is exactly zero, and the paper run's
+    97,195 embeddings of every encoder are the same bytes."""
     if torch.is_grad_enabled() and x.requires_grad:
         return RingMaxPool.apply(x)
     return _ring_pool_views(x)
@@ -114,6 +118,7 @@ class RingMaxPool(torch.autograd.Function):
         return out.contiguous()
 
     @staticmethod
+    @once_differentiable  # a second derivative through it is refused, not silently zero
     def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
         padded, index = ctx.saved_tensors
         w = padded.shape[-1] - 2

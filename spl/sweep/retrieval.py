@@ -13,7 +13,6 @@ whose landmark is not in a draw's database (a subsampled database) is left out o
 from __future__ import annotations
 
 import itertools
-import multiprocessing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -91,7 +90,7 @@ def start_ranking_worker(torch_threads: int) -> None:
     similarities, ringkey's products and fourier's float64 descriptors draw after draw); each task
     gives back what it freed, so a worker holds its draws' images and one task's arrays at most."""
     parallel.fixed_worker_threads(torch_threads)
-    if multiprocessing.parent_process() is not None:
+    if parallel.in_spawned_worker():
         heap.keep_freed_memory()
 
 

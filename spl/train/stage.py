@@ -22,7 +22,6 @@ NT-Xent to the B pairs. Every method runs under the same budget rule (spl/train/
 
 from __future__ import annotations
 
-import multiprocessing
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -202,11 +201,12 @@ def _raw(ctx: StageContext, images: np.ndarray, validation: ValidationSet | None
 def start_training_worker(torch_threads: int) -> None:
     """Pool initializer: the stage's thread counts and, in a worker of its own, freed blocks kept for
     the next tensors of their size (spl/heap.py): every step makes the same activations and gradients
-    again, each a fresh mapping that faults in page by page otherwise (two SL/CL jobs at once, six
-    epochs of the paper run: 24.1 s against 22.4 s, system time 2.1 s against 0.2 s, the same peak
-    resident set of ~650 MB each, the same losses). Each job gives back what it freed at its end."""
+    again, each a fresh mapping that faults in page by page otherwise (`benchmarks/bench_heap.py
+    --pieces "05 training"`: an SL and a CL job at once, six epochs of the paper run, 33.5 s against
+    30.3 s, 5.1 s in the kernel against 1.8 s, the same weights and ~650 MB peak each). Each job gives
+    back what it freed at its end."""
     parallel.fixed_worker_threads(torch_threads)
-    if multiprocessing.parent_process() is not None:
+    if parallel.in_spawned_worker():
         heap.keep_freed_memory()
 
 
