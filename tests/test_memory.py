@@ -5,8 +5,16 @@ from __future__ import annotations
 import multiprocessing
 
 import numpy as np
+import psutil
 
 from spl.memory import PeakMemory
+
+
+def _own_pss() -> int:
+    """This process's own proportional set size: the baseline of the tests below. A baseline of the
+    whole tree would count children of this test process (another test's pool winding down) that
+    may be gone by the time the sample under test is taken."""
+    return psutil.Process().memory_full_info().pss
 
 
 def _hold(megabytes: int) -> int:
@@ -15,20 +23,18 @@ def _hold(megabytes: int) -> int:
 
 
 def test_the_peak_sees_an_allocation_that_is_gone_by_the_end():
-    with PeakMemory(interval=0.01) as before:
-        pass
+    before = _own_pss()
     with PeakMemory(interval=0.01) as peak:
         _hold(600)  # above spl.heap.MMAP_THRESHOLD: never a freed block this process kept
-    assert peak.bytes > before.bytes + 550 * 1024 * 1024
+    assert peak.bytes > before + 550 * 1024 * 1024
 
 
 def test_the_peak_counts_worker_processes():
-    with PeakMemory(interval=0.01) as alone:
-        pass
+    alone = _own_pss()
     ctx = multiprocessing.get_context("fork")
     with PeakMemory(interval=0.01) as peak, ctx.Pool(1) as pool:
         pool.map(_hold_long, [400])
-    assert peak.bytes > alone.bytes + 300 * 1024 * 1024
+    assert peak.bytes > alone + 300 * 1024 * 1024
 
 
 def _hold_long(megabytes: int) -> int:
@@ -82,9 +88,9 @@ def test_a_tree_that_does_not_grow_is_not_read_again_until_the_refresh():
 def test_growth_beyond_the_margin_is_read_at_the_next_tick():
     import time
 
+    baseline = _own_pss()
     with PeakMemory(interval=0.01, refresh=60.0) as peak:
         time.sleep(0.05)
-        baseline = peak.bytes  # sampled, not the high-water mark the end adds
         block = np.ones(200 * 1024 * 1024 // 8)  # 200 MB, touched
         time.sleep(0.1)
         reads_while_held, held = peak.reads, peak.bytes
