@@ -4,8 +4,8 @@ seconds and kernel seconds on a finished paper run, each piece in a fresh proces
     python benchmarks/bench_heap.py [--run runs/paper] [--queries 8192] [--epochs 6] [--repeats 2]
 
 07 ranking: the first `queries` sweep observations on the run's `workers` (every method and seed,
-the stage's own function). 05 training: an SL and a CL encoder at once on two spawned workers with
-05's initializer, `epochs` epochs of the run's training set through 05's loop (validated every
+the stage's own function). 05 training: an SL and a CL encoder at once on two spawned workers set up as
+05's are, `epochs` epochs of the run's training set through 05's loop (validated every
 `train.validate_every`). Each once with `SPL_MALLOC=default` (glibc's thresholds) and once with the
 workers' own, both giving the same bytes (a digest of the ranks, of the weights); the ratio is the
 default's seconds over the workers' (medians of `repeats`). The kernel seconds are the process's
@@ -40,16 +40,16 @@ def _rank(run_dir: str, n: int) -> str:
 def _train(run_dir: str, epochs: int) -> str:
     from spl import parallel
     from spl.artifacts import Run
-    from spl.train.stage import start_training_worker
 
     threads = Run.open(run_dir).config.train.threads
     digests = parallel.imap_spawned(
         _train_one,
         [(run_dir, method, epochs) for method in ("sl", "cl")],
         workers=2,
-        initializer=start_training_worker,
+        initializer=parallel.fixed_worker_threads,
         initargs=(threads,),
         env=parallel.PASSIVE_OPENMP,
+        keep_freed_memory=True,  # as 05 runs them
     )
     return hashlib.sha256("".join(digests).encode()).hexdigest()
 

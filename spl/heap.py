@@ -13,11 +13,12 @@ and go back to it) and lets the heap's free top grow to `TRIM_THRESHOLD` before 
 The price is memory: a freed block stays resident until a block of its size is made again (at
 the heap's top up to `TRIM_THRESHOLD`, below a live block for as long as that lives). Set in
 every process, it cost the paper study's 07 2 GB of peak memory (5.44 GB against 3.40), so it is
-set only where it was measured to pay and where the memory is bounded: 05's training workers
-(`train.stage.start_training_worker`: a step's tensors, made again every step; ×1.11 on two jobs)
-and 07's ranking workers (`sweep.retrieval.start_ranking_worker`), which give back every free page
-after each job or task (`release_freed_memory`, glibc's `malloc_trim`). The pipeline also gives back what a stage freed
-before and after it computes, so a stage's peak memory counts its own blocks.
+set only where it was measured to pay and where the memory is bounded, in the spawned workers
+that ask for it (`parallel.imap_spawned(..., keep_freed_memory=True)`): 05's training workers (a
+step's tensors, made again every step; ×1.11 on two jobs) and 07's ranking workers, which give
+back every free page after each job or task (`release_freed_memory`, glibc's `malloc_trim`). The
+pipeline also gives back what a stage freed before and after it computes, so a stage's peak
+memory counts its own blocks.
 
 Speed only: no value depends on where an array lives (the quick study's pinned digests and the
 paper run's outputs are the same bytes). `SPL_MALLOC=default` leaves glibc's settings (to

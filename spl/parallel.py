@@ -159,18 +159,11 @@ def fixed_worker_threads(torch_threads: int) -> None:
     torch.set_num_threads(torch_threads or os.cpu_count() or 1)
 
 
-_IN_SPAWNED_WORKER = False
+def _start_spawned_worker(initializer: Callable[..., None], initargs: tuple, keep_freed_memory: bool) -> None:
+    if keep_freed_memory:
+        from spl import heap
 
-
-def in_spawned_worker() -> bool:
-    """True in a worker `imap_spawned` started (not where it runs its items in the calling process):
-    what only a process of its own may change (spl/heap.py's thresholds) is set there alone."""
-    return _IN_SPAWNED_WORKER
-
-
-def _start_spawned_worker(initializer: Callable[..., None], initargs: tuple) -> None:
-    global _IN_SPAWNED_WORKER
-    _IN_SPAWNED_WORKER = True
+        heap.keep_freed_memory()
     initializer(*initargs)
 
 
@@ -182,13 +175,17 @@ def imap_spawned(
     initializer: Callable[..., None],
     initargs: tuple = (),
     env: dict[str, str] | None = None,
+    keep_freed_memory: bool = False,
 ) -> Iterator[R]:
     """Yield fn(item) for every item, in order, from `workers` fresh (spawned) processes, each
     set up once by `initializer(*initargs)` (load a scene, fix thread counts); streaming.
 
     For work that holds state a fork must not copy: torch after its OpenMP pool has run (a fork
     can deadlock), an Open3D scene with its own threads. `env` is set while the workers start
-    (they inherit it) and restored after. One worker or one item runs in this process."""
+    (they inherit it) and restored after. `keep_freed_memory`: the workers keep freed blocks for
+    the next arrays of their size (spl/heap.py; `fn` gives them back with `heap.release_freed_memory`
+    where a worker must not hold them between items). One worker or one item runs in this process,
+    whose heap is left as it is: it goes on to other work."""
     if workers <= 1 or len(items) <= 1:
         initializer(*initargs)
         for item in items:
@@ -202,7 +199,7 @@ def imap_spawned(
         min(workers, len(items)),
         mp_context=multiprocessing.get_context("spawn"),
         initializer=_start_spawned_worker,
-        initargs=(initializer, initargs),
+        initargs=(initializer, initargs, keep_freed_memory),
     )
     saved = {name: os.environ.get(name) for name in env or {}}
     os.environ.update(env or {})

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_info
 
-from spl import parallel
+from spl import heap, parallel
 from spl.config import twin_profile
 from spl.twin import writer
 
@@ -99,17 +99,30 @@ def test_the_main_process_keeps_its_blas_threads():
     assert _blas_threads() == before
 
 
-def _worker_flag(_item) -> bool:
-    return parallel.in_spawned_worker()
+def _refill_faults(_item) -> int:
+    """Page faults of filling a 64 MB array again after one was made and freed (spl/heap.py)."""
+    import resource
+
+    block = np.ones(8 * 2**20)
+    del block
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    block = np.ones(8 * 2**20)
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before + int(block[0] - 1)
 
 
 def _no_setup() -> None:
     pass
 
 
-def test_only_a_spawned_worker_says_it_is_one():
-    # what only a process of its own may set (spl/heap.py's thresholds) asks this, and the items
-    # of a one-worker call run in the calling process, which must not be changed for its later work
-    assert list(parallel.imap_spawned(_worker_flag, [0, 1], workers=2, initializer=_no_setup)) == [True, True]
-    assert list(parallel.imap_spawned(_worker_flag, [0, 1], workers=1, initializer=_no_setup)) == [False, False]
-    assert not parallel.in_spawned_worker()
+@pytest.mark.skipif((heap.glibc_version() or (0, 0)) < heap.OLDEST_GLIBC, reason="glibc 2.35 or later")
+def test_only_spawned_workers_that_ask_keep_freed_memory(monkeypatch):
+    # what only a process of its own may change: the items of a one-worker call run in the calling
+    # process, which goes on to other work, and its heap is left as it is
+    monkeypatch.delenv("SPL_MALLOC", raising=False)
+    huge_pages = 8 * 2**20 * 8 // 2**21  # NumPy asks for 2 MB pages for large arrays; 4 kB ones fault more
+    kept = parallel.imap_spawned(_refill_faults, [0, 1], workers=2, initializer=_no_setup, keep_freed_memory=True)
+    assert max(kept) <= 2
+    default = parallel.imap_spawned(_refill_faults, [0, 1], workers=2, initializer=_no_setup)
+    assert min(default) >= huge_pages // 2
+    here = parallel.imap_spawned(_refill_faults, [0], workers=1, initializer=_no_setup, keep_freed_memory=True)
+    assert min(here) >= huge_pages // 2

@@ -71,9 +71,13 @@ def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_pat
         rank_task,
         tasks,
         workers=config.workers if len(observations) >= POOL_MIN_QUERIES else 1,
-        initializer=start_ranking_worker,
+        initializer=parallel.fixed_worker_threads,
         initargs=(config.train.threads,),
         env=parallel.PASSIVE_OPENMP,
+        # a chunk makes its similarities, ringkey's products and fourier's float64 descriptors draw
+        # after draw; each task gives back what it freed, so a worker holds its draws' images and one
+        # task's arrays at most
+        keep_freed_memory=True,
     )
     try:
         frames = in_draw_order(tasks, list(out))
@@ -82,16 +86,6 @@ def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_pat
     if not frames:
         return pd.DataFrame({c: pd.Series(dtype="int64") for c in RANK_COLUMNS})
     return pd.concat(frames, ignore_index=True)[RANK_COLUMNS]
-
-
-def start_ranking_worker(torch_threads: int) -> None:
-    """Pool initializer: the stage's thread counts and, in a worker of its own (not in the stage's
-    process), freed blocks kept for the next arrays of their size (spl/heap.py: a chunk makes its
-    similarities, ringkey's products and fourier's float64 descriptors draw after draw); each task
-    gives back what it freed, so a worker holds its draws' images and one task's arrays at most."""
-    parallel.fixed_worker_threads(torch_threads)
-    if parallel.in_spawned_worker():
-        heap.keep_freed_memory()
 
 
 def in_draw_order(tasks: list[RankTask], results: list[list[pd.DataFrame]]) -> list[pd.DataFrame]:

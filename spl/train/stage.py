@@ -88,9 +88,14 @@ def compute(ctx: StageContext) -> StageOutput:
         train_and_embed,
         jobs,
         workers=workers,
-        initializer=start_training_worker,
+        initializer=parallel.fixed_worker_threads,
         initargs=(cfg.threads,),
         env=parallel.PASSIVE_OPENMP,
+        # every step makes the same activations and gradients again, each a fresh mapping that faults
+        # in page by page otherwise (`benchmarks/bench_heap.py --pieces "05 training"`: an SL and a CL
+        # job at once, six epochs of the paper run, 33.5 s against 30.3 s, 5.1 s in the kernel against
+        # 1.8 s, the same weights and ~650 MB peak each); each job gives them back at its end
+        keep_freed_memory=True,
     )
     for job, elapsed in zip(jobs, seconds):
         out.counts[f"{job.method}_seed{job.k}_seconds"] = round(elapsed, 2)
@@ -196,18 +201,6 @@ def _raw(ctx: StageContext, images: np.ndarray, validation: ValidationSet | None
         )
     write_json(ctx.output("raw/method.json"), record)
     return "raw/method.json"
-
-
-def start_training_worker(torch_threads: int) -> None:
-    """Pool initializer: the stage's thread counts and, in a worker of its own, freed blocks kept for
-    the next tensors of their size (spl/heap.py): every step makes the same activations and gradients
-    again, each a fresh mapping that faults in page by page otherwise (`benchmarks/bench_heap.py
-    --pieces "05 training"`: an SL and a CL job at once, six epochs of the paper run, 33.5 s against
-    30.3 s, 5.1 s in the kernel against 1.8 s, the same weights and ~650 MB peak each). Each job gives
-    back what it freed at its end."""
-    parallel.fixed_worker_threads(torch_threads)
-    if parallel.in_spawned_worker():
-        heap.keep_freed_memory()
 
 
 def train_and_embed(job: EncoderJob) -> float:
