@@ -6,6 +6,7 @@ the training of several encoders at once as 05_train runs them (a pool of spawne
     python benchmarks/bench_train.py --jobs 2 --against-threads 2   # + those jobs at 2 threads each
     python benchmarks/bench_train.py --pools           # + the encoder's pools vs F.max_pool2d's
     python benchmarks/bench_train.py --run runs/paper  # + a full-size epoch of the run, per step
+    python benchmarks/bench_train.py --against /tmp/before  # + against the code of another checkout
 
 Random 80 x 360 Pole-Images (7% occupied) in batches of 2B images, the study's default
 encoder; ratios are against a baseline measured in the same run: training against forward-only
@@ -17,14 +18,21 @@ gradients sum in another order). `--pools`: training and embedding with the enco
 against the same network pooling with `F.max_pool2d` as it did before (the same bytes); the embedding
 rate is also printed against passes of 256 images (the default before; the same bytes),
 alternated, medians of 7. `--run`: one epoch of the run's training set through 05's own loop
-pieces, with the share of time per step.
+pieces, with the share of time per step. `--against CHECKOUT`: SL and CL training and embedding
+images/s of this checkout's code against another's (`git worktree add /tmp/before HEAD~1`), each
+in its own process importing its own `spl`, alternated, medians of 5.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import time
 import types
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -233,6 +241,31 @@ def pooled_rate(work: list[tuple], threads: int, batch_images: int) -> float:
     return sum(steps for _, steps, *_ in work) * batch_images / (time.perf_counter() - start)
 
 
+def checkout_rates(checkout: Path, steps: int, batch_tracks: int) -> dict[str, float]:
+    """SL and CL training and embedding images/s (CPU) with the `spl` of `checkout`, in a process of
+    its own (this file, run by `--rates-only`)."""
+    env = {**os.environ, "PYTHONPATH": str(checkout)}
+    command = [sys.executable, __file__, "--rates-only", "--steps", str(steps), "--batch-tracks", str(batch_tracks)]
+    done = subprocess.run(command, env=env, cwd=checkout, capture_output=True, text=True, check=True)
+    rates = json.loads(done.stdout.strip().splitlines()[-1])
+    if Path(rates.pop("spl")).resolve() != (checkout / "spl").resolve():
+        raise RuntimeError(f"the process for {checkout} imported another spl")
+    return rates
+
+
+def against_ratios(other: Path, steps: int, batch_tracks: int, repeats: int = 5) -> None:
+    """This checkout's rates against `other`'s, alternated, medians of `repeats`."""
+    here = Path(__file__).resolve().parent.parent
+    rates = {"this": [], "other": []}
+    for _ in range(repeats):
+        for name, checkout in (("other", other), ("this", here)):
+            rates[name].append(checkout_rates(checkout, steps, batch_tracks))
+    print(f"\nthis checkout ({here}) against {other}, medians of {repeats} alternated processes:")
+    for key in ("train sl", "train cl", "embed"):
+        this, before = (float(np.median([r[key] for r in rates[name]])) for name in ("this", "other"))
+        print(f"{key:9s} {this:8.1f} images/s against {before:8.1f}: ratio {this / before:.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=10)
@@ -244,11 +277,19 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=TrainConfig.threads, help="torch threads per encoder")
     parser.add_argument("--against-threads", type=int, default=0, help="with --jobs: also at this many threads each")
     parser.add_argument("--pools", action="store_true", help="also the encoder's pools against F.max_pool2d's")
+    parser.add_argument("--against", type=Path, default=None, help="also against another checkout's code")
+    parser.add_argument("--rates-only", action="store_true", help=argparse.SUPPRESS)  # one side of --against
     args = parser.parse_args()
     cfg = TrainConfig(threads=args.threads)
     torch.set_num_threads(cfg.threads)
     device = torch.device(args.device)
     amp = not args.no_amp
+    if args.rates_only:
+        import spl
+
+        rates = {f"train {m}": train_rate((m, args.steps, args.batch_tracks, "cpu", False)) for m in ("sl", "cl")}
+        print(json.dumps({**rates, "embed": embed_rate(torch.device("cpu")), "spl": str(Path(spl.__file__).parent)}))
+        return
     rates = {m: train_rate((m, args.steps, args.batch_tracks, args.device, amp)) for m in ("sl", "cl")}
     embedding = embed_rate(device)
     n = 2 * args.batch_tracks
@@ -278,6 +319,8 @@ def main() -> None:
         pool_ratios(args.batch_tracks)
     if args.run:
         epoch_profile(args.run)
+    if args.against:
+        against_ratios(args.against.resolve(), args.steps, args.batch_tracks)
 
 
 if __name__ == "__main__":

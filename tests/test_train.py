@@ -9,6 +9,7 @@ import torch
 import torch.nn.functional as F
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from torch import nn
 
 from spl import catalog, stages
 from spl.artifacts import Run, write_parquet
@@ -16,7 +17,15 @@ from spl.config import TrainConfig, load_config
 from spl.descriptors.raw import raw_embeddings
 from spl.encoders.checkpoint import load_encoder
 from spl.encoders.embedding import MIN_PASS, embed, embed_batch, passes
-from spl.encoders.model import PoleEncoder, RingConv, images_to_tensor, max_pool_2x2, ring_max_pool_3x3, uint8_tensor
+from spl.encoders.model import (
+    PoleEncoder,
+    RingConv,
+    images_to_tensor,
+    max_pool_2x2,
+    ring_max_pool_3x3,
+    ring_pad,
+    uint8_tensor,
+)
 from spl.errors import ConfigError
 from spl.pipeline import run_stage
 from spl.train.augment import augment
@@ -112,6 +121,57 @@ def test_ring_convolution_is_periodic_in_theta():
         assert torch.allclose(conv(torch.roll(x, k, dims=3)), torch.roll(conv(x), k, dims=3), atol=1e-6)
 
 
+@settings(max_examples=30, deadline=None)
+@given(
+    channels=st.integers(1, 4),
+    cols=st.integers(1, 9),
+    pad=st.integers(0, 2),
+    channels_last=st.booleans(),
+    seed=st.integers(0, 2**16),
+)
+def test_ring_pad_is_the_circular_pad_in_the_inputs_layout(channels, cols, pad, channels_last, seed):
+    x = torch.randn(2, channels, 3, max(cols, pad), generator=torch.Generator().manual_seed(seed))
+    if channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+    padded = ring_pad(x, pad)
+    assert torch.equal(padded, F.pad(x, (pad, pad, 0, 0), mode="circular"))
+    layout = torch.channels_last if channels_last else torch.contiguous_format
+    assert padded.is_contiguous(memory_format=layout)
+
+
+def test_every_convolution_of_the_encoder_reads_channels_last_forward_and_backward():
+    # oneDNN converts an NCHW input (and its gradient) to NHWC and back around every convolution:
+    # the layout is the encoder's speed (spl/encoders/model.py), so a stray NCHW step fails here
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class Layouts(TorchDispatchMode):
+        def __init__(self):
+            super().__init__()
+            self.seen = []
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            if func.overloadpacket in (torch.ops.aten.convolution, torch.ops.aten.convolution_backward):
+                tensors = [a for a in args[:3] if isinstance(a, torch.Tensor) and a.dim() == 4]
+                self.seen.append(
+                    (
+                        func.overloadpacket.__name__,
+                        [t.is_contiguous(memory_format=torch.channels_last) for t in tensors],
+                    )
+                )
+            return func(*args, **(kwargs or {}))
+
+    encoder = PoleEncoder()
+    x = images_to_tensor(np.random.default_rng(0).integers(0, 256, (4, 80, 360), dtype=np.uint8))
+    convolutions = sum(isinstance(m, nn.Conv2d) for m in encoder.modules())
+    with Layouts() as layouts:
+        encoder.train()(x).sum().backward()
+        with torch.no_grad():
+            encoder.eval()(x)
+    names = [name for name, _ in layouts.seen]
+    assert names.count("convolution") == 2 * convolutions and names.count("convolution_backward") == convolutions
+    assert all(all(flags) for _, flags in layouts.seen), layouts.seen
+
+
 def test_encoder_gives_unit_norm_128d_embeddings():
     encoder = PoleEncoder().eval()
     with torch.no_grad():
@@ -147,7 +207,7 @@ def test_the_fast_pools_are_max_pool2d_value_for_value_and_gradient_for_gradient
     a, b = y.clone().requires_grad_(), y.clone().requires_grad_()
     fast = ring_max_pool_3x3(a)
     reference = F.max_pool2d(F.pad(b, (1, 1, 0, 0), mode="circular"), 3, stride=2, padding=(1, 0))
-    assert torch.equal(fast, reference) and fast.is_contiguous()
+    assert torch.equal(fast, reference) and fast.is_contiguous(memory_format=torch.channels_last)
     with torch.no_grad():
         assert torch.equal(ring_max_pool_3x3(y), reference)
     upstream = torch.randn(reference.shape, generator=g)

@@ -5,6 +5,11 @@ columns and with zeros along the radius. The image is first max-pooled 2 x 2 (a 
 return survives a max-pool, unlike an average), then a stride-2 stem and a max-pool bring it
 to 10 x 45 before the first stage: ~9 M multiply-adds per image with the default widths
 (ResNet-18 at full resolution: ~2 G), which is what a 2-core CPU can train in minutes.
+
+Activations and weights are channels-last (NHWC) throughout: oneDNN's convolutions and their
+backward run ~1.4x faster so on this small network than in NCHW, where every convolution
+converted its input and output, and the stem's weight gradient (one input channel) ran ~13x
+slower. The circular pad keeps that layout (`ring_pad`; `F.pad(mode="circular")` returns NCHW).
 """
 
 from __future__ import annotations
@@ -25,7 +30,14 @@ class RingConv(nn.Conv2d):
         self.pad = kernel // 2
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return super().forward(F.pad(x, (self.pad, self.pad, 0, 0), mode="circular"))
+        return super().forward(ring_pad(x, self.pad))
+
+
+def ring_pad(x: torch.Tensor, pad: int) -> torch.Tensor:
+    """`F.pad(x, (pad, pad, 0, 0), mode="circular")`, value for value, in x's memory layout."""
+    if pad == 0:  # cat with empty tensors may pick another layout
+        return x
+    return torch.cat([x[..., x.shape[-1] - pad :], x, x[..., :pad]], dim=-1)
 
 
 class BasicBlock(nn.Module):
@@ -59,9 +71,10 @@ class PoleEncoder(nn.Module):
             BasicBlock(w[2], w[3], stride=2),  # (B, w3, 2, 6)
         )
         self.head = nn.Linear(w[3], dim)
+        self.to(memory_format=torch.channels_last)  # loaded weights are copied into this layout
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = max_pool_2x2(x)  # (B, 1, 40, 180)
+        x = max_pool_2x2(x.contiguous(memory_format=torch.channels_last))  # (B, 1, 40, 180)
         x = self.stem(x)  # (B, w0, 20, 90)
         x = ring_max_pool_3x3(x)  # (B, w0, 10, 45)
         x = self.stages(x)
@@ -115,7 +128,7 @@ class RingMaxPool(torch.autograd.Function):
         padded[..., w + 1] = x[..., 0]
         out, index = torch.ops.aten.max_pool2d_with_indices(padded, [3, 3], [2, 2], [1, 0])
         ctx.save_for_backward(padded, index)
-        return out.contiguous()
+        return out.contiguous(memory_format=torch.channels_last)
 
     @staticmethod
     @once_differentiable  # a second derivative through it is refused, not silently zero
@@ -125,7 +138,7 @@ class RingMaxPool(torch.autograd.Function):
         padded_grad = torch.ops.aten.max_pool2d_with_indices_backward(
             grad, padded, [3, 3], [2, 2], [1, 0], [1, 1], False, index
         )
-        x_grad = padded_grad[..., 1 : w + 1].contiguous()
+        x_grad = padded_grad[..., 1 : w + 1].contiguous(memory_format=torch.channels_last)
         x_grad[..., w - 1] += padded_grad[..., 0]
         x_grad[..., 0] += padded_grad[..., w + 1]
         return x_grad
