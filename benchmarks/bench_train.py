@@ -39,7 +39,7 @@ import torch
 import torch.nn.functional as F
 
 from spl.config import TrainConfig
-from spl.encoders.model import PoleEncoder, images_to_tensor, uint8_tensor
+from spl.encoders.model import PoleEncoder, images_to_tensor, ring_pad, uint8_tensor
 from spl.parallel import PASSIVE_OPENMP, fixed_worker_threads, imap_spawned
 from spl.train.augment import augment
 from spl.train.losses import classification, nt_xent
@@ -109,9 +109,10 @@ def embed_rate(device: torch.device, batch: int = TrainConfig.eval_batch, images
 
 
 def reference_forward(self: PoleEncoder, x: torch.Tensor) -> torch.Tensor:
-    """The encoder's forward with `F.max_pool2d` for both pools, as before (the same values)."""
-    x = self.stem(F.max_pool2d(x, 2))
-    x = F.max_pool2d(F.pad(x, (1, 1, 0, 0), mode="circular"), 3, stride=2, padding=(1, 0))
+    """The encoder's forward with `F.max_pool2d` for both pools, as before (the same values; the
+    circular pad keeps the channels-last layout, as the encoder's does, so only the pools differ)."""
+    x = self.stem(F.max_pool2d(x.contiguous(memory_format=torch.channels_last), 2))
+    x = F.max_pool2d(ring_pad(x, 1), 3, stride=2, padding=(1, 0))
     return F.normalize(self.head(self.stages(x).mean(dim=(2, 3))), dim=1)
 
 
