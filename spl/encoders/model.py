@@ -6,10 +6,10 @@ return survives a max-pool, unlike an average), then a stride-2 stem and a max-p
 to 10 x 45 before the first stage: ~9 M multiply-adds per image with the default widths
 (ResNet-18 at full resolution: ~2 G), which is what a 2-core CPU can train in minutes.
 
-Activations and weights are channels-last (NHWC) throughout: oneDNN's convolutions and their
-backward run ~1.4x faster so on this small network than in NCHW, where every convolution
-converted its input and output, and the stem's weight gradient (one input channel) ran ~13x
-slower. The circular pad keeps that layout (`ring_pad`; `F.pad(mode="circular")` returns NCHW).
+Activations and weights are channels-last (NHWC) throughout: a training step runs ~1.3x
+faster than in NCHW, where oneDNN converted every convolution's input and output (and their
+gradients) to its NHWC kernels and back, and the stem's weight gradient (one input channel) ran
+a kernel ~13x slower. The circular pad keeps that layout (`ring_pad`; `F.pad(mode="circular")` returns NCHW).
 """
 
 from __future__ import annotations
@@ -103,8 +103,9 @@ def ring_max_pool_3x3(x: torch.Tensor) -> torch.Tensor:
     NCHW). Both give max_pool2d's values, and the kernel chooses the same element of every window
     in either layout (the first in window order), so the gradient is the same too. One difference:
     where +0 and -0 tie as a window's maximum, the views may keep the other zero (equal under ==).
-    The stem's BatchNorm makes a -0 only where a channel's mean is exactly zero, and the paper run's
-    97,195 embeddings of every encoder are the same bytes."""
+    The stem's BatchNorm makes a -0 only where a channel's mean is exactly zero; either pool gives
+    the same bytes for the paper run's 97,195 embeddings (NCHW: every encoder; channels-last: SL,
+    CL and random of d4fc63e's run, README)."""
     if torch.is_grad_enabled() and x.requires_grad:
         return RingMaxPool.apply(x)
     return _ring_pool_views(x)
