@@ -7,6 +7,7 @@ the training of several encoders at once as 05_train runs them (a pool of spawne
     python benchmarks/bench_train.py --pools           # + the encoder's pools vs F.max_pool2d's
     python benchmarks/bench_train.py --run runs/paper  # + a full-size epoch of the run, per step
     python benchmarks/bench_train.py --against /tmp/before  # + against the code of another checkout
+    python benchmarks/bench_train.py --portable        # + the portable mode against native kernels
 
 Random 80 x 360 Pole-Images (7% occupied) in batches of 2B images, the study's default
 encoder; ratios are against a baseline measured in the same run: training against forward-only
@@ -20,7 +21,9 @@ rate is also printed against passes of 256 images (the default before; the same 
 alternated, medians of 7. `--run`: one epoch of the run's training set through 05's own loop
 pieces, with the share of time per step. `--against CHECKOUT`: SL and CL training and embedding
 images/s of this checkout's code against another's (`git worktree add /tmp/before HEAD~1`), each
-in its own process importing its own `spl`, alternated, medians of 5.
+in its own process importing its own `spl`, alternated, medians of 5. `--portable`: the same
+rates with every library capped at x86-64-v3 (SPL_PORTABLE=1) against this machine's own kernels
+(SPL_PORTABLE=0), alternated processes, medians of 5 (on an AVX2 machine the two are one).
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ import torch.nn.functional as F
 
 from spl.config import TrainConfig
 from spl.encoders.model import PoleEncoder, images_to_tensor, ring_pad, uint8_tensor
+from spl.machine import PORTABLE_ENVIRONMENT, native_environment
 from spl.parallel import PASSIVE_OPENMP, fixed_worker_threads, imap_spawned
 from spl.train.augment import augment
 from spl.train.losses import classification, nt_xent
@@ -242,10 +246,10 @@ def pooled_rate(work: list[tuple], threads: int, batch_images: int) -> float:
     return sum(steps for _, steps, *_ in work) * batch_images / (time.perf_counter() - start)
 
 
-def checkout_rates(checkout: Path, steps: int, batch_tracks: int) -> dict[str, float]:
+def checkout_rates(checkout: Path, steps: int, batch_tracks: int, **variables: str) -> dict[str, float]:
     """SL and CL training and embedding images/s (CPU) with the `spl` of `checkout`, in a process of
-    its own (this file, run by `--rates-only`)."""
-    env = {**os.environ, "PYTHONPATH": str(checkout)}
+    its own (this file, run by `--rates-only`), with `variables` added to its environment."""
+    env = {**os.environ, "PYTHONPATH": str(checkout), **variables}
     command = [sys.executable, __file__, "--rates-only", "--steps", str(steps), "--batch-tracks", str(batch_tracks)]
     done = subprocess.run(command, env=env, cwd=checkout, capture_output=True, text=True, check=True)
     rates = json.loads(done.stdout.strip().splitlines()[-1])
@@ -267,6 +271,30 @@ def against_ratios(other: Path, steps: int, batch_tracks: int, repeats: int = 5)
         print(f"{key:9s} {this:8.1f} images/s against {before:8.1f}: ratio {this / before:.2f}")
 
 
+def portable_ratios(steps: int, batch_tracks: int, repeats: int = 5) -> None:
+    """This checkout's rates in the portable mode (SPL_PORTABLE=1: every library capped at
+    x86-64-v3) against its native kernels (SPL_PORTABLE=0), alternated, medians of `repeats`."""
+    here = Path(__file__).resolve().parent.parent
+    clean = native_environment()  # the native side must not inherit a cap
+    rates = {"1": [], "0": []}
+    saved = dict(os.environ)
+    try:
+        os.environ.clear()
+        os.environ.update(clean)
+        for _ in range(repeats):
+            for mode in ("0", "1"):
+                # the cap in the environment itself: this file imports NumPy before spl
+                cap = PORTABLE_ENVIRONMENT if mode == "1" else {}
+                rates[mode].append(checkout_rates(here, steps, batch_tracks, SPL_PORTABLE=mode, **cap))
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+    print(f"\nportable (SPL_PORTABLE=1) against native (SPL_PORTABLE=0), medians of {repeats} alternated processes:")
+    for key in ("train sl", "train cl", "embed"):
+        portable, native = (float(np.median([r[key] for r in rates[mode]])) for mode in ("1", "0"))
+        print(f"{key:9s} {portable:8.1f} images/s against {native:8.1f}: ratio {portable / native:.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=10)
@@ -279,6 +307,7 @@ def main() -> None:
     parser.add_argument("--against-threads", type=int, default=0, help="with --jobs: also at this many threads each")
     parser.add_argument("--pools", action="store_true", help="also the encoder's pools against F.max_pool2d's")
     parser.add_argument("--against", type=Path, default=None, help="also against another checkout's code")
+    parser.add_argument("--portable", action="store_true", help="also the portable mode against native kernels")
     parser.add_argument("--rates-only", action="store_true", help=argparse.SUPPRESS)  # one side of --against
     args = parser.parse_args()
     cfg = TrainConfig(threads=args.threads)
@@ -322,6 +351,8 @@ def main() -> None:
         epoch_profile(args.run)
     if args.against:
         against_ratios(args.against.resolve(), args.steps, args.batch_tracks)
+    if args.portable:
+        portable_ratios(args.steps, args.batch_tracks)
 
 
 if __name__ == "__main__":

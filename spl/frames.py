@@ -1,6 +1,6 @@
 """Frames and poses: NCLT ground truth (north-east-down) to the study's z-up world frame W.
 
-Conventions (see the README, "Frames and units"):
+Conventions (see docs/method.md, "Frames, units and the sensor"):
 
 - NCLT ground truth gives the body pose in its local frame O (x north, y east, z down) as
   x, y, z, roll, pitch, yaw with R_o_b = Rz(yaw) @ Ry(pitch) @ Rx(roll) (the dev kit's
@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from spl import sensor
+from spl import libm, sensor
 
 #: NCLT local frame O (north-east-down) to the study's world frame W (z-up).
 T_W_O = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -28,28 +28,72 @@ FLIP_B_U = np.diag([1.0, -1.0, -1.0])
 
 
 def rotation_from_rpy(rpy: np.ndarray) -> Rotation:
-    """Rotation(s) R = Rz(yaw) Ry(pitch) Rx(roll) from (..., 3) roll, pitch, yaw (rad)."""
+    """Rotation(s) R = Rz(yaw) Ry(pitch) Rx(roll) from (..., 3) roll, pitch, yaw (rad).
+
+    SciPy builds it from NumPy's `sin` and `cos` and products, which round alike on every
+    x86-64-v3 CPU (`spl doctor`'s probes); `as_euler` and `Slerp` use its `arctan2`, which does
+    not (spl/libm.py), so the way back and the interpolation are this module's own."""
     rpy = np.asarray(rpy, dtype=np.float64)
     return Rotation.from_euler("ZYX", rpy[..., ::-1])
 
 
+def rpy_from_matrix(matrix: np.ndarray) -> np.ndarray:
+    """(..., 3) roll, pitch, yaw (rad) of (..., 3, 3) rotation matrices R = Rz(yaw) Ry(pitch) Rx(roll),
+    pitch in [-pi/2, pi/2]. At pitch +-pi/2 (never a ground robot's) roll is 0 and yaw takes the rest."""
+    m = np.asarray(matrix, dtype=np.float64)
+    level = libm.hypot(m[..., 2, 1], m[..., 2, 2])
+    pitch = libm.arctan2(-m[..., 2, 0], level)
+    upright = level > 1e-12
+    roll = np.where(upright, libm.arctan2(m[..., 2, 1], m[..., 2, 2]), 0.0)
+    yaw = np.where(upright, libm.arctan2(m[..., 1, 0], m[..., 0, 0]), libm.arctan2(-m[..., 0, 1], m[..., 1, 1]))
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
 def rpy_from_rotation(rot: Rotation) -> np.ndarray:
     """(..., 3) roll, pitch, yaw (rad) of R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    return rot.as_euler("ZYX")[..., ::-1]
+    return rpy_from_matrix(rot.as_matrix())
+
+
+def slerp(times: np.ndarray, rpy: np.ndarray, query: np.ndarray) -> Rotation:
+    """Rotations at `query` times (within [times[0], times[-1]], `times` strictly increasing) on
+    the shortest arc between the poses `rpy` (N, 3) at the times around each, as SciPy's `Slerp`
+    interpolates: R_i (R_i^-1 R_i+1)^u."""
+    times, query = np.asarray(times, dtype=np.float64), np.asarray(query, dtype=np.float64)
+    rpy = np.asarray(rpy, dtype=np.float64)
+    i = np.clip(np.searchsorted(times, query, side="right") - 1, 0, len(times) - 2)
+    u = (query - times[i]) / (times[i + 1] - times[i])
+    start = rotation_from_rpy(rpy[i])
+    delta = (start.inv() * rotation_from_rpy(rpy[i + 1])).as_quat()  # x, y, z, w
+    delta[delta[:, 3] < 0] *= -1.0
+    x, y, z, w = delta.T
+    sin_half = np.sqrt(x * x + y * y + z * z)
+    half = libm.arctan2(sin_half, w)
+    scale = np.divide(libm.sin(u * half), sin_half, out=np.zeros_like(u), where=sin_half > 0)
+    step = np.column_stack([x * scale, y * scale, z * scale, libm.cos(u * half)])
+    return start * Rotation.from_quat(step)
+
+
+def _o_to_w_rotation(r: np.ndarray) -> np.ndarray:
+    """T_W_O @ r @ FLIP_B_U for (..., 3, 3) r, by exact row swaps and sign flips (no products to round)."""
+    out = r[..., [1, 0, 2], :] * np.array([1.0, 1.0, -1.0])[:, None]
+    return out * np.array([1.0, -1.0, -1.0])
+
+
+def _o_to_w_position(xyz: np.ndarray) -> np.ndarray:
+    """xyz @ T_W_O.T, exactly (T_W_O is its own inverse)."""
+    return np.asarray(xyz, dtype=np.float64)[..., [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
 
 
 def nclt_to_world_pose(xyz_o: np.ndarray, rpy_o: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """NCLT ground-truth poses (N, 3) + (N, 3) -> study poses in W: position (N, 3), rpy (N, 3)."""
-    xyz_w = np.asarray(xyz_o, dtype=np.float64) @ T_W_O.T
-    r_w_u = T_W_O @ rotation_from_rpy(rpy_o).as_matrix() @ FLIP_B_U
-    return xyz_w, rpy_from_rotation(Rotation.from_matrix(r_w_u))
+    r_w_u = _o_to_w_rotation(rotation_from_rpy(rpy_o).as_matrix())
+    return _o_to_w_position(xyz_o), rpy_from_matrix(r_w_u)
 
 
 def world_to_nclt_pose(xyz_w: np.ndarray, rpy_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of `nclt_to_world_pose` (T_W_O and FLIP_B_U are their own inverses)."""
-    xyz_o = np.asarray(xyz_w, dtype=np.float64) @ T_W_O.T
-    r_o_b = T_W_O @ rotation_from_rpy(rpy_w).as_matrix() @ FLIP_B_U
-    return xyz_o, rpy_from_rotation(Rotation.from_matrix(r_o_b))
+    r_o_b = _o_to_w_rotation(rotation_from_rpy(rpy_w).as_matrix())
+    return _o_to_w_position(xyz_w), rpy_from_matrix(r_o_b)
 
 
 def body_to_world_matrix(xyz_w: np.ndarray, rpy_w: np.ndarray) -> np.ndarray:

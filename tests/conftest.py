@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+import os
 
-import numpy as np
-import pytest
+# The suite computes in the portable mode (spl/machine.py) where the CPU allows, so that the pinned
+# bytes are one set on every x86-64-v3 machine; SPL_PORTABLE=0 runs it on native kernels. Set
+# before anything loads NumPy: `import spl` applies it.
+os.environ.setdefault("SPL_PORTABLE", "1")
+import spl  # noqa: E402, F401, I001
+
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 from spl.datasets.nclt import write_groundtruth, write_scan
 from spl.frames import world_to_nclt_pose

@@ -1,9 +1,10 @@
-"""What must hold on every platform: a quick run against the reference platform's, with tolerances.
+"""What must hold on every platform: a quick run against the portable pin's, with tolerances.
 
-Bytes are pinned per platform (tests/quick_digests.json). A platform without a pin runs other
-kernels (spl/machine.py), so its floats differ in the last bits and a near-tie can fall the
-other way; what it must still agree on, and how closely, is `check` against the reference
-platform's `summary` (tests/quick_reference.json, written with the pin):
+Bytes are pinned for the portable mode (tests/quick_digests.json), the same on every x86-64-v3
+machine. A native run on other kernels (spl/machine.py: an AVX-512 machine's, or a CPU below v3)
+has floats that differ in the last bits, and a near-tie can fall the other way; what it must still
+agree on, and how closely, is `check` against the pin's `summary` (tests/quick_reference.json,
+written with the pin):
 
 - detections: the same number per session, matched one to one (same local map) within
   `DETECTION_M`;
@@ -15,8 +16,8 @@ platform's `summary` (tests/quick_reference.json, written with the pin):
 
 The tolerances are measured, not chosen: `spl doctor --stages` with every library forced to
 other kernels on one machine (NumPy without its AVX2 loops, OpenBLAS's Sandybridge kernels,
-torch's default ATen kernels, MKL's compatible path, oneDNN at SSE4.1) moved ... (README,
-"Reproducibility across machines", gives the measurement these bounds rest on).
+torch's default ATen kernels, MKL's compatible path, oneDNN at SSE4.1) moved ... (docs/reproducibility.md
+gives the measurement these bounds rest on).
 """
 
 from __future__ import annotations

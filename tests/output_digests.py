@@ -1,16 +1,18 @@
-"""The quick study's pinned digests: what a refactor must not change, per numerical platform.
+"""The quick study's pinned digests: what a refactor must not change, on every x86-64-v3 machine.
 
-`tests/quick_digests.json` holds, per platform key (spl/machine.py: the library versions and the
-kernels they select on this CPU), the digests of the quick study's key outputs (spl/digests.py)
-computed on such a platform. A platform without a pin is checked against the reference
-platform's values with measured tolerances instead (tests/cross_platform.py).
+`tests/quick_digests.json` holds the digests of the quick study's key outputs (spl/digests.py)
+under the portable mode (`reference`: spl/machine.py caps every library at x86-64-v3, which the
+suite runs in, tests/conftest.py): an AVX2 machine's native kernels and an AVX-512 machine's
+capped ones make these bytes. A native platform may add a pin of its own beside it; a native run
+without one is checked against the portable pin's values with measured tolerances
+(tests/cross_platform.py).
 
-When a change is *meant* to alter results, regenerate this platform's pin (and drop the others,
-which it makes stale) and say why in the commit message:
+When a change is *meant* to alter results, regenerate the pin (and drop the others, which it
+makes stale) and say why in the commit message:
 
-    SPL_UPDATE_DIGESTS=1 .venv/bin/python -m pytest tests/test_e2e.py -k pinned
+    SPL_PORTABLE=1 SPL_UPDATE_DIGESTS=1 .venv/bin/python -m pytest tests/test_e2e.py -k pinned
 
-To add a pin for another platform without changing results, run the same with
+To add a pin for a native platform without changing results, run the same with SPL_PORTABLE=0
 SPL_UPDATE_DIGESTS=add on it.
 """
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from threadpoolctl import threadpool_limits
 
 
 def long_predictions(bench: Path, describe, method: str, train_seed: int = -1) -> pd.DataFrame:
@@ -15,7 +16,8 @@ def long_predictions(bench: Path, describe, method: str, train_seed: int = -1) -
     blocks = []
     for (seed, size, session, name), q in queries.groupby(["seed", "database", "session", "query_set"]):
         d = database[(database["seed"] == seed) & (database["database"] == size)]
-        sim = describe(q["row"].to_numpy()).astype(np.float64) @ describe(d["row"].to_numpy()).astype(np.float64).T
+        with threadpool_limits(1, user_api="blas"):  # as 06 ranks: the last digits must not depend on threads
+            sim = describe(q["row"].to_numpy()).astype(np.float64) @ describe(d["row"].to_numpy()).astype(np.float64).T
         blocks.append(
             pd.DataFrame(
                 {

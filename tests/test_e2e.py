@@ -12,6 +12,8 @@ import dataclasses
 import json
 import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import nbformat
@@ -34,7 +36,9 @@ pytestmark = pytest.mark.e2e
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     root = tmp_path_factory.mktemp("study")
-    cfg = load_config("quick", overrides={"output_root": str(root / "runs"), "data.root": str(root / "twin")})
+    # train.device=cpu: the pinned bytes are the CPU's, and a CUDA build of torch would pick the GPU
+    overrides = {"output_root": str(root / "runs"), "data.root": str(root / "twin"), "train.device": "cpu"}
+    cfg = load_config("quick", overrides=overrides)
     status = reproduce.reproduce(cfg, report_root=root / "reports")
     return cfg, status
 
@@ -80,15 +84,25 @@ def _platform_of(run_dir: Path) -> str:
     return keys.pop()
 
 
-def test_key_outputs_match_this_platforms_pinned_digests(study):
-    """A refactor changes no result: on a platform with a pin, every key output byte for byte.
+def _mode_of(run_dir: Path) -> str:
+    return json.loads((run_dir / "manifest.json").read_text())["platform"]["mode"]
+
+
+def test_key_outputs_match_the_pinned_digests(study):
+    """A refactor changes no result, and every x86-64-v3 machine computes the same bytes: the suite
+    runs in the portable mode (tests/conftest.py), whose one pin every key output must equal byte
+    for byte, whatever the CPU (an AVX-512 machine's capped kernels are an AVX2 machine's). A
+    native run (SPL_PORTABLE=0, or a CPU below x86-64-v3) is checked against its own platform's
+    pin where one was added, else with tolerances (test_a_native_run_agrees_with_the_pin).
     A change meant to alter results re-pins (SPL_UPDATE_DIGESTS=1, see tests/output_digests.py)
-    and says why in its commit message; SPL_UPDATE_DIGESTS=add pins another platform."""
+    and says why in its commit message; SPL_UPDATE_DIGESTS=add pins a native platform."""
     cfg, _ = study
     digests = {**twin_digests(cfg.data_root, cfg.data.sessions), **run_digests(cfg.run_dir)}
-    key = _platform_of(cfg.run_dir)
+    key, mode = _platform_of(cfg.run_dir), _mode_of(cfg.run_dir)
     update = os.environ.get("SPL_UPDATE_DIGESTS")
     pins = json.loads(PINNED.read_text())
+    if update == "1":
+        assert mode == "portable", "the reference pin is the portable mode's: SPL_PORTABLE=1"
     if update in ("1", "add"):
         entry = {"platform": machine.summary(machine.fingerprint()), "digests": digests}
         pins = {"reference": key, "platforms": {key: entry}} if update == "1" else pins
@@ -96,27 +110,61 @@ def test_key_outputs_match_this_platforms_pinned_digests(study):
         PINNED.write_text(json.dumps(pins, indent=1) + "\n")
         if update == "1":
             REFERENCE.write_text(json.dumps(summary(cfg.run_dir)) + "\n")
+    reference = pins["platforms"][pins["reference"]]
+    if mode == "portable":
+        changed = sorted(k for k in reference["digests"] if digests.get(k) != reference["digests"][k])
+        assert not changed, (
+            f"under the portable mode, on platform {key} ({machine.summary(machine.fingerprint())}), "
+            f"outputs differ from the pin made on {pins['reference']} ({reference['platform']}): {changed}"
+        )
+        return
     pinned = pins["platforms"].get(key)
     if pinned is None:
-        reference = pins["platforms"][pins["reference"]]["digests"]
-        drifted = [k for k in reference if digests.get(k) != reference[k]]
+        drifted = [k for k in reference["digests"] if digests.get(k) != reference["digests"][k]]
         pytest.skip(
-            f"no pinned digests for platform {key} ({machine.summary(machine.fingerprint())}); "
-            f"against the reference platform {pins['reference']} the first output that differs is "
-            f"{drifted[0] if drifted else 'none'} ({len(drifted)} of {len(reference)}); "
-            "test_the_run_agrees_with_the_reference_platform checks this one with tolerances"
+            f"a native run on platform {key} ({machine.summary(machine.fingerprint())}), which has no pin; "
+            f"against the portable pin the first output that differs is {drifted[0] if drifted else 'none'} "
+            f"({len(drifted)} of {len(reference['digests'])}); the tolerance check covers it"
         )
     changed = sorted(k for k in pinned["digests"] if digests.get(k) != pinned["digests"][k])
     assert not changed, f"outputs changed on platform {key}: {changed}"
 
 
-def test_the_run_agrees_with_the_reference_platform(study):
-    """What must hold on every platform (tests/cross_platform.py): the same detections within 1 cm,
-    the same landmarks, observation counts within 1 %, every recall within the reference's interval."""
+@pytest.fixture(scope="module")
+def native_run(study, tmp_path_factory) -> Path:
+    """The quick study on this machine's own kernels (SPL_PORTABLE=0), in a process of its own on the
+    study's twin (whose bytes do not depend on the mode). Where the native kernels are the portable
+    ones (an AVX2 machine), the study itself."""
     cfg, _ = study
-    failures = check(summary(cfg.run_dir), load_reference())
+    env = {**machine.native_environment(), "SPL_PROGRESS": "0"}
+    probe = "import spl; from spl import machine; print(machine.current_key())"
+    native_key = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True)
+    if native_key.stdout.strip() == _platform_of(cfg.run_dir):
+        return cfg.run_dir
+    root = tmp_path_factory.mktemp("native")
+    command = [sys.executable, "-m", "spl", "reproduce", "--profile", "quick", "--run-id", "native"]
+    command += [
+        "--set",
+        f"output_root={root / 'runs'}",
+        "--set",
+        f"data.root={cfg.data.root}",
+        "--set",
+        "train.device=cpu",
+    ]
+    done = subprocess.run(command, env=env, cwd=root, capture_output=True, text=True, timeout=1800)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    run_dir = root / "runs" / "native"
+    assert _mode_of(run_dir) == "native" and _platform_of(run_dir) == native_key.stdout.strip()
+    return run_dir
+
+
+def test_a_native_run_agrees_with_the_pin(native_run):
+    """What must hold on every platform in any mode (tests/cross_platform.py): the same detections
+    within 1 cm, the same landmarks, observation counts within 1 %, every recall within the
+    portable pin's interval."""
+    failures = check(summary(native_run), load_reference())
     reference = json.loads(PINNED.read_text())["reference"]
-    assert not failures, f"against the reference platform {reference}: " + "; ".join(failures[:20])
+    assert not failures, f"native, against the pin of {reference}: " + "; ".join(failures[:20])
 
 
 def test_report_is_self_contained_and_has_both_tables(study):
@@ -196,6 +244,8 @@ def test_a_cli_only_run_reports_every_key_figure(study, capsys):
         f"output_root={cfg.output_root}",
         "--set",
         f"data.root={cfg.data.root}",
+        "--set",
+        "train.device=cpu",
     ]
     for stage in stages.STAGES:
         assert main([stage.verb, *flags]) == 0, capsys.readouterr().err
@@ -249,10 +299,12 @@ def test_the_range_sweep_is_reproducible_byte_for_byte(study, tmp_path, monkeypa
 
     run = Run.open(cfg.run_dir)
     run = Run(dataclasses.replace(run.config, workers=2 if pooled else 1), run.dir)
+    # the kernel had one thread per core: another count here, whatever the machine's cores
+    other = 3 if (os.cpu_count() or 1) < 3 else 1
     torch_threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+    torch.set_num_threads(other)
     try:
-        with threadpool_limits(1, user_api="blas"):  # the kernel had one per core
+        with threadpool_limits(other, user_api="blas"):
             out = compute(Elsewhere(stages.RANGE_SWEEP, run, progress=False))
     finally:
         torch.set_num_threads(torch_threads)
@@ -470,3 +522,4 @@ def test_the_quick_run_exported_and_cl_rescored_elsewhere_gives_06s_numbers(stud
         cl = theirs[name][theirs[name]["method"] == "cl"].drop(columns="method").reset_index(drop=True)
         assert len(cl) and len(tables[name]) == len(cl)
         pd.testing.assert_frame_equal(ours, cl, check_exact=True)
+

@@ -122,3 +122,47 @@ def test_transform_broadcasts_any_other_translation_as_before():
     for translation in (np.array(2.5), np.array([2.5]), np.arange(len(points) * 3.0).reshape(-1, 3)):
         expected = _transform_by_loop(points, rotation, None) + translation
         np.testing.assert_array_equal(frames.transform(points, rotation, translation), expected)
+
+
+@settings(max_examples=100, deadline=None)
+@given(angles)
+def test_rpy_from_matrix_is_scipys_zyx_euler(rpy):
+    matrix = frames.rotation_from_rpy(np.array(rpy)).as_matrix()
+    expected = Rotation.from_matrix(matrix).as_euler("ZYX")[::-1]
+    np.testing.assert_allclose(frames.rpy_from_matrix(matrix), expected, atol=1e-12)
+
+
+def test_rpy_from_matrix_at_gimbal_lock_puts_the_turn_in_yaw():
+    matrix = frames.rotation_from_rpy(np.array([0.0, np.pi / 2, 0.4])).as_matrix()
+    roll, pitch, yaw = frames.rpy_from_matrix(matrix)
+    assert roll == 0.0 and abs(pitch - np.pi / 2) < 1e-7
+    np.testing.assert_allclose(frames.rotation_from_rpy(np.array([roll, pitch, yaw])).as_matrix(), matrix, atol=1e-7)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(angles, min_size=2, max_size=6),
+    st.lists(st.floats(0.0, 1.0), min_size=1, max_size=8),
+    st.integers(0, 2**31 - 1),
+)
+def test_slerp_is_scipys(rpys, fractions, seed):
+    """The shortest-arc interpolation SciPy's Slerp gives, within float rounding (its rotation
+    vectors go through NumPy's arctan2, this through libm's)."""
+    from scipy.spatial.transform import Slerp
+
+    rng = np.random.default_rng(seed)
+    times = np.cumsum(rng.uniform(0.01, 1.0, len(rpys)))
+    query = times[0] + np.asarray(fractions) * (times[-1] - times[0])
+    rpy = np.asarray(rpys)
+    got = frames.slerp(times, rpy, query).as_matrix()
+    expected = Slerp(times, frames.rotation_from_rpy(rpy))(query).as_matrix()
+    np.testing.assert_allclose(got, expected, atol=1e-9)
+    at_knots = frames.slerp(times, rpy, times).as_matrix()
+    np.testing.assert_allclose(at_knots, frames.rotation_from_rpy(rpy).as_matrix(), atol=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(hnp.arrays(np.float64, (4, 3, 3), elements=st.floats(-1e3, 1e3)))
+def test_the_frame_swaps_are_the_matrix_products_exactly(r):
+    np.testing.assert_array_equal(frames._o_to_w_rotation(r), frames.T_W_O @ r @ frames.FLIP_B_U)
+    np.testing.assert_array_equal(frames._o_to_w_position(r[:, 0]), r[:, 0] @ frames.T_W_O.T)

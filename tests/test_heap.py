@@ -59,6 +59,9 @@ def test_the_glibc_version_is_read_as_numbers():
         assert version >= (2, 17) and all(isinstance(part, int) for part in version)
 
 
+@pytest.mark.skipif(
+    (heap.glibc_version() or (0, 0)) < heap.OLDEST_GLIBC, reason="glibc 2.35 or later keeps freed blocks"
+)
 def test_a_stage_gives_back_what_it_freed(tmp_path):
     """After a stage, the process holds none of the blocks the stage freed (a notebook's kernel)."""
     out = subprocess.run(
@@ -69,13 +72,14 @@ def test_a_stage_gives_back_what_it_freed(tmp_path):
 
 
 _RELEASE = """
-import json
+import json, os
 import numpy as np
 from spl import heap
 heap.keep_freed_memory()
+PAGE = os.sysconf("SC_PAGE_SIZE")
 def resident():
     with open("/proc/self/statm") as fh:
-        return int(fh.read().split()[1]) * 4096 / 2**20
+        return int(fh.read().split()[1]) * PAGE / 2**20
 base = resident()
 blocks = [np.ones(32 * 2**20 // 8) for _ in range(8)]  # 256 MB in blocks of 32 MB, below the threshold
 del blocks

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 from threadpoolctl import threadpool_info, threadpool_limits
 
@@ -32,32 +33,110 @@ def test_the_fingerprint_names_every_dispatch_choice():
     assert record["cpu"]["machine"] == "x86_64" or record["cpu"]["machine"]
     assert record["numpy"]["version"] == np.__version__ and record["numpy"]["baseline"]
     assert set(record["numpy"]["enabled"]) <= set(record["numpy"]["dispatch"])
-    assert any(lib["user_api"] == "blas" and lib["architecture"] for lib in record["blas"])
+    assert any(lib["user_api"] == "blas" for lib in record["blas"])
+    assert all(lib["architecture"] for lib in record["blas"] if lib["internal_api"] == "openblas")
+    assert record["mode"] in ("portable", "native") and f"{record['mode']} mode" in machine.summary(record)
     assert record["torch"]["capability"] == torch.backends.cpu.get_cpu_capability()
     assert len(record["key"]) == 12 and record["key"] == machine.current_key()
     assert record["key"] in machine.summary(record)
     json.dumps(record)  # it goes into every manifest
 
 
-def test_the_platform_key_follows_kernels_not_names_or_threads():
-    record = machine.fingerprint()
+def _toggled(values: list[str], candidates) -> list[str]:
+    """`values` with one candidate added that it lacks, or, holding every one, with one removed: a
+    change to what the record holds on any machine."""
+    absent = [c for c in candidates if c not in values]
+    if absent:
+        return [*values, absent[0]]
+    present = [c for c in candidates if c in values]
+    return [v for v in values if v != present[-1]]
+
+
+def _other(value, candidates):
+    return next(c for c in candidates if c != value)
+
+
+#: Each change alters one kernel choice whatever the machine's record already holds.
+KERNEL_CHANGES = {
+    "numpy target": lambda r: r["numpy"].update(
+        enabled=_toggled(r["numpy"]["enabled"], r["numpy"]["dispatch"] + ["X86_V5"])
+    ),
+    "blas kernel": lambda r: [
+        lib.update(architecture=_other(lib["architecture"], ("SkylakeX", "Haswell")))
+        for lib in r["blas"]
+        if lib["user_api"] == "blas"
+    ],
+    "torch capability": lambda r: r["torch"].update(capability=_other(r["torch"]["capability"], ("AVX512", "AVX2"))),
+    "cpu flag": lambda r: r["cpu"].update(flags=_toggled(r["cpu"]["flags"], machine.V3_DISPATCH_FLAGS)),
+    "libc": lambda r: r.update(libc=_other(r["libc"], ("glibc-2.40", "glibc-2.36"))),
+    "openblas blocking": lambda r: r["environment"].update(
+        OPENBLAS_L2_SIZE=_other(r["environment"].get("OPENBLAS_L2_SIZE"), ("256", "512"))
+    ),
+}
+
+
+@pytest.mark.parametrize("change", list(KERNEL_CHANGES))
+@pytest.mark.parametrize("portable", [False, True], ids=["native", "portable"])
+def test_the_platform_key_follows_kernels_not_names_or_threads(change, portable):
+    record = _record(portable)
     key = machine.platform_key(record)
     renamed = json.loads(json.dumps(record))
     renamed["cpu"]["model"], renamed["cpu"]["logical_cores"] = "another name", 64
     for lib in renamed["blas"]:
         lib["num_threads"] = 64
     assert machine.platform_key(renamed) == key
-    for change in (
-        lambda r: r["numpy"]["enabled"].append("X86_V4"),
-        lambda r: [lib.update(architecture="SkylakeX") for lib in r["blas"] if lib["user_api"] == "blas"],
-        lambda r: r["torch"].update(capability="AVX512"),
-        lambda r: r["environment"].update(OPENBLAS_CORETYPE="Haswell"),
-        lambda r: r["cpu"]["flags"].append("avx512f"),
-        lambda r: r.update(libc="glibc-2.40"),
-    ):
-        other = json.loads(json.dumps(record))
-        change(other)
-        assert machine.platform_key(other) != key
+    other = json.loads(json.dumps(record))
+    KERNEL_CHANGES[change](other)
+    assert machine.platform_key(other) != key
+    above_v3 = [f for f in machine.DISPATCH_FLAGS if f not in machine.V3_DISPATCH_FLAGS]
+    beyond = json.loads(json.dumps(record))
+    beyond["cpu"]["flags"] = _toggled(beyond["cpu"]["flags"], above_v3)
+    # a flag above x86-64-v3 is a kernel choice natively, none under the cap
+    assert (machine.platform_key(beyond) == key) == portable
+
+
+def _record(portable: bool) -> dict:
+    """This machine's record, or the one it would have under the portable cap (as a v3 CPU)."""
+    record = json.loads(json.dumps(machine.fingerprint()))
+    if portable:
+        record["cpu"]["x86_64_v3"] = True
+        record["environment"].update(machine.PORTABLE_ENVIRONMENT)
+    else:
+        for k in machine.PORTABLE_ENVIRONMENT:
+            record["environment"].pop(k, None)
+    record["mode"] = machine.mode(record)
+    return record
+
+
+def test_a_capped_avx512_record_has_the_key_of_an_avx2_machine():
+    """The key names the kernels that computed: an AVX-512 CPU under the cap runs what an AVX2 CPU
+    runs natively (NumPy X86_V3, OpenBLAS Haswell, torch AVX2), and the caps themselves and the
+    flags above v3 select nothing more. Built from this machine's record either way."""
+    base = json.loads(json.dumps(machine.fingerprint()))
+    for k in machine.PORTABLE_ENVIRONMENT:
+        base["environment"].pop(k, None)
+    base["cpu"]["x86_64_v3"] = True
+    base["numpy"]["dispatch"] = ["X86_V3", "X86_V4", "AVX512_ICL", "AVX512_SPR"]
+    for lib in base["blas"]:
+        if lib["user_api"] == "blas":
+            lib["architecture"] = "Haswell"
+    avx2 = json.loads(json.dumps(base))
+    avx2["cpu"]["flags"] = list(machine.V3_DISPATCH_FLAGS)
+    avx2["numpy"]["enabled"], avx2["torch"]["capability"] = ["X86_V3"], "AVX2"
+    avx512_native = json.loads(json.dumps(avx2))
+    avx512_native["cpu"]["flags"] = [*machine.V3_DISPATCH_FLAGS, "avx512f", "avx512bw", "avx512vl"]
+    avx512_native["numpy"]["enabled"], avx512_native["torch"]["capability"] = (
+        ["X86_V3", "X86_V4", "AVX512_ICL"],
+        "AVX512",
+    )
+    avx512_capped = json.loads(json.dumps(avx512_native))
+    avx512_capped["environment"].update(machine.PORTABLE_ENVIRONMENT)
+    avx512_capped["numpy"]["enabled"], avx512_capped["torch"]["capability"] = ["X86_V3"], "AVX2"
+    assert [machine.mode(r) for r in (avx2, avx512_native, avx512_capped)] == ["native", "native", "portable"]
+    assert machine.platform_key(avx512_capped) == machine.platform_key(avx2) != machine.platform_key(avx512_native)
+    below_v3 = json.loads(json.dumps(avx512_capped))
+    below_v3["cpu"]["x86_64_v3"] = False  # the variables alone do not make a capped run
+    assert machine.mode(below_v3) == "native" and machine.platform_key(below_v3) != machine.platform_key(avx2)
 
 
 def test_the_thread_probes_say_whether_threads_changed_the_bytes():
@@ -141,7 +220,8 @@ def test_primitives_are_the_same_twice_in_one_process():
 
 
 def _python(code: str, **env) -> subprocess.CompletedProcess:
-    clean = {k: v for k, v in os.environ.items() if k not in machine.PORTABLE_ENVIRONMENT and k != "SPL_PORTABLE"}
+    dropped = {*machine.PORTABLE_ENVIRONMENT, "SPL_PORTABLE", machine.BEFORE_CAP}
+    clean = {k: v for k, v in os.environ.items() if k not in dropped}
     return subprocess.run(
         [sys.executable, "-c", code], env={**clean, **env}, capture_output=True, text=True, timeout=120
     )
@@ -151,18 +231,40 @@ def test_spl_portable_caps_numpy_before_it_loads():
     code = (
         "import spl, numpy, os, json; from spl import machine; "
         "print(json.dumps([os.environ.get(k) for k in machine.PORTABLE_ENVIRONMENT]) + '|' "
-        "+ ' '.join(machine.numpy_dispatch()['enabled']))"
+        "+ ' '.join(machine.numpy_dispatch()['enabled']) + '|' + machine.current()['mode'])"
     )
     done = _python(code, SPL_PORTABLE="1")
     assert done.returncode == 0, done.stderr
-    values, enabled = done.stdout.strip().split("|")
-    assert json.loads(values) == list(machine.PORTABLE_ENVIRONMENT.values())
-    assert not {"X86_V4", "AVX512_ICL", "AVX512_SPR"} & set(enabled.split())
+    values, enabled, mode = done.stdout.strip().split("|")
+    if machine.cpu()["x86_64_v3"]:
+        assert json.loads(values) == list(machine.PORTABLE_ENVIRONMENT.values()) and mode == "portable"
+        assert not {"X86_V4", "AVX512_ICL", "AVX512_SPR"} & set(enabled.split())
+    else:  # below x86-64-v3 the cap is not applied (OpenBLAS forced to Haswell would stop there)
+        assert set(json.loads(values)) == {None} and mode == "native"
+        assert "needs an x86-64-v3 CPU" in done.stderr
+
+
+def test_spl_portable_0_runs_native_and_a_bad_value_is_a_clear_error():
+    code = "import spl, os; from spl import machine as m; print(m.current()['mode'], os.getenv('ATEN_CPU_CAPABILITY'))"
+    done = _python(code, SPL_PORTABLE="0")
+    assert done.returncode == 0 and done.stdout.split() == ["native", "None"], done.stderr
+    done = _python("import spl", SPL_PORTABLE="yes")
+    assert done.returncode != 0 and "SPL_PORTABLE must be 0 (native kernels) or 1" in done.stderr
 
 
 def test_spl_portable_after_numpy_is_a_clear_error():
     done = _python("import numpy, spl", SPL_PORTABLE="1")
-    assert done.returncode != 0 and "imported before spl" in done.stderr
+    if machine.cpu()["x86_64_v3"]:
+        assert done.returncode != 0 and "imported before spl" in done.stderr
+    else:
+        assert done.returncode == 0 and "needs an x86-64-v3 CPU" in done.stderr
+
+
+def test_the_test_suite_computes_in_the_portable_mode_where_the_cpu_allows():
+    """tests/conftest.py asks for the cap before anything loads NumPy: the pinned bytes are the
+    portable mode's, the same on every x86-64-v3 machine."""
+    expected = "portable" if machine.cpu()["x86_64_v3"] and os.environ.get("SPL_PORTABLE") != "0" else "native"
+    assert machine.current()["mode"] == expected
 
 
 def test_the_manifest_records_the_platform(tmp_path):
@@ -199,3 +301,33 @@ def test_doctor_stages_digest_the_twin_and_every_key_output(tmp_path, capsys):
     assert {f"{stage}/{name}" for stage, name in KEY_OUTPUTS} <= set(stages)
     assert all(len(v) == 64 for v in stages.values())
     assert "stages (quick profile" in capsys.readouterr().out
+
+
+def test_a_native_child_of_a_capped_process_gets_the_machines_own_variables():
+    """`native_environment` restores what the cap replaced (here OPENBLAS_CORETYPE unset, ONEDNN's
+    cap absent), through a capped child's own child too."""
+    code = (
+        "import spl, os, json, subprocess, sys; from spl import machine; "
+        "env = machine.native_environment(); "
+        "child = subprocess.run([sys.executable, '-c', 'import spl, os; from spl import machine as m; "
+        'print(m.current()["mode"], os.getenv("OPENBLAS_CORETYPE"), os.getenv("ONEDNN_MAX_CPU_ISA"))\'], '
+        "env=env, capture_output=True, text=True, check=True); print(child.stdout.strip())"
+    )
+    done = _python(code, SPL_PORTABLE="1")
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["native", "None", "None"]
+
+
+def test_an_avx512_machines_recorded_runs_key_as_the_kernels_that_computed_them():
+    """The fingerprints an AVX-512 machine (AMD EPYC, NumPy X86_V4, torch AVX512) recorded, native and
+    under SPL_PORTABLE=1. Its portable run made the AVX2 reference machine's 22 pinned bytes, so it
+    must carry that machine's native key; its native run computed with other kernels."""
+    recorded = json.loads((Path(__file__).parent / "avx512_fingerprints.json").read_text())
+    native, portable = recorded["native"], recorded["portable"]
+    for record in (native, portable):
+        # recorded before cpu() said so; its flags (AVX2, FMA, BMI2 among them) are a v3 CPU's
+        record["cpu"]["x86_64_v3"] = True
+    assert [machine.mode(native), machine.mode(portable)] == ["native", "portable"]
+    assert machine.platform_key(portable) == "d106223dc11a"  # the AVX2 reference machine's key
+    assert machine.platform_key(native) == "edc302011d24" != machine.platform_key(portable)
+    assert "portable mode" in machine.summary(portable)

@@ -8,6 +8,7 @@ with one; the results do not depend on it (the pinned digests in test_e2e).
 from __future__ import annotations
 
 import multiprocessing
+import os
 
 import numpy as np
 import pytest
@@ -118,7 +119,8 @@ def _no_setup() -> None:
 def test_only_spawned_workers_that_ask_keep_freed_memory(monkeypatch):
     # what only a process of its own may change: the items of a one-worker call run in the calling
     # process, which goes on to other work, and its heap is left as it is
-    monkeypatch.delenv("SPL_MALLOC", raising=False)
+    for name in [k for k in os.environ if k.startswith(("SPL_MALLOC", "MALLOC_", "GLIBC_TUNABLES", "LD_PRELOAD"))]:
+        monkeypatch.delenv(name)  # another allocator or tunable threshold would keep or free otherwise
     huge_pages = 8 * 2**20 * 8 // 2**21  # NumPy asks for 2 MB pages for large arrays; 4 kB ones fault more
     kept = parallel.imap_spawned(_refill_faults, [0, 1], workers=2, initializer=_no_setup, keep_freed_memory=True)
     assert max(kept) <= 2

@@ -307,6 +307,7 @@ FAST = dict(
     augment_shift_deg=0,
     augment_dropout=0.0,
     threads=1,
+    device="cpu",  # the bytes compared here are the CPU's; the CUDA path has its own test
 )
 
 

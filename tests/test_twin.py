@@ -260,7 +260,7 @@ def test_complete_twin_is_reused(twin_out):
     assert not is_complete(twin_out, dataclasses.replace(tiny(), speed_mps=1.0), SESSIONS, SEED)
     before = {p: p.stat().st_mtime_ns for p in twin_out.rglob("*.bin")}
     summary = synth(tiny(), twin_out, SESSIONS, SEED, progress=False)
-    assert summary["skipped"] and summary["seconds"] < 1.0
+    assert summary["skipped"] and summary["resumed_scans_found"] == 0  # reused whole, not resumed
     assert before == {p: p.stat().st_mtime_ns for p in twin_out.rglob("*.bin")}
 
 

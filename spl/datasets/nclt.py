@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.spatial.transform import Slerp
 
 from spl import frames, sensor
 from spl.errors import GroundTruthError, MissingInputError, ScanFormatError
@@ -140,7 +139,7 @@ class GroundTruth:
         if len(self.utime) == 1:
             rot = frames.rotation_from_rpy(np.repeat(self.rpy, len(q), axis=0))
         else:
-            rot = Slerp(t, frames.rotation_from_rpy(self.rpy))(q)
+            rot = frames.slerp(t, self.rpy, q)
         xyz_w, rpy_w = frames.nclt_to_world_pose(xyz_o, frames.rpy_from_rotation(rot))
         return inside, xyz_w, rpy_w
 

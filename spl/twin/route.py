@@ -14,9 +14,8 @@ import datetime as dt
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
-from spl import sensor
+from spl import libm, sensor
 from spl.config.twin import TwinConfig
 from spl.errors import ConfigError
 
@@ -55,7 +54,7 @@ def _resample(poly: np.ndarray, smooth_m: float) -> np.ndarray:
     q = np.arange(0, s[-1], RESAMPLE_M)
     out = np.column_stack([np.interp(q, s, poly[:, 0]), np.interp(q, s, poly[:, 1])])
     sigma = smooth_m / RESAMPLE_M / 2
-    return np.column_stack([gaussian_filter1d(out[:, k], sigma, mode="nearest") for k in range(2)])
+    return np.column_stack([libm.gaussian_filter1d(out[:, k], sigma, mode="nearest") for k in range(2)])
 
 
 def _offset(poly: np.ndarray, left_m: float) -> np.ndarray:
@@ -103,9 +102,9 @@ def build_route(pieces: list[np.ndarray], terrain, cfg: TwinConfig, date: str, s
         seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
         s = np.concatenate([[0], np.cumsum(seg)])
         phase = rng.uniform(0, 2 * np.pi)
-        wobble = gaussian_filter1d(rng.normal(size=len(s)), 20) * 6
+        wobble = libm.gaussian_filter1d(rng.normal(size=len(s)), 20) * 6
         v = cfg.speed_mps * (
-            1 + cfg.speed_variation * np.clip(0.7 * np.sin(2 * np.pi * s / 60.0 + phase) + 0.3 * wobble, -1, 1)
+            1 + cfg.speed_variation * np.clip(0.7 * libm.sin(2 * np.pi * s / 60.0 + phase) + 0.3 * wobble, -1, 1)
         )
         t = np.concatenate([[0], np.cumsum(seg / (0.5 * (v[1:] + v[:-1])))])
         # 10 Hz instants on the session's global clock.
@@ -114,29 +113,29 @@ def build_route(pieces: list[np.ndarray], terrain, cfg: TwinConfig, date: str, s
         sk = np.interp(tk - t_start, t, s)
         xy_all.append(np.column_stack([np.interp(sk, s, poly[:, 0]), np.interp(sk, s, poly[:, 1])]))
         tangent = np.gradient(poly, axis=0)
-        heading = np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]))
+        heading = np.unwrap(libm.arctan2(tangent[:, 1], tangent[:, 0]))
         yaw_all.append(np.interp(sk, s, heading))
         t_all.append(tk)
         t_start += t[-1] + PAUSE_S
     tk, xy, yaw = np.concatenate(t_all), np.vstack(xy_all), np.concatenate(yaw_all)
     # Terrain-following pose: slope along and across the heading over a 1 m wheelbase/track.
-    fwd = np.column_stack([np.cos(yaw), np.sin(yaw)])
+    fwd = np.column_stack([libm.cos(yaw), libm.sin(yaw)])
     left = np.column_stack([-fwd[:, 1], fwd[:, 0]])
     z = terrain.height(xy)
     # Slopes from the smooth relief only: the wheels and tyres average the centimetre roughness.
     g_fwd = terrain.relief(xy + 0.5 * fwd) - terrain.relief(xy - 0.5 * fwd)
     g_left = terrain.relief(xy + 0.3 * left) - terrain.relief(xy - 0.3 * left)
     osc = 2 * np.pi * tk / cfg.osc_period_s
-    pitch = -np.arctan(g_fwd / 1.0) + np.radians(cfg.pitch_osc_deg) * np.sin(osc + rng.uniform(0, 6.3))
-    roll = np.arctan(g_left / 0.6) + np.radians(cfg.roll_osc_deg) * np.sin(0.77 * osc + rng.uniform(0, 6.3))
-    yaw = np.angle(np.exp(1j * yaw))
+    pitch = -libm.arctan(g_fwd / 1.0) + np.radians(cfg.pitch_osc_deg) * libm.sin(osc + rng.uniform(0, 6.3))
+    roll = libm.arctan(g_left / 0.6) + np.radians(cfg.roll_osc_deg) * libm.sin(0.77 * osc + rng.uniform(0, 6.3))
+    yaw = libm.wrap_angle(yaw)
     xyz = np.column_stack([xy, z])
     rpy = np.column_stack([roll, pitch, yaw])
 
     # Ground-truth error: smooth (5 s correlation), a few centimetres.
     def smooth_noise(sigma: float, dims: int) -> np.ndarray:
         # reflect, not nearest: "nearest" would weight the end samples ~100x and make spikes
-        raw = gaussian_filter1d(rng.normal(size=(len(tk), dims)), 50, axis=0, mode="reflect")
+        raw = libm.gaussian_filter1d(rng.normal(size=(len(tk), dims)), 50, axis=0, mode="reflect")
         return raw / np.maximum(raw.std(axis=0), 1e-12) * sigma
 
     gt_xyz = xyz + smooth_noise(cfg.gt_noise_m, 3)

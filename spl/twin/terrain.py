@@ -9,6 +9,8 @@ import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial import cKDTree
 
+from spl import libm
+
 if TYPE_CHECKING:  # annotations only
     from spl.config import TwinConfig
 
@@ -37,7 +39,7 @@ class Terrain:
         flat = np.concatenate([np.asarray(i, dtype=int) for i in idx]) if lengths.sum() else np.zeros(0, int)
         owner = np.repeat(np.arange(len(grid)), lengths)
         d2 = ((grid[owner] - poles[flat, :2]) ** 2).sum(1)
-        w = np.exp(-d2 / (2 * 20.0**2))
+        w = libm.exp(-d2 / (2 * 20.0**2))
         wsum = np.bincount(owner, w, len(grid)) + 0.05
         values = (np.bincount(owner, w * z[flat], len(grid)) + 0.05 * mean) / wsum
         table = values.reshape(len(gx), len(gy)) * cfg.terrain_relief_scale

@@ -31,9 +31,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
-from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from spl import libm
 from spl.errors import InputFormatError
 
 # The placement numbers, by object kind; POLE_TYPES, POLE_DIMENSIONS, OTHER_ID_BASE and
@@ -193,5 +193,5 @@ def lost_ground(
     return nothing in session k: white noise on the grid, smoothed by a Gaussian of `sigma_cells`,
     below its `share` quantile over the meshed cells (so `share` of them, in patches)."""
     rng = np.random.default_rng([seed, layout.RNG_STREAM_GROUND_LOSS, k])
-    field = ndimage.gaussian_filter(rng.standard_normal(shape), sigma_cells)[cells]
+    field = libm.gaussian_filter(rng.standard_normal(shape), sigma_cells)[cells]
     return field < np.quantile(field, share)
