@@ -224,11 +224,11 @@ def comparison(base: Run, key: str, variants: list[Variant], seeds: int | None =
     config = base.config
     ev = config.evaluate
     stats = dict(n_resamples=ev.bootstrap, level=ev.ci, seed=config.seed)
-    base_ranks = headline_ranks(base, seeds)
+    base_ranks = grid.headline_ranks(base, seeds)
     ks = list(ev.ks)
     rows = []
     for variant in variants:
-        ranks = headline_ranks(variant.run, seeds)
+        ranks = grid.headline_ranks(variant.run, seeds)
         same_queries = _same_queries(base_ranks, ranks)
         for method in _methods(variant.run, ranks):
             mine = ranks[ranks["method"] == method]
@@ -249,19 +249,6 @@ def _methods(run: Run, ranks: pd.DataFrame) -> list[str]:
     """The run's evaluated methods in 06's order."""
     order = pd.read_csv(run.dir / stages.EVALUATE.name / "recall_overall.csv")["method"].drop_duplicates()
     return [m for m in order if m in set(ranks["method"])]
-
-
-def headline_ranks(run: Run, seeds: int | None = None) -> pd.DataFrame:
-    """06's rank rows of the headline cell: SPL queries of the first test session at the headline
-    database size, training seeds 0..seeds-1 where given (untrained methods kept)."""
-    ranks = pd.read_parquet(run.dir / stages.EVALUATE.name / "ranks.parquet")
-    size = run.config.evaluate.database_size
-    keep = (ranks["query_set"] == grid.SPL) & (ranks["database"] == size)
-    if "session" in ranks.columns:  # the first test session: the one every single-session table shows
-        keep &= ranks["session"] == run.config.test_sessions[0]
-    if seeds is not None:
-        keep &= ranks["train_seed"] < seeds  # untrained methods have seed -1
-    return ranks[keep]
 
 
 def _same_queries(a: pd.DataFrame, b: pd.DataFrame) -> bool:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import ast
 import contextlib
 import contextvars
+import errno
 import hashlib
 import importlib.metadata
 import json
@@ -79,6 +80,10 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     try:
         yield tmp
         os.replace(tmp, path)
+    except OSError as exc:
+        if exc.filename is None and exc.errno in (errno.ENOSPC, errno.EDQUOT):  # a write's error names no file
+            raise OSError(exc.errno, exc.strerror, str(tmp)) from exc
+        raise
     finally:
         if tmp.exists():
             tmp.unlink()
@@ -95,6 +100,7 @@ class NpyRowWriter:
     """
 
     def __init__(self, path: str | os.PathLike, shape: tuple[int, ...], dtype) -> None:
+        self.path = Path(path)
         self.shape, self.dtype = tuple(int(k) for k in shape), np.dtype(dtype)
         self.row_bytes = int(np.prod(self.shape[1:], dtype=np.int64)) * self.dtype.itemsize
         header = {"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": self.shape}
@@ -110,10 +116,13 @@ class NpyRowWriter:
         if block.shape != (len(rows), *self.shape[1:]):
             raise ValueError(f"block of shape {block.shape} for {len(rows)} rows of {self.shape[1:]}")
         breaks = np.flatnonzero(np.diff(rows) != 1) + 1
-        for run in np.split(np.arange(len(rows)), breaks):
-            if len(run):
-                self._file.seek(self.offset + int(rows[run[0]]) * self.row_bytes)
-                self._file.write(memoryview(block[run[0] : run[-1] + 1]).cast("B"))
+        try:
+            for run in np.split(np.arange(len(rows)), breaks):
+                if len(run):
+                    self._file.seek(self.offset + int(rows[run[0]]) * self.row_bytes)
+                    self._file.write(memoryview(block[run[0] : run[-1] + 1]).cast("B"))
+        except OSError as exc:  # a full disk: name the file (a write's error names none)
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from exc
 
     def close(self) -> None:
         self._file.close()

@@ -186,7 +186,7 @@ REAL_SOURCE = f"the real NCLT scan of {REAL_DATE} (spl/data/nclt_sample)"
 
 def wide(card: pd.DataFrame) -> pd.DataFrame:
     """The scorecard one row per statistic: the real value, then each session's twin median and
-    twin / real (what the report and the README show)."""
+    twin / real (what the report and docs/twin.md show)."""
     out = card.drop_duplicates("statistic").set_index("statistic")[["real"]]
     for session, rows in card.groupby("session", sort=False):
         rows = rows.set_index("statistic")

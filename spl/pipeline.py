@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from spl import heap, machine, stages
+from spl import disk, heap, machine, stages
 from spl.artifacts import (
     Run,
     StageResult,
@@ -196,22 +196,32 @@ def run_stage(
     if result is not None:
         for text in result.counts.get("warnings", []):
             warnings.warn(text, StageWarning, stacklevel=2)
-    else:
-        heap.release_freed_memory()  # the peak counts this stage's blocks, not those an earlier one freed
-        try:
-            with timed() as clock, PeakMemory() as peak:
-                output = compute(ctx, module)
-        finally:
-            heap.release_freed_memory()  # nor does the process (a notebook's kernel) keep them after
-        result = _result(stage, run, output, key, clock["seconds"])
-        result.peak_rss_bytes = peak.bytes
-        result.platform_key = machine.current_key()
-        result.input_fingerprint = fingerprint(parts["inputs"])
-    run.record(stage, result)
-    if figures:
-        _write_figures(ctx, result)
+    folder = run.dir / stage.name
+    with disk.writing(stage.name, folder):
+        if result is None:
+            disk.require(stage.name, folder, estimate_bytes(ctx, module))
+            heap.release_freed_memory()  # the peak counts this stage's blocks, not those an earlier one freed
+            try:
+                with timed() as clock, PeakMemory() as peak:
+                    output = compute(ctx, module)
+            finally:
+                heap.release_freed_memory()  # nor does the process (a notebook's kernel) keep them after
+            result = _result(stage, run, output, key, clock["seconds"])
+            result.peak_rss_bytes = peak.bytes
+            result.platform_key = machine.current_key()
+            result.input_fingerprint = fingerprint(parts["inputs"])
         run.record(stage, result)
+        if figures:
+            _write_figures(ctx, result)
+            run.record(stage, result)
     return result
+
+
+def estimate_bytes(ctx: StageContext, module) -> int:
+    """What the stage is about to write: its module's `estimate_bytes(ctx)` where it has one (the
+    stages whose outputs grow with the data), else room for tables and figures (`disk.MIN_FREE`)."""
+    own = getattr(module, "estimate_bytes", None)
+    return max(int(own(ctx)), disk.MIN_FREE) if own is not None else disk.MIN_FREE
 
 
 def _result(stage: Stage, run: Run, output: StageOutput, key: str, seconds: float) -> StageResult:

@@ -250,6 +250,30 @@ def _sensitivity_section(out: Path, min_queries: int) -> list[str]:
     ]
 
 
+def _construction_section(out: Path, min_queries: int) -> list[str]:
+    """The construction crossing (reports/<run id>/construction_cells.csv and construction_effects.csv,
+    written by scripts/construction_table.py for any set of runs)."""
+    cells_path, effects_path = out / "construction_cells.csv", out / "construction_effects.csv"
+    if not cells_path.exists():
+        return []
+    from spl import construction
+
+    parts = [
+        "<h2>What decides the verdict: the dataset's construction</h2><p>One whole study per detector × "
+        "local-map extent on the same twin; CL − SL paired on each cell's own queries (queries per draw in "
+        "brackets). Cells share no query, so a factor's effect (the change of CL − SL) has its interval from "
+        f"the cells' independent bootstrap replicates. Tables: <code>{cells_path.name}</code>, "
+        f"<code>{effects_path.name}</code>.</p>",
+        _table(construction.formatted(pd.read_csv(cells_path), min_queries)),
+    ]
+    if effects_path.exists():
+        effects = pd.read_csv(effects_path)
+        if len(effects):
+            parts.append(_table(construction.effects_formatted(effects)))
+    caption = "CL − SL per construction and each factor's effect, 95% intervals."
+    return parts + _figure(out / "construction.png", caption)
+
+
 def _fidelity_section(run: Run) -> list[str]:
     """The twin's sessions against the real NCLT scan (01's scorecard), where the sessions are the twin's."""
     held = catalog.fidelity(run)
@@ -389,7 +413,7 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
         parts.append(
             f"<p>Computed on {html.escape(machine.summary(manifest['platform']))}"
             + (f" (stages on platforms {html.escape(', '.join(keys))})" if len(keys) > 1 else "")
-            + "; what this machine's numbers share with another's: README, Reproducibility across machines.</p>"
+            + "; what this machine's numbers share with another's: docs/reproducibility.md.</p>"
         )
     analysis = run_dir / stages.EVALUATE.name
     if (analysis / "recall_overall.csv").exists():
@@ -403,6 +427,7 @@ def build_report(run_dir: str | Path, out_root: str | Path = "reports") -> Path:
     parts += _localize_section(run)
     parts += _ablation_sections(out)
     parts += _sensitivity_section(out, run.config.evaluate.min_queries)
+    parts += _construction_section(out, run.config.evaluate.min_queries)
     detect_summary = run.path(stages.DETECT, "score_summary.parquet")
     if detect_summary.exists():
         parts.append("<h2>Pole detection against the reference map</h2>" + _table(pd.read_parquet(detect_summary)))

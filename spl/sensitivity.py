@@ -24,7 +24,6 @@ import numpy as np
 import pandas as pd
 
 from spl import catalog
-from spl.ablate import headline_ranks
 from spl.artifacts import Run
 from spl.evaluate import grid, summary
 
@@ -87,7 +86,7 @@ def verdict(run: Run, seeds: int | None) -> dict:
     """R@1 of SL and CL with intervals, and CL - SL paired with its interval and McNemar's median p."""
     ev = run.config.evaluate
     stats = dict(n_resamples=ev.bootstrap, level=ev.ci, seed=run.config.seed)
-    ranks = headline_ranks(run, seeds)
+    ranks = grid.headline_ranks(run, seeds)
     out: dict = {}
     by_method = {m: ranks[ranks["method"] == m] for m in PAIR}
     for method, rows in by_method.items():
@@ -164,7 +163,7 @@ def survives(frame: pd.DataFrame) -> dict:
 
 
 def formatted(frame: pd.DataFrame, min_queries: int) -> pd.DataFrame:
-    """The table as the README and the report show it: a value with its interval in one cell, and
+    """The table as docs/results.md and the report show it: a value with its interval in one cell, and
     "too few (n)" instead of a recall where a variant has fewer than `min_queries` SPL queries per draw."""
 
     def interval(row, value: str, low: str, high: str, signed: bool = False) -> str:

@@ -523,3 +523,84 @@ def test_the_quick_run_exported_and_cl_rescored_elsewhere_gives_06s_numbers(stud
         assert len(cl) and len(tables[name]) == len(cl)
         pd.testing.assert_frame_equal(ours, cl, check_exact=True)
 
+
+def _results_script():
+    """scripts/results.py as a module (scripts/ is not a package)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "results.py"
+    spec = importlib.util.spec_from_file_location("spl_results_script", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _printed_forms(values) -> set[str]:
+    """Every way the tables print a number: what a printed number must be one of."""
+    forms = set()
+    for v in values:
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) or pd.isna(v):
+            continue
+        v = float(v)
+        forms |= {f"{v:.0f}", f"{v:.1f}", f"{v:.2f}", f"{v:.3f}", f"{v:+.1f}", f"{v:+.2f}", f"{v:.3g}"}
+        if v.is_integer():
+            forms.add(str(int(v)))
+    return forms
+
+
+def test_the_results_script_prints_the_runs_own_numbers(study, tmp_path):
+    """docs/results.md and the README's headline are written by scripts/results.py: every number in
+    its tables is one of the run's CSV values as the tables print it, the headline cells are the
+    run's exactly, and a snapshot of the run renders the same document."""
+    import re
+
+    from spl.evaluate.tables import PAPER
+
+    cfg, _ = study
+    results = _results_script()
+    text = results.document([results.RunResults(cfg.run_dir)], studies=False)
+    tables = {
+        name: pd.read_csv(cfg.run_dir / "06_range_analysis" / f"{name}.csv")
+        for name in ("recall_overall", "recall_by_range", "recall_paired")
+    }
+    tables["localize"] = pd.read_csv(cfg.run_dir / "08_localize" / "localize_summary.csv")
+    allowed = set().union(*(_printed_forms(t.to_numpy().ravel()) for t in tables.values()))
+    allowed |= _printed_forms(PAPER.select_dtypes("number").to_numpy().ravel()) | {f"{100 / 359:.2f}"}
+    recorded = json.loads((cfg.run_dir / "manifest.json").read_text())["stages"].values()
+    allowed |= _printed_forms(
+        [e.get(k, 0.0) for e in recorded for k in ("seconds", "figure_seconds")]
+        + [e.get("peak_rss_bytes", 0) / 1e9 for e in recorded]
+    )
+    lines = text.splitlines()
+    header = {i - 1 for i, line in enumerate(lines) if line.startswith("|---")}
+    rows = [line for i, line in enumerate(lines) if line.startswith("| ") and i not in header]
+    cells = [cell for line in rows for cell in line.strip("| ").split(" | ")[1:]]  # the first column names the row
+    labels = " ".join(tables["recall_by_range"]["range_bin"].unique())  # "(5, 10] m" is a label, not a value
+    allowed |= set(re.findall(r"\d+", labels))
+    numbers = [n for cell in cells for n in re.findall(r"[-+]?\d+(?:\.\d+)?", cell)]
+    assert len(numbers) > 100
+    stray = [n for n in numbers if n not in allowed]
+    assert not stray, f"numbers in the results that are no value of the run: {stray[:10]}"
+
+    overall = tables["recall_overall"]
+    size = cfg.evaluate.database_size
+    head = overall[(overall["database"] == size) & (overall["landmarks"] == "all")].set_index("method")
+    paired = tables["recall_paired"]
+    cl_sl = paired[
+        (paired["database"] == size)
+        & (paired["method_a"] == "cl")
+        & (paired["method_b"] == "sl")
+        & (paired["landmarks"] == "all")
+        & (paired["range_bin"] == "all")
+    ].iloc[0]
+    row = results.RunResults(cfg.run_dir).verdict_row()
+    sl = head.loc["sl"]
+    assert row["SL R@1"] == f"{sl['R@1']:.2f} [{sl['R@1_ci_low']:.1f}, {sl['R@1_ci_high']:.1f}]"
+    assert row["CL − SL, all"].startswith(f"{cl_sl['diff_R@1']:+.2f} [") or row["CL − SL, all"].startswith("too few")
+    assert row["McNemar b / c"] == f"{cl_sl['mcnemar_b']} / {cl_sl['mcnemar_c']}"
+    assert row["landmarks"] == str(int(sl["database_entries"]))
+
+    kept = results.snapshot(cfg.run_dir, tmp_path / "runs")
+    assert results.document([results.RunResults(kept)], studies=False) == text
+    assert sum(f.stat().st_size for f in kept.rglob("*") if f.is_file()) < 2_000_000

@@ -116,6 +116,7 @@ APPLICATION = (
     "spl.reproduce",
     "spl.ablate",
     "spl.sensitivity",
+    "spl.construction",
     "spl.doctor",
     "spl.export",
     "spl.score",

@@ -266,7 +266,7 @@ class TrainConfig(Section):
 
     methods: list[str] = field(default_factory=lambda: ["sl", "cl", "random", "raw"])
     seeds: int = 1  # training seeds: each method is trained once per seed (seed + 0, seed + 1, ...)
-    # The budget rule (one for every method), from the convergence study in the README: at most
+    # The budget rule (one for every method), from the convergence study (CHANGELOG.md): at most
     # `epochs` epochs (an epoch visits every training track once), validated every `validate_every`,
     # stopping after `patience` epochs without a better validation Recall@1; the best epoch is kept.
     epochs: int = 120

@@ -105,7 +105,7 @@ def ring_max_pool_3x3(x: torch.Tensor) -> torch.Tensor:
     where +0 and -0 tie as a window's maximum, the views may keep the other zero (equal under ==).
     The stem's BatchNorm makes a -0 only where a channel's mean is exactly zero; either pool gives
     the same bytes for the paper run's 97,195 embeddings (NCHW: every encoder; channels-last: SL,
-    CL and random of d4fc63e's run, README)."""
+    CL and random of d4fc63e's paper run)."""
     if torch.is_grad_enabled() and x.requires_grad:
         return RingMaxPool.apply(x)
     return _ring_pool_views(x)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from spl import catalog
 from spl.evaluate import summary
 
 SPL, ALL = "spl", "all"
@@ -97,3 +98,16 @@ def paired_grid(
             row["too_few"] = bool(row["n_query"] < min_queries)
             rows.append(row)
     return pd.DataFrame(rows)
+
+
+def headline_ranks(run, seeds: int | None = None) -> pd.DataFrame:
+    """06's rank rows of the headline cell: SPL queries of the first test session at the headline
+    database size, training seeds 0..seeds-1 where given (untrained methods kept)."""
+    ranks = catalog.ranks(run)
+    size = run.config.evaluate.database_size
+    keep = (ranks["query_set"] == SPL) & (ranks["database"] == size)
+    if "session" in ranks.columns:  # the first test session: the one every single-session table shows
+        keep &= ranks["session"] == run.config.test_sessions[0]
+    if seeds is not None:
+        keep &= ranks["train_seed"] < seeds  # untrained methods have seed -1
+    return ranks[keep]

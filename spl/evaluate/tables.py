@@ -32,7 +32,7 @@ def paper_style(table: pd.DataFrame, ks=(1, 5, 10), with_paper: bool = True, min
             "seeds x draws": f"{r['train_seeds']} x {r['draws']}",
         }
         for k in ks:
-            row[f"R@{k}"] = _cell(r, k) if r["n_query"] >= min_queries else f"too few ({r['n_query']:.1f})"
+            row[f"R@{k}"] = recall_cell(r, k) if r["n_query"] >= min_queries else f"too few ({r['n_query']:.1f})"
         row["R@1 sd seeds / draws"] = (
             "" if r["n_query"] < min_queries else f"{_num(r['R@1_seed_std'])} / {_num(r['R@1_draw_std'])}"
         )
@@ -93,11 +93,11 @@ def versus_style(
         overall = cells.loc["all"]
         row = {"method": method.upper(), "#query": f"{overall['n_query']:.1f}"}
         for k in ks:
-            row[f"R@{k}"] = _cell(overall, k) if overall["n_query"] >= min_queries else "too few"
+            row[f"R@{k}"] = recall_cell(overall, k) if overall["n_query"] >= min_queries else "too few"
         for b in bins:
             r = cells.loc[b]
             row[f"R@1 {b}"] = (
-                f"{_cell(r, 1)} ({r['n_query']:.1f})"
+                f"{recall_cell(r, 1)} ({r['n_query']:.1f})"
                 if r["n_query"] >= min_queries
                 else (f"too few ({r['n_query']:.1f})")
             )
@@ -120,7 +120,8 @@ def _versus(paired: pd.DataFrame, reference: str, method: str) -> str:
     return "not paired"
 
 
-def _cell(r: pd.Series, k: int) -> str:
+def recall_cell(r: pd.Series, k: int) -> str:
+    """Recall@k as 'mean [95% CI]' (the form of every recall cell in the tables)."""
     if pd.isna(r[f"R@{k}"]):
         return "no query"
     return f"{r[f'R@{k}']:.2f} [{_num(r[f'R@{k}_ci_low'], 1)}, {_num(r[f'R@{k}_ci_high'], 1)}]"
@@ -138,7 +139,7 @@ def sets_style(table: pd.DataFrame, min_queries: int = 20) -> pd.DataFrame:
         for _, r in g.iterrows():
             for k in (1, 5):
                 row[f"{r['method'].upper()} R@{k}"] = (
-                    _cell(r, k) if r["n_query"] >= min_queries else f"too few ({r['n_query']:.1f})"
+                    recall_cell(r, k) if r["n_query"] >= min_queries else f"too few ({r['n_query']:.1f})"
                 )
         rows.append(row)
     return pd.DataFrame(rows)
@@ -158,7 +159,7 @@ def matrix_style(matrix: pd.DataFrame, ks=(1, 5), min_queries: int = 20) -> pd.D
             r = by.loc[(s, method)] if (s, method) in by.index else None
             for k in ks:
                 few = r is None or r["n_query"] < min_queries
-                row[f"{s} R@{k}"] = "too few" if few else _cell(r, k)
+                row[f"{s} R@{k}"] = "too few" if few else recall_cell(r, k)
         rows.append(row)
     if "cl_minus_sl_R@1" in matrix.columns and matrix["cl_minus_sl_R@1"].notna().any():
         first = matrix.drop_duplicates("session").set_index("session")

@@ -1,4 +1,4 @@
-"""08_localize's tables as a reader sees them (notebook, report, README), and the sentence on recall."""
+"""08_localize's tables as a reader sees them (notebook, report, docs/results.md), and the sentence on recall."""
 
 from __future__ import annotations
 

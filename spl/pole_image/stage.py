@@ -109,6 +109,14 @@ class ImagePlan:
         return ctx.map(image_scan, tasks, total=len(self.groups), desc=desc, chunksize=4)
 
 
+def estimate_bytes(ctx: StageContext) -> int:
+    """images.npy (one byte per cell of every observation's image) and image_stats.parquet."""
+    import pyarrow.parquet as pq
+
+    rows = pq.ParquetFile(ctx.input(TRACK, "observations.parquet")).metadata.num_rows
+    return rows * (ctx.config.image.rows * ctx.config.image.cols + len(STATS_COLUMNS) * 8)
+
+
 def compute(ctx: StageContext) -> StageOutput:
     """Image every observation of 03_track into `images.npy` and `image_stats.parquet`."""
     obs_path = ctx.input(TRACK, "observations.parquet")

@@ -52,6 +52,18 @@ from spl.train.sampler import TrainingSet, training_set
 from spl.train.split import Region, ValidationSet, pole_spacing, split_tracks, validation_set
 
 
+def estimate_bytes(ctx: StageContext) -> int:
+    """Every encoder's embeddings of every observation (float32), its weights and history beside them."""
+    import pyarrow.parquet as pq
+
+    from spl.stages import TRACK
+
+    rows = pq.ParquetFile(ctx.input(TRACK, "observations.parquet")).metadata.num_rows
+    cfg = ctx.config.train
+    encoders = len(cfg.methods) * cfg.seeds
+    return encoders * (rows * cfg.embedding_dim * 4 + (8 << 20))
+
+
 def compute(ctx: StageContext) -> StageOutput:
     """Split the tracks, train every method per training seed (resuming), embed all observations."""
     config, cfg = ctx.config, ctx.config.train

@@ -30,7 +30,7 @@ import pandas as pd
 from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
-from spl import frames
+from spl import disk, frames
 from spl.config import ParallelConfig
 from spl.config.twin import TwinConfig, with_session_lists
 from spl.datasets.nclt import encode_scan, write_groundtruth
@@ -40,6 +40,9 @@ from spl.twin.meshes import CLASSES
 from spl.twin.route import Route, build_route, select_path, session_pieces
 from spl.twin.sensor_model import Caster
 from spl.twin.world import World, build_world, load_path, load_poles
+
+#: What one scan and its labels take on disk (the paper twin: 2.58 GB for 5,348 scans).
+BYTES_PER_SCAN = 500_000
 
 #: Per-point label record: object id (0 terrain, 1.. pole_id, 99999 the robot, >=100000
 #: other objects; see objects.csv) and class code (index into CLASSES). 5 bytes per point.
@@ -290,58 +293,8 @@ def _cast_elsewhere(out: Path, scene_path: Path, twin: TwinConfig, tasks: list, 
 # --------------------------------------------------------------------------- entry point
 
 
-def synth(
-    twin: TwinConfig,
-    out: str | os.PathLike,
-    sessions: Sequence[str] = DEFAULT_SESSIONS,
-    seed: int = 0,
-    workers: int = 1,
-    force: bool = False,
-    progress: bool | None = None,
-    parallel: ParallelConfig | None = None,
-) -> dict:
-    """Write (or resume, or reuse) the NCLT twin in `out`; returns a summary dict.
-
-    An empty or missing `out` is written; a complete twin with the same parameters, seed and
-    sessions is reused at once (summary["skipped"]); a partial one is resumed. A folder with
-    other data, or a twin of other parameters, raises TwinOutputError unless `force`, which
-    removes only what a twin writes (twin.json, poles_gt.csv, objects.csv, .twin/, the
-    sessions' velodyne_sync/ and labels/ folders and ground-truth files) and starts over.
-    `workers` > 1 casts scans in spawned processes; with `parallel.backend: dask` the scans are
-    cast on the Dask cluster (each worker loads the scene from `<out>/.twin/`, so the workers need
-    `out` under the same path). The bytes do not depend on either. Progress bars unless
-    `progress` is False, or it is None and SPL_PROGRESS=0.
-    """
-    t0 = time.perf_counter()
-    twin.validate()
-    sessions = list(sessions)
-    if not sessions:
-        raise ConfigError("sessions must name at least one session date, got []")
-    if len(set(sessions)) != len(sessions):
-        raise ConfigError(f"sessions must be distinct, got {sessions}")
-    if not isinstance(workers, int) or workers < 1:
-        raise ConfigError(f"workers must be an int >= 1, got {workers!r}")
-    out = Path(out)
-    identity = _identity(twin, sessions, seed)
-    state = _check_output(out, identity, sessions, force)
-    if state == "complete" and is_complete(out, twin, sessions, seed):
-        summary = dict(_read_manifest(out)["summary"])
-        summary.update(skipped=True, seconds=time.perf_counter() - t0)
-        return summary
-    out.mkdir(parents=True, exist_ok=True)
-    _write_json(out / "twin.json", {**identity, "complete": False})
-
-    world, routes = world_and_routes(twin, sessions, seed)
-
-    poles = world.poles.copy()
-    for k, date in enumerate(sessions):
-        poles[f"dist_{date}"] = cKDTree(routes[k].xyz_w[:, :2]).query(poles[["x", "y"]].to_numpy())[0]
-    _write_csv(out / "poles_gt.csv", poles)
-    _write_csv(out / "objects.csv", world.objects)
-    (out / "ground_truth").mkdir(exist_ok=True)
-    (out / ".twin").mkdir(exist_ok=True)
-
-    summary = {"scans": {}, "bytes": 0, "rays": 0, "poles": int(len(poles)), "skipped": False, "resumed_scans_found": 0}
+def _write_sessions(out, sessions, routes, world, twin, seed, workers, progress, parallel, summary) -> None:
+    """Every session's ground truth and the scans not yet on disk (counted into `summary`)."""
     for k, date in enumerate(sessions):
         route = routes[k]
         xyz_o, rpy_o = frames.world_to_nclt_pose(route.gt_xyz_w, route.gt_rpy_w)
@@ -387,6 +340,68 @@ def synth(
             scene_path.unlink(missing_ok=True)
         bar.close()
         del arrays
+
+
+def synth(
+    twin: TwinConfig,
+    out: str | os.PathLike,
+    sessions: Sequence[str] = DEFAULT_SESSIONS,
+    seed: int = 0,
+    workers: int = 1,
+    force: bool = False,
+    progress: bool | None = None,
+    parallel: ParallelConfig | None = None,
+) -> dict:
+    """Write (or resume, or reuse) the NCLT twin in `out`; returns a summary dict.
+
+    An empty or missing `out` is written; a complete twin with the same parameters, seed and
+    sessions is reused at once (summary["skipped"]); a partial one is resumed. A folder with
+    other data, or a twin of other parameters, raises TwinOutputError unless `force`, which
+    removes only what a twin writes (twin.json, poles_gt.csv, objects.csv, .twin/, the
+    sessions' velodyne_sync/ and labels/ folders and ground-truth files) and starts over.
+    `workers` > 1 casts scans in spawned processes; with `parallel.backend: dask` the scans are
+    cast on the Dask cluster (each worker loads the scene from `<out>/.twin/`, so the workers need
+    `out` under the same path). The bytes do not depend on either. Progress bars unless
+    `progress` is False, or it is None and SPL_PROGRESS=0.
+    """
+    t0 = time.perf_counter()
+    twin.validate()
+    sessions = list(sessions)
+    if not sessions:
+        raise ConfigError("sessions must name at least one session date, got []")
+    if len(set(sessions)) != len(sessions):
+        raise ConfigError(f"sessions must be distinct, got {sessions}")
+    if not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"workers must be an int >= 1, got {workers!r}")
+    out = Path(out)
+    identity = _identity(twin, sessions, seed)
+    state = _check_output(out, identity, sessions, force)
+    if state == "complete" and is_complete(out, twin, sessions, seed):
+        summary = dict(_read_manifest(out)["summary"])
+        summary.update(skipped=True, seconds=time.perf_counter() - t0)
+        return summary
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(out / "twin.json", {**identity, "complete": False})
+
+    world, routes = world_and_routes(twin, sessions, seed)
+    missing = sum(
+        not _scan_paths(out, date, int(routes[k].utime[i]))[0].is_file()
+        for k, date in enumerate(sessions)
+        for i in routes[k].written
+    )
+    disk.require("the twin (spl synth)", out, missing * BYTES_PER_SCAN)
+
+    poles = world.poles.copy()
+    for k, date in enumerate(sessions):
+        poles[f"dist_{date}"] = cKDTree(routes[k].xyz_w[:, :2]).query(poles[["x", "y"]].to_numpy())[0]
+    _write_csv(out / "poles_gt.csv", poles)
+    _write_csv(out / "objects.csv", world.objects)
+    (out / "ground_truth").mkdir(exist_ok=True)
+    (out / ".twin").mkdir(exist_ok=True)
+
+    summary = {"scans": {}, "bytes": 0, "rays": 0, "poles": int(len(poles)), "skipped": False, "resumed_scans_found": 0}
+    with disk.writing("the twin (spl synth)", out):
+        _write_sessions(out, sessions, routes, world, twin, seed, workers, progress, parallel, summary)
 
     summary["bytes_on_disk"] = int(
         sum(

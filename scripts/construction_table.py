@@ -1,0 +1,79 @@
+"""What decides the verdict: the construction crossing's table, effects and figure (spl/construction.py).
+
+    .venv/bin/python scripts/construction_table.py OUT_FOLDER RUN_DIR [RUN_DIR ...]
+
+Writes OUT_FOLDER/construction_cells.csv (one row per run: detector x extent, what the encoders saw,
+the queries, SL and CL recall, CL - SL paired), construction_effects.csv (each factor's effect on
+CL - SL with its interval) and construction.png, and prints both tables as Markdown. With OUT_FOLDER
+`reports/<run id>` the run's report shows them; `docs/` is where docs/results.md reads them from.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def figure(cells, effects, path: Path) -> None:
+    """CL - SL per cell (left) and each factor's effect (right), 95 % intervals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from spl.figures import save_figure
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.2), gridspec_kw={"width_ratios": [1.2, 1]})
+    y = range(len(cells))
+    value = cells["cl_sl_all_diff_R@1"]
+    left.errorbar(
+        value,
+        y,
+        xerr=[value - cells["cl_sl_all_diff_R@1_ci_low"], cells["cl_sl_all_diff_R@1_ci_high"] - value],
+        fmt="o",
+        capsize=3,
+    )
+    left.set_yticks(list(y), cells["construction"])
+    left.axvline(0, color="grey", lw=0.8)
+    left.set_xlabel("CL − SL, Recall@1 (points)")
+    left.set_title("each construction")
+    labels = [f"{r.contrast} ({r.held})" for r in effects.itertuples()]
+    y = range(len(effects))
+    right.errorbar(
+        effects["effect"],
+        y,
+        xerr=[effects["effect"] - effects["ci_low"], effects["ci_high"] - effects["effect"]],
+        fmt="s",
+        color="C1",
+        capsize=3,
+    )
+    right.set_yticks(list(y), labels)
+    right.axvline(0, color="grey", lw=0.8)
+    right.set_xlabel("change of CL − SL (points)")
+    right.set_title("each factor")
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def main(out: Path, run_dirs: list[Path]) -> None:
+    from spl import construction
+    from spl.artifacts import Run, write_csv
+
+    runs = [Run.open(d) for d in run_dirs]
+    cells = construction.cells(runs)
+    effects = construction.effects(runs, cells)
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(out / "construction_cells.csv", cells)
+    write_csv(out / "construction_effects.csv", effects)
+    figure(cells, effects, out / "construction.png")
+    for frame in (construction.formatted(cells), construction.effects_formatted(effects)):
+        print("| " + " | ".join(frame.columns) + " |\n|" + "---|" * len(frame.columns))
+        for _, row in frame.iterrows():
+            print("| " + " | ".join(str(v) for v in row) + " |")
+        print()
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 3:
+        raise SystemExit(__doc__)
+    main(Path(sys.argv[1]), [Path(p) for p in sys.argv[2:]])

@@ -1,0 +1,383 @@
+"""The study's results as Markdown, written from runs (never typed in).
+
+    python scripts/results.py RUN_DIR [RUN_DIR ...] > docs/results.md
+    python scripts/results.py --snapshot docs/runs RUN_DIR [RUN_DIR ...]   # keep what the tables read
+    python scripts/results.py --write                                     # docs/results.md and README from docs/runs
+
+Each RUN_DIR is a run folder (`runs/paper`) or its snapshot: the files these tables read, copied
+byte for byte (`config.yaml`, `manifest.json`, 06's recall tables, 08's localization tables) into
+`docs/runs/<run_id>/`, so the committed docs can be re-rendered and checked without the run's
+gigabytes. `--write` renders every snapshot under docs/runs into docs/results.md and the
+README's headline block (between its `results:headline` markers); `tests/test_results_doc.py`
+fails when either differs from what the snapshots give.
+
+Every number comes from the run's CSV files and manifest, through the same formatting the HTML
+report uses (`spl.evaluate.tables`, `spl.localize.tables`); each run is stamped with its commit,
+its platform key and its mode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+SNAPSHOTS = ROOT / "docs" / "runs"
+RESULTS = ROOT / "docs" / "results.md"
+README = ROOT / "README.md"
+SENSITIVITY = ROOT / "docs" / "sensitivity.csv"
+CONSTRUCTION = ROOT / "docs" / "construction_cells.csv"
+BEGIN, END = "<!-- results:headline (scripts/results.py --write) -->", "<!-- /results:headline -->"
+
+#: What a snapshot keeps of a run, relative to its folder (a file the run lacks is left out).
+KEPT = (
+    "config.yaml",
+    "manifest.json",
+    "06_range_analysis/recall_overall.csv",
+    "06_range_analysis/recall_by_range.csv",
+    "06_range_analysis/recall_paired.csv",
+    "08_localize/localize_summary.csv",
+    "08_localize/localize_paired.csv",
+    "08_localize/localize_breakdown.csv",
+)
+
+
+def markdown(frame: pd.DataFrame) -> str:
+    """A pipe table of a styled frame (every cell already a string, or a number written as is)."""
+    if frame.empty:
+        return "(no rows)\n"
+    cells = [[str(c) for c in frame.columns]] + [[_text(v) for v in row] for row in frame.itertuples(index=False)]
+    lines = ["| " + " | ".join(cells[0]) + " |", "|" + "---|" * len(frame.columns)]
+    lines += ["| " + " | ".join(row) + " |" for row in cells[1:]]
+    return "\n".join(lines) + "\n"
+
+
+def _text(value) -> str:
+    return "" if value is None or (isinstance(value, float) and pd.isna(value)) else str(value).replace("|", "/")
+
+
+class RunResults:
+    """One run's tables, read as the report reads them."""
+
+    def __init__(self, run_dir: Path):
+        from spl import catalog
+        from spl.artifacts import Run
+
+        self.dir = Path(run_dir)
+        self.run = Run.open(self.dir)
+        self.manifest = json.loads((self.dir / "manifest.json").read_text())
+        self.config = self.run.config
+        self.size = self.config.evaluate.database_size
+        self.few = self.config.evaluate.min_queries
+        self.tables = {
+            name: catalog.of_session(pd.read_csv(self.dir / "06_range_analysis" / f"{name}.csv"), self.run)
+            for name in ("recall_overall", "recall_by_range", "recall_paired")
+        }
+        self.localize = (
+            catalog.localize_tables(self.run) if (self.dir / "08_localize" / "localize_summary.csv").exists() else None
+        )
+
+    @property
+    def run_id(self) -> str:
+        return self.manifest.get("run_id", self.dir.name)
+
+    def stamp(self) -> str:
+        from spl import machine
+
+        git = self.manifest.get("git", {})
+        platform = self.manifest.get("platform")
+        mode = platform.get("mode", machine.mode(platform)) if platform else "not recorded"
+        key = platform["key"] if platform else "not recorded"
+        commit = str(git.get("commit", "not recorded"))[:7] + (" with uncommitted changes" if git.get("dirty") else "")
+        return (
+            f"profile `{self.manifest.get('profile')}`, commit `{commit}`, platform key `{key}`, {mode} mode, "
+            f"run updated {self.manifest.get('updated', 'not recorded')}"
+        )
+
+    def construction(self) -> str:
+        detect = self.config.detect
+        extent = f"{detect.square_m:g} × {detect.square_m:g} m square" if detect.extent == "square" else "disc"
+        return f"detector `{detect.method}`, local map {extent}"
+
+    def _headline(self, name: str) -> pd.DataFrame:
+        from spl.evaluate import summary
+
+        return summary.headline(self.tables[name], self.size)
+
+    def cl_sl(self, landmarks: str = "all", range_bin: str = "all") -> pd.Series | None:
+        paired = self.tables["recall_paired"]
+        rows = paired[
+            (paired["database"] == self.size)
+            & (paired["method_a"] == "cl")
+            & (paired["method_b"] == "sl")
+            & (paired["landmarks"] == landmarks)
+            & (paired["range_bin"] == range_bin)
+        ]
+        return rows.iloc[0] if len(rows) else None
+
+    def verdict_row(self) -> dict[str, str]:
+        """One line of the across-runs table: the data, SL and CL R@1 and CL - SL paired."""
+        from spl.evaluate.tables import recall_cell
+
+        overall = self._headline("recall_overall").set_index("method")
+        row = {
+            "run": self.run_id,
+            "construction": self.construction(),
+            "landmarks": f"{int(overall['database_entries'].iloc[0])}",
+            "SPL queries per draw": f"{overall['n_query'].iloc[0]:.1f}",
+        }
+        for method in ("sl", "cl"):
+            row[f"{method.upper()} R@1"] = recall_cell(overall.loc[method], 1) if method in overall.index else "not run"
+        for label, landmarks, range_bin in (("all", "all", "all"), ("unseen", "unseen", "all")):
+            row[f"CL − SL, {label}"] = self._difference(self.cl_sl(landmarks, range_bin))
+        five_ten = self.cl_sl("all", "(5, 10] m")
+        row["CL − SL, (5, 10] m"] = self._difference(five_ten, with_count=True)
+        pair = self.cl_sl()
+        row["McNemar b / c"] = "" if pair is None else f"{pair['mcnemar_b']} / {pair['mcnemar_c']}"
+        row["verdict"] = self.verdict(pair)
+        row.update(self.localization_cells())
+        return row
+
+    def verdict(self, pair: pd.Series | None) -> str:
+        """What the interval of CL - SL over all landmarks supports."""
+        if pair is None or pair["n_query"] < self.few:
+            return "too few queries"
+        if pair["diff_R@1_ci_high"] < 0:
+            return "SL ahead"
+        if pair["diff_R@1_ci_low"] > 0:
+            return "CL ahead"
+        return "no difference shown"
+
+    def localization_cells(self) -> dict[str, str]:
+        """Success of SL, CL and geometry alone at the middle threshold, every pole in view and SPL poles only."""
+        from spl.localize import summary
+
+        middle = sorted(self.config.localize.success_m)[len(self.config.localize.success_m) // 2]
+        name = f"fixed within {middle:g} m: SL / CL / geometry, every pole in view; SPL poles only"
+        if self.localize is None or self.localize["summary"].empty:
+            return {name: "not run"}
+        table = self.localize["summary"]
+        table = table[table["session"] == self.config.test_sessions[0]].set_index(["view", "method"])
+        column = summary.success_column(middle)
+
+        def cell(view: str, method: str) -> str:
+            if (view, method) not in table.index:
+                return "–"
+            value = table.loc[(view, method), column]
+            return "too few" if pd.isna(value) else f"{value:.1f}"
+
+        views = [" / ".join(cell(view, m) for m in ("sl", "cl", summary.GEOMETRY)) for view in ("all", "spl")]
+        return {name: "; ".join(views)}
+
+    def _difference(self, r: pd.Series | None, with_count: bool = False) -> str:
+        if r is None:
+            return "not paired"
+        if r["n_query"] < self.few:
+            return f"too few ({r['n_query']:.1f})"
+        text = f"{r['diff_R@1']:+.2f} [{r['diff_R@1_ci_low']:+.1f}, {r['diff_R@1_ci_high']:+.1f}]"
+        return text + (f" ({r['n_query']:.1f})" if with_count else "")
+
+    def section(self) -> str:
+        from spl.evaluate.tables import paired_style, paper_style, versus_style
+
+        by_range = self._headline("recall_by_range")
+        paired = self.tables["recall_paired"]
+        head_pairs = paired[(paired["database"] == self.size) & (paired["landmarks"] == "all")]
+        sizes = [self.size, *self.config.evaluate.extra_database_sizes]
+        cl_sl = paired[paired["database"].isin(sizes) & (paired["method_a"] == "cl") & (paired["method_b"] == "sl")]
+        parts = [
+            f"## Run `{self.run_id}`\n",
+            f"{self.stamp()}; {self.construction()}; database session {self.config.train_session}, "
+            f"test session {self.config.test_sessions[0]}.\n",
+            "### Every method, SPL queries, the whole database\n",
+            "Recall@K [95 % interval over training seeds, draws and queries]; Recall@1 per range bin "
+            "(queries per draw); CL minus the method on hit@1 on the same queries.\n",
+            markdown(versus_style(by_range, head_pairs, min_queries=self.few)),
+            "### CL − SL, paired\n",
+            "Percentage points [95 % interval]; McNemar's exact test on hit@1 per (training seed, draw); "
+            f"against {' and then '.join(f'{n} landmarks' if n else 'every common landmark' for n in sizes)}.\n",
+            markdown(paired_style(cl_sl[cl_sl["range_bin"] == "all"], min_queries=self.few)),
+            "### Beside the paper's Table II\n",
+            "Our rows and the paper's (real NCLT, 359 landmarks; different data, for reference only).\n",
+            markdown(paper_style(by_range[by_range["method"].isin(["sl", "cl"])], min_queries=self.few)),
+        ]
+        if self.localize is not None and not self.localize["summary"].empty:
+            from spl.localize.tables import summary_style
+
+            thresholds = list(self.config.localize.success_m)
+            parts += [
+                "### Localization from the poles in view (08)\n",
+                f"Places every {self.config.localize.stride_m:g} m of the test route; success within each distance "
+                "and 5°, % of places [95 % interval].\n",
+                markdown(summary_style(self.localize["summary"], thresholds, self.config.test_sessions[0])),
+            ]
+        parts += [
+            "### Stage times\n",
+            "From the run's manifest: seconds computing (figures apart) and the peak resident memory of the "
+            "stage's process tree.\n",
+            markdown(self.stage_table()),
+        ]
+        return "\n".join(parts)
+
+    def stage_table(self) -> pd.DataFrame:
+        rows = []
+        for name, entry in self.manifest.get("stages", {}).items():
+            rows.append(
+                {
+                    "stage": name,
+                    "seconds": f"{entry.get('seconds', 0.0):.1f}",
+                    "figures, s": f"{entry.get('figure_seconds', 0.0):.1f}",
+                    "peak memory, GB": f"{entry.get('peak_rss_bytes', 0) / 1e9:.2f}",
+                }
+            )
+        return pd.DataFrame(rows)
+
+
+def verdict_table(results: list[RunResults]) -> str:
+    return markdown(pd.DataFrame([r.verdict_row() for r in results]))
+
+
+def headline_block(results: list[RunResults]) -> str:
+    stamps = "; ".join(f"`{r.run_id}`: {r.stamp()}" for r in results)
+    return (
+        f"{BEGIN}\n"
+        "Recall@1 (%) of SPL queries against every common landmark, mean [95 % interval over training seeds, "
+        "database draws and queries]; CL − SL paired on the same queries (percentage points; the (5, 10] m "
+        "column gives its queries per draw).\n\n"
+        f"{verdict_table(results)}\n"
+        f"Written by `scripts/results.py` from {stamps}.\n"
+        f"{END}"
+    )
+
+
+def document(results: list[RunResults], studies: bool = True) -> str:
+    """The whole results page; `studies` adds the tables of studies over several runs that scripts
+    keep under docs/ (the construction crossing, the twin's sensitivity)."""
+    parts = [
+        "# Results\n",
+        "Written by `scripts/results.py` from the runs below, each stamped with its commit, platform key and mode "
+        "(the committed file from the snapshots in `docs/runs/`, byte copies of the runs' tables: `python "
+        "scripts/results.py --write`); nothing here is typed in. "
+        "How the numbers are computed: [method](method.md). History: [CHANGELOG](../CHANGELOG.md).\n",
+        "## The verdict across runs\n",
+        "Recall@1 (%) of SPL queries against every common landmark, mean [95 % interval over training seeds, "
+        "database draws and queries]; CL − SL paired on the same queries; 'too few' below "
+        f"{results[0].few if results else 20} queries per draw.\n",
+        verdict_table(results),
+    ]
+    sections = [r.section() for r in results]
+    if not studies:
+        return "\n".join(parts + sections)
+    return "\n".join(parts + construction_section(CONSTRUCTION) + sections + sensitivity_section(SENSITIVITY))
+
+
+def construction_section(path: Path) -> list[str]:
+    """The construction crossing: docs/construction_cells.csv and _effects.csv (scripts/construction_table.py)."""
+    if not path.exists():
+        return []
+    from spl import construction
+
+    effects = pd.read_csv(path.with_name("construction_effects.csv"))
+    parts = [
+        "## What decides the verdict: the dataset's construction\n",
+        f"`{path.relative_to(ROOT)}` and `construction_effects.csv`, written by `scripts/construction_table.py` "
+        "from one whole paper-profile study per detector × local-map extent on the same twin (three training "
+        "seeds each). CL − SL is paired on each cell's own queries (queries per draw in brackets); cells share "
+        "no query, so a factor's effect has its interval from the cells' independent bootstrap replicates. "
+        "True poles and merged tracks: the twin's truth about the landmarks.\n",
+        markdown(construction.formatted(pd.read_csv(path))),
+    ]
+    if len(effects):
+        parts.append(markdown(construction.effects_formatted(effects)))
+    else:
+        parts.append("No two cells differ in one factor alone yet: no effect to give.\n")
+    figure = path.with_name("construction.png")
+    if figure.exists():
+        parts.append(f"![CL − SL per construction]({figure.name})\n")
+    return parts
+
+
+def _yes(value: bool) -> str:
+    return "yes" if value else "no"
+
+
+def sensitivity_section(path: Path, min_queries: int = 20) -> list[str]:
+    """The verdict under the twin's known errors: docs/sensitivity.csv (scripts/sensitivity_table.py)."""
+    if not path.exists():
+        return []
+    from spl import sensitivity
+
+    frame = pd.read_csv(path, keep_default_na=False, na_values=[""])
+    frame["change"] = frame["change"].fillna("")
+    verdict = sensitivity.survives(frame)
+    sides = "; ".join(f"{variant}: {side}" for variant, side in verdict["per_variant"].items())
+    return [
+        "## The verdict under the twin's known errors\n",
+        f"`{path.relative_to(ROOT)}`, written by `scripts/sensitivity_table.py` from one whole paper-profile study "
+        "per variant of the twin (the first row the reference, three training seeds; the others one seed each, "
+        "their own twin, detections and queries, so rows are not paired with each other). Computed with the "
+        "encoder before its channels-last layout and the twin before its libm poses (see the CHANGELOG): not "
+        "re-run since. ×real: the test session's median over the real scan's value (01's scorecard).\n",
+        markdown(sensitivity.formatted(frame, min_queries)),
+        f"What each row's interval supports: {sides}; every variant agrees: {_yes(verdict['all_agree'])}.\n",
+    ]
+
+
+def snapshot(run_dir: Path, into: Path) -> Path:
+    """Copy what the tables read of one run into `into/<run_id>/` (replaced whole)."""
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    target = into / manifest.get("run_id", run_dir.name)
+    staging = target.with_name(target.name + ".partial")
+    shutil.rmtree(staging, ignore_errors=True)
+    for name in KEPT:
+        source = run_dir / name
+        if source.exists():
+            (staging / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(source, staging / name)
+    shutil.rmtree(target, ignore_errors=True)
+    staging.rename(target)
+    return target
+
+
+def snapshots() -> list[Path]:
+    """The committed run snapshots, in the order docs/runs/order.txt gives (else by name)."""
+    order = SNAPSHOTS / "order.txt"
+    if order.exists():
+        return [SNAPSHOTS / line.strip() for line in order.read_text().splitlines() if line.strip()]
+    return sorted(p for p in SNAPSHOTS.iterdir() if (p / "manifest.json").exists())
+
+
+def readme_with(headline: str, readme: str) -> str:
+    if BEGIN not in readme or END not in readme:
+        raise SystemExit(f"{README} has no {BEGIN} … {END} block to fill")
+    head, rest = readme.split(BEGIN, 1)
+    return head + headline + rest.split(END, 1)[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="*", type=Path)
+    parser.add_argument("--snapshot", type=Path, help="copy each run's tables into this folder")
+    parser.add_argument("--write", action="store_true", help="render docs/runs into docs/results.md and README")
+    args = parser.parse_args()
+    if args.snapshot:
+        for run_dir in args.runs:
+            print(snapshot(run_dir, args.snapshot), file=sys.stderr)
+        return
+    if args.write:
+        results = [RunResults(p) for p in snapshots()]
+        RESULTS.write_text(document(results))
+        README.write_text(readme_with(headline_block(results), README.read_text()))
+        return
+    if not args.runs:
+        parser.error("name at least one run folder")
+    sys.stdout.write(document([RunResults(p) for p in args.runs]))
+
+
+if __name__ == "__main__":
+    main()
