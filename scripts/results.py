@@ -44,6 +44,7 @@ KEPT = (
     "08_localize/localize_summary.csv",
     "08_localize/localize_paired.csv",
     "08_localize/localize_breakdown.csv",
+    "08_localize/localize_wrong_fix.csv",
 )
 
 
@@ -216,6 +217,14 @@ class RunResults:
                 "and 5°, % of places [95 % interval].\n",
                 markdown(summary_style(self.localize["summary"], thresholds, self.config.test_sessions[0])),
             ]
+            if not self.localize["wrong_fix"].empty:
+                from spl.localize.tables import wrong_fix_style
+
+                parts += [
+                    "Success kept when a fix is accepted only from the confidence margin (inliers over the best "
+                    "other pose's) that holds wrong fixes to each budget; pooled over seeds, draws and places.\n",
+                    markdown(wrong_fix_style(self.localize["wrong_fix"], self.config.test_sessions[0])),
+                ]
         parts += [
             "### Stage times\n",
             "From the run's manifest: seconds computing (figures apart) and the peak resident memory of the "

@@ -222,4 +222,8 @@ def localize_tables(run: Run) -> dict[str, pd.DataFrame]:
         except pd.errors.EmptyDataError:
             return pd.DataFrame()
 
-    return {name: read(name) for name in ("summary", "breakdown", "paired")}
+    tables = {name: read(name) for name in ("summary", "breakdown", "paired")}
+    # the confidence trade-off, absent from runs made before 08 wrote it
+    held = run.path(LOCALIZE, "localize_wrong_fix.csv").exists()
+    tables["wrong_fix"] = read("wrong_fix") if held else pd.DataFrame()
+    return tables

@@ -347,7 +347,7 @@ def _localize_section(run: Run) -> list[str]:
     """Global localization from the poles in view: success per method and view, paired, the recall it needs."""
     if not run.path(stages.LOCALIZE, "localize_summary.csv").exists():
         return []
-    from spl.localize.tables import paired_style, recall_needed, summary_style
+    from spl.localize.tables import paired_style, recall_needed, summary_style, wrong_fix_style
 
     tables = catalog.localize_tables(run)
     if tables["summary"].empty:
@@ -367,10 +367,19 @@ def _localize_section(run: Run) -> list[str]:
         parts += [f"<h3>{html.escape(session)}</h3>", _table(summary_style(tables["summary"], thresholds, session))]
         if not tables["paired"].empty:
             parts.append(_table(paired_style(tables["paired"], thresholds, session)))
+    if not tables["wrong_fix"].empty:
+        parts.append(
+            "<p>A robot cares more about a wrong fix than a missed one: accepting a fix only when its inliers "
+            "exceed the best other pose's by a margin trades success for fewer wrong fixes (pooled over "
+            "training seeds, draws and places; the curves in the figure below).</p>"
+            + "".join(_table(wrong_fix_style(tables["wrong_fix"], s)) for s in run.config.test_sessions)
+        )
     sentences = recall_needed(tables["breakdown"], tables["summary"], middle, lc.top_k)
     parts += [f"<p>{html.escape(s)}</p>" for s in sentences]
     caption = "Paired differences of success on the same places (CL - SL, every method - geometry)."
-    return parts + _figure(run.figure(stages.LOCALIZE, "localize_paired.png"), caption)
+    parts += _figure(run.figure(stages.LOCALIZE, "localize_paired.png"), caption)
+    caption = "Success against wrong fixes as a fix is accepted only above a confidence margin."
+    return parts + _figure(run.figure(stages.LOCALIZE, "localize_confidence.png"), caption)
 
 
 def _figure(path: Path, caption: str) -> list[str]:

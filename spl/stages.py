@@ -263,7 +263,14 @@ LOCALIZE = Stage(
     figures_module="spl.localize.figures",
     sections=("localize", "evaluate", "train"),
     reads=(DECODE.name, TRACK.name, POLE_IMAGE.name, TRAIN.name, EVALUATE.name),
-    writes=("places.parquet", "localize_summary.csv", "localize_breakdown.csv", "localize_paired.csv"),
+    writes=(
+        "places.parquet",
+        "localize_summary.csv",
+        "localize_breakdown.csv",
+        "localize_paired.csv",
+        "localize_confidence.csv",
+        "localize_wrong_fix.csv",
+    ),
     figures=(
         Figure(
             "success_by_poles.png",
@@ -273,6 +280,10 @@ LOCALIZE = Stage(
         Figure("success_breakdown.png", "Localization: success against SPL share, range and poles retrieved"),
         Figure("localize_paired.png", "Localization: paired differences of success with their intervals"),
         Figure("fix_errors.png", "Localization: position error of the fixes (cumulative)"),
+        Figure(
+            "localize_confidence.png",
+            "Localization: success against wrong fixes as a fix is accepted only above a confidence margin",
+        ),
     ),
     seeded=True,
 )

@@ -14,10 +14,13 @@ from spl.localize import constellation, summary
 from spl.localize.constellation import Constellation
 from spl.localize.places import observed_poles, places
 from spl.localize.pose import (
+    DISTINCT_DEG,
+    DISTINCT_M,
     MIN_BASELINE_M,
     consensus,
     fit_rigid,
     hypothesis_poses,
+    map_verified,
     pair_hypotheses,
     ransac,
     rotation,
@@ -273,6 +276,7 @@ def test_summary_paired_and_breakdown_tables():
                             correct_top1=place % 5,
                             correct_top_k=place % 7,
                             found=hit or place % 3 == 0,
+                            hypotheses=10 * place,
                             error_m=0.2 if hit else 30.0,
                             yaw_error_deg=1.0 if hit else 40.0,
                         )
@@ -321,3 +325,115 @@ def test_the_recall_a_reliable_fix_needs_is_the_first_bin_from_which_every_metho
     assert summary.reliable_fix(frame, 1.0)["correct_needed"].tolist() == [2.0]
     frame["success_1m"] = 50.0
     assert np.isnan(summary.reliable_fix(frame, 1.0)["correct_needed"].iloc[0])
+
+
+def _map_verified_loop(observed, candidates, positions, inlier_m, min_inliers):
+    """map_verified by hand: every candidate pair that agrees, its pose, its inliers over the whole
+    map (nearest landmark within inlier_m), the most inliers then the smallest residual then the first;
+    the runner-up the most inliers of a pose more than DISTINCT_M / DISTINCT_DEG from the best."""
+    n, k = candidates.shape[:2]
+    scored = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            if np.linalg.norm(observed[j] - observed[i]) < MIN_BASELINE_M:
+                continue
+            for a in range(k):
+                for b in range(k):
+                    sep = np.linalg.norm(candidates[j, b] - candidates[i, a])
+                    if abs(sep - np.linalg.norm(observed[j] - observed[i])) > 2 * inlier_m:
+                        continue
+                    v, w = observed[j] - observed[i], candidates[j, b] - candidates[i, a]
+                    yaw = float(wrap(np.arctan2(w[1], w[0]) - np.arctan2(v[1], v[0])))
+                    t = (candidates[i, a] + candidates[j, b]) / 2 - rotation(yaw) @ ((observed[i] + observed[j]) / 2)
+                    inliers, residual = 0, 0.0
+                    for p in observed:
+                        d = np.min(np.linalg.norm(positions - (rotation(yaw) @ p + t), axis=1))
+                        if d <= inlier_m:
+                            inliers, residual = inliers + 1, residual + d
+                    scored.append((inliers, residual, yaw, t))
+    best = max(range(len(scored)), key=lambda h: (scored[h][0], -scored[h][1], -h))
+    inliers, _, yaw, t = scored[best]
+    others = [
+        s[0] for s in scored if np.hypot(*(s[3] - t)) > DISTINCT_M or abs(np.degrees(wrap(s[2] - yaw))) > DISTINCT_DEG
+    ]
+    return inliers, max(others, default=0), inliers >= min_inliers
+
+
+@settings(max_examples=25, deadline=None)
+@given(poses, st.integers(3, 6), st.integers(2, 3), st.integers(0, 2**31 - 1))
+def test_map_verified_ransac_equals_an_explicit_loop_on_a_small_map(pose, n_true, k, seed):
+    rng = np.random.default_rng(seed)
+    x, y, yaw = pose
+    positions = rng.uniform(-40, 40, (25, 2)) + [x, y]  # a small map
+    seen = rng.choice(25, n_true, replace=False)
+    observed = to_robot(positions[seen], x, y, yaw) + rng.normal(0, 0.05, (n_true, 2))
+    candidates = positions[rng.integers(0, 25, (n_true, k))]  # each pole's top K by some descriptor
+    candidates[np.arange(n_true), rng.integers(0, k, n_true)] = positions[seen]
+    stars = Constellation(positions, max_separation_m=200.0)
+    fix = map_verified(observed, candidates, stars, 0.5, 3, 20000, np.random.default_rng(0))
+    inliers, runner_up, found = _map_verified_loop(observed, candidates, positions, 0.5, 3)
+    assert (fix.inliers, fix.runner_up, fix.found) == (inliers, runner_up, found)
+    if found:
+        held = np.flatnonzero(fix.matches >= 0)
+        yaw_ls, t_ls = fit_rigid(observed[held], positions[fix.matches[held]])
+        assert (fix.x, fix.y, fix.yaw) == (float(t_ls[0]), float(t_ls[1]), float(wrap(yaw_ls)))
+
+
+def test_verification_against_the_map_counts_the_poles_a_descriptor_missed():
+    """Five poles in view; the descriptor has the right landmark in the top K of three only. Counted
+    against the candidates the best pose has 3 inliers; against the whole map all 5."""
+    rng = np.random.default_rng(3)
+    positions = rng.uniform(-50, 50, (60, 2))
+    seen = np.array([1, 7, 12, 30, 44])
+    observed = to_robot(positions[seen], 5.0, -3.0, 0.7)
+    candidates = positions[rng.integers(0, 60, (5, 3))]
+    candidates[:3, 0] = positions[seen[:3]]
+    candidates[3:] = positions[[50, 51, 52]]  # wrong ones for the last two
+    stars = Constellation(positions, max_separation_m=200.0)
+    alone = ransac(observed, candidates, 0.5, 3, 20000, np.random.default_rng(0))
+    verified = map_verified(observed, candidates, stars, 0.5, 3, 20000, np.random.default_rng(0))
+    assert alone.inliers == 3 and verified.inliers == 5
+    assert list(verified.matches) == list(seen)
+    assert verified.hypotheses == alone.hypotheses  # the same hypotheses, verified otherwise
+
+
+def test_a_fix_with_more_inliers_ranks_higher_and_its_margin_is_over_the_other_pose():
+    """Two constellations fit the poles: the true one (4 inliers) and a shifted copy holding 3 of
+    them. The fix is the true pose; its margin is 4 - 3; with the copy gone the margin is 4."""
+    true = np.array([[0.0, 0.0], [6.0, 0.0], [0.0, 8.0], [7.0, 9.0]])
+    copy = true[:3] + [40.0, 0.0]
+    observed = to_robot(true, 2.0, 1.0, 0.3)
+    candidates = np.stack(
+        [np.stack([t, c]) for t, c in zip(true[:3], copy, strict=True)] + [np.stack([true[3], true[3]])]
+    )
+    with_copy = Constellation(np.vstack([true, copy]), max_separation_m=100.0)
+    fix = map_verified(observed, candidates, with_copy, 0.5, 3, 20000, np.random.default_rng(0))
+    assert fix.found and np.hypot(fix.x - 2.0, fix.y - 1.0) < 1e-9 and (fix.inliers, fix.runner_up) == (4, 3)
+    assert fix.margin == 1
+    alone = map_verified(observed, candidates, Constellation(true, 100.0), 0.5, 3, 20000, np.random.default_rng(0))
+    assert (alone.inliers, alone.margin) == (4, 4)
+
+
+def test_the_wrong_fix_tradeoff_by_hand():
+    """Six places: margins 5, 4, 3, 2, 1 of fixes (the 2 and the 4 wrong), one without a fix."""
+    frame = pd.DataFrame(
+        {
+            "session": "t",
+            "view": "all",
+            "method": "cl",
+            "train_seed": 0,
+            "seed": 0,
+            "place": range(6),
+            "found": [True, True, True, True, True, False],
+            "margin": [5, 4, 3, 2, 1, 0],
+            "success_1m": [True, False, True, False, True, False],
+            "wrong_fix": [False, True, False, True, False, False],
+        }
+    )
+    curve, budgets = summary.tradeoff_table(frame, ["cl"], 1.0)
+    by = curve.set_index("min_margin")
+    assert list(by.index) == [1, 2, 3, 4, 5]
+    assert by.loc[1, ["accepted", "success", "wrong_fix"]].tolist() == pytest.approx([500 / 6, 300 / 6, 200 / 6])
+    assert by.loc[5, ["accepted", "success", "wrong_fix"]].tolist() == pytest.approx([100 / 6, 100 / 6, 0.0])
+    row = budgets.iloc[0]
+    assert row["success_at_wrong_1pct"] == pytest.approx(100 / 6) and row["min_margin_at_wrong_1pct"] == 5

@@ -501,6 +501,7 @@ class LocalizeConfig(Section):
     success_m: list[float] = field(default_factory=lambda: [0.5, 1.0, 2.0])  # position thresholds (yaw <= 5 deg)
     draws: int = 0  # 06's database draws used; 0 = every one
     geometry: bool = True  # also the geometry-only baseline (pole constellations, no descriptor)
+    map_verified: bool = True  # also each descriptor's hypotheses verified against the whole map ("<method>+map")
     #: which observed poles a place uses: every one ("all") and, on their own, the SPL ones ("spl")
     views: list[str] = field(default_factory=lambda: list(LOCALIZE_VIEWS))
 

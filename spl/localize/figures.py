@@ -15,7 +15,12 @@ from spl.pipeline import StageContext
 
 
 def _style(method: str) -> tuple[str, str]:
-    return ("black", "geometry only") if method == summary.GEOMETRY else method_style(method)
+    if method == summary.GEOMETRY:
+        return "black", "geometry only"
+    if method.endswith(summary.MAP_VERIFIED):  # a spare colour of its own, the base method's name
+        colour, _ = method_style(method)
+        return colour, f"{method_style(method.removesuffix(summary.MAP_VERIFIED))[1]}, map-verified"
+    return method_style(method)
 
 
 LABELS = {
@@ -29,7 +34,13 @@ LABELS = {
 def write(ctx: StageContext) -> None:
     run_dir, lc = ctx.out_dir, ctx.config.localize
     places = pd.read_parquet(run_dir / "places.parquet")
-    names = ("success_by_poles.png", "success_breakdown.png", "localize_paired.png", "fix_errors.png")
+    names = (
+        "success_by_poles.png",
+        "success_breakdown.png",
+        "localize_paired.png",
+        "fix_errors.png",
+        "localize_confidence.png",
+    )
     if places.empty:
         for name in names:
             save_figure(placeholder("no place to localize (see the stage's warnings)"), ctx.figure(name))
@@ -47,6 +58,9 @@ def write(ctx: StageContext) -> None:
     save_figure(paired_intervals(paired, list(lc.success_m)), ctx.figure("localize_paired.png"))
     here = places[places["session"] == session]
     save_figure(fix_errors(here, lc.success_m, views), ctx.figure("fix_errors.png"))
+    curve = _read(run_dir / "localize_confidence.csv")
+    curve = curve[curve["session"] == session] if len(curve) else curve
+    save_figure(confidence_curves(curve, views, middle), ctx.figure("localize_confidence.png"))
 
 
 def _read(path) -> pd.DataFrame:
@@ -160,5 +174,35 @@ def fix_errors(places: pd.DataFrame, thresholds, views: list[str]) -> plt.Figure
         ax.set_title(f"{places['session'].iloc[0]}, {VIEW_NAMES.get(view, view)}", fontsize=9)
     axes[0][0].legend(fontsize=8)
     fig.suptitle("Fixes by position error (a place without a fix never counts)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def confidence_curves(curve: pd.DataFrame, views: list[str], threshold: float) -> plt.Figure:
+    """Success against wrong-fix rate as the accepted margin (inliers over the runner-up's) rises,
+    one panel per view, for SL and CL (dashed: verified against the map) and geometry alone: a robot
+    wants the upper left."""
+    fig, axes = plt.subplots(1, len(views), figsize=(5.2 * len(views), 4.0), squeeze=False)
+    for ax, view in zip(axes[0], views, strict=True):
+        mine = curve[curve["view"] == view] if len(curve) else curve
+        shown = {"sl", "cl", summary.map_verified("sl"), summary.map_verified("cl"), summary.GEOMETRY}
+        for method, g in mine.groupby("method", sort=False) if len(mine) else []:
+            if method not in shown:  # the rest are in localize_wrong_fix.csv and the report's table
+                continue
+            base = method.removesuffix(summary.MAP_VERIFIED)
+            colour, label = _style(base)
+            label = f"{label}, map-verified" if method != base else label
+            g = g.sort_values("min_margin")
+            line = "--" if method != base else "-"
+            ax.plot(np.maximum(g["wrong_fix"], 0.01), g["success"], line, marker=".", color=colour, label=label)
+        for budget in summary.WRONG_FIX_BUDGETS:
+            ax.axvline(budget, color="grey", lw=0.6, ls=":")
+        ax.set_xscale("log")
+        ax.set_xlabel("wrong fixes, % of places (0 drawn at 0.01)")
+        ax.set_ylabel(f"fixes within {threshold:g} m and 5 deg, % of places")
+        ax.set_title(VIEW_NAMES.get(view, view))
+        if len(mine):
+            ax.legend(fontsize=7)
+    fig.suptitle("Accepting a fix only above a confidence margin: success against wrong fixes")
     fig.tight_layout()
     return fig

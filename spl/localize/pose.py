@@ -21,6 +21,12 @@ import numpy as np
 #: with 0.2 m of centre error each is already ~16 degrees).
 MIN_BASELINE_M = 1.0
 
+#: Hypotheses whose robot positions lie within this (m) and whose yaws within DISTINCT_DEG of the
+#: best one's describe the same fix (the loosest success threshold, 2 m, and the 5 degrees of a
+#: success); the best of the others is the runner-up a fix's margin is counted against.
+DISTINCT_M = 2.0
+DISTINCT_DEG = 5.0
+
 
 @dataclass(frozen=True)
 class Fix:
@@ -33,6 +39,12 @@ class Fix:
     inliers: int
     hypotheses: int  # how many were scored
     matches: np.ndarray  # (n,) candidate index of each observed pole under the pose, -1 if none
+    runner_up: int = 0  # inliers of the best hypothesis that is another pose (DISTINCT_M, DISTINCT_DEG)
+
+    @property
+    def margin(self) -> int:
+        """The fix's confidence: its inliers less the runner-up's (0 where another pose ties it)."""
+        return self.inliers - self.runner_up
 
 
 NO_FIX = Fix(False, np.nan, np.nan, np.nan, 0, 0, np.zeros(0, np.int64))
@@ -156,17 +168,61 @@ def best_fix(observed: np.ndarray, pairs: np.ndarray, poses, score, targets, min
     if not len(pairs):
         return NO_FIX
     best = (-1, np.inf, None, None)  # inliers, residual, yaw, t
+    scored = []  # every hypothesis's (inliers, yaw, t): the runner-up is among them
     for start in range(0, len(pairs), HYPOTHESIS_BLOCK):
         yaw, t = poses(pairs[start : start + HYPOTHESIS_BLOCK])
         inliers, residual, _ = score(yaw, t)
+        scored.append((inliers, yaw, t))
         # most inliers, then the smallest residual, then the first: lexsort's last key is primary
         h = np.lexsort((np.arange(len(yaw)), residual, -inliers))[0]
         if (inliers[h], -residual[h]) > (best[0], -best[1]):
             best = (int(inliers[h]), float(residual[h]), yaw[h : h + 1], t[h : h + 1])
     inliers, _, yaw, t = best
+    runner_up = _runner_up(scored, float(yaw[0]), t[0])
     matches = score(yaw, t)[2][0]
     if inliers < max(min_inliers, 2):
-        return Fix(False, np.nan, np.nan, np.nan, inliers, len(pairs), matches)
+        return Fix(False, np.nan, np.nan, np.nan, inliers, len(pairs), matches, runner_up)
     held = np.flatnonzero(matches >= 0)
     yaw_ls, t_ls = fit_rigid(observed[held], targets(held, matches))
-    return Fix(True, float(t_ls[0]), float(t_ls[1]), float(wrap(yaw_ls)), inliers, len(pairs), matches)
+    return Fix(True, float(t_ls[0]), float(t_ls[1]), float(wrap(yaw_ls)), inliers, len(pairs), matches, runner_up)
+
+
+def _runner_up(scored: list, yaw: float, t: np.ndarray) -> int:
+    """Most inliers of a hypothesis that is another pose than (yaw, t): its robot position (t) more
+    than DISTINCT_M away, or its yaw more than DISTINCT_DEG."""
+    inliers = np.concatenate([s[0] for s in scored])
+    yaws = np.concatenate([s[1] for s in scored])
+    ts = np.concatenate([s[2] for s in scored])
+    other = (np.hypot(ts[:, 0] - t[0], ts[:, 1] - t[1]) > DISTINCT_M) | (
+        np.abs(wrap(yaws - yaw)) > np.radians(DISTINCT_DEG)
+    )
+    return int(inliers[other].max()) if other.any() else 0
+
+
+def map_verified(
+    observed: np.ndarray,
+    candidates: np.ndarray,
+    stars,
+    inlier_m: float,
+    min_inliers: int,
+    max_hypotheses: int,
+    rng: np.random.Generator,
+) -> Fix:
+    """A descriptor's hypotheses verified against the whole map: the pairs of `ransac` (each pole's
+    top candidates, `candidates` (n, K, 2)), each pose's consensus counted as the geometry baseline
+    counts it, over every landmark of `stars` (a `constellation.Constellation` of the same map).
+    `matches` index the map's landmarks."""
+    observed, candidates = np.asarray(observed, np.float64), np.asarray(candidates, np.float64)
+    if len(observed) < 2:
+        return NO_FIX
+    pairs = pair_hypotheses(observed, candidates, inlier_m)
+    if len(pairs) > max_hypotheses:
+        pairs = pairs[np.sort(rng.choice(len(pairs), max_hypotheses, replace=False))]
+    return best_fix(
+        observed,
+        pairs,
+        lambda block: hypothesis_poses(observed, candidates, block),
+        lambda yaw, t: stars.consensus(observed, yaw, t, inlier_m),
+        lambda held, matches: stars.positions[matches[held]],
+        min_inliers,
+    )

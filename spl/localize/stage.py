@@ -30,7 +30,7 @@ from spl.descriptors.methods import RowDescriptors, available_methods, descripto
 from spl.descriptors.points import PointDescriptors
 from spl.localize import constellation, summary
 from spl.localize.places import observed_poles, places
-from spl.localize.pose import ransac, wrap
+from spl.localize.pose import map_verified, ransac, wrap
 from spl.pipeline import StageContext, StageOutput
 
 RANSAC_STREAM = 11  # a place's hypothesis subset: default_rng([seed, RANSAC_STREAM, draw, place index])
@@ -76,9 +76,12 @@ def compute(ctx: StageContext) -> StageOutput:
         for train_seed, k in training_seeds(config, method)
         for draw in draws
     ]
+    verified = [summary.map_verified(m) for m in methods] if lc.map_verified and len(seen) else []
     if lc.geometry and len(seen):
         tasks.insert(0, (summary.GEOMETRY, -1, 0, -1))  # the longest task first: the workers finish together
-        methods = [*methods, summary.GEOMETRY]
+        methods = [*methods, *verified, summary.GEOMETRY]
+    else:
+        methods = [*methods, *verified]
     inputs = LocalizeInputs(config, _place_groups(seen), seen, where, landmarks, database, draws, describer)
     workers = config.workers if "fork" in multiprocessing.get_all_start_methods() else 1
     try:
@@ -92,7 +95,8 @@ def compute(ctx: StageContext) -> StageOutput:
     for i in sorted(range(len(tasks)), key=lambda i: tasks[i][0] == summary.GEOMETRY):  # geometry's last
         frames, spent = done[i]
         outcomes += frames
-        seconds[tasks[i][0]] = seconds.get(tasks[i][0], 0.0) + spent  # work, summed over the workers
+        for method, part in spent.items():
+            seconds[method] = seconds.get(method, 0.0) + part  # work, summed over the workers
     result = summary.outcome_columns(pd.concat(outcomes, ignore_index=True), list(lc.success_m))
     write_parquet(ctx.output("places.parquet"), result)
     ev = config.evaluate
@@ -107,6 +111,9 @@ def compute(ctx: StageContext) -> StageOutput:
     write_csv(
         ctx.output("localize_paired.csv"), summary.paired_table(result, _pairs(methods), list(lc.success_m), **stats)
     )
+    curve, budgets = summary.tradeoff_table(result, methods, middle)
+    write_csv(ctx.output("localize_confidence.csv"), curve)
+    write_csv(ctx.output("localize_wrong_fix.csv"), budgets)
     out = StageOutput()
     out.counts = {
         "places": {s: int((where["session"] == s).sum()) for s in config.test_sessions},
@@ -145,25 +152,53 @@ def _share(inputs: LocalizeInputs) -> None:
     _SHARED["inputs"] = inputs
 
 
-def _localize_task(task: tuple[str, int, int, int]) -> tuple[list[pd.DataFrame], float]:
-    """(the places of one method, training seed and draw, or of the geometry baseline over every
-    draw; the seconds it took)."""
+def _localize_task(task: tuple[str, int, int, int]) -> tuple[list[pd.DataFrame], dict[str, float]]:
+    """(the places of one method, training seed and draw, with its candidates only and, with
+    `localize.map_verified`, verified against the whole map; or of the geometry baseline over every
+    draw; the seconds each took)."""
     method, train_seed, k, draw = task
     inputs, start = _SHARED["inputs"], time.perf_counter()
     config, groups, seen, where = inputs.config, inputs.groups, inputs.seen, inputs.where
     if method == summary.GEOMETRY:
         frames = _geometry(config, groups, seen, where, inputs.landmarks, inputs.database, inputs.draws)
-        return frames, time.perf_counter() - start
+        return frames, {method: time.perf_counter() - start}
     db = inputs.database[inputs.database["seed"] == draw].sort_values("landmark_id", kind="stable")
     top, correct = _retrieve(inputs.describer, method, k, seen, db, config.localize.top_k)
     positions = inputs.landmarks.loc[db["landmark_id"], ["x", "y"]].to_numpy(np.float64)
+    retrieved = time.perf_counter()
     frame = _localize(config, groups, seen, where, top, correct, positions, db, method, train_seed, draw)
-    return [frame], time.perf_counter() - start
+    fixed = time.perf_counter()
+    spent = {method: fixed - start}  # each: the retrieval and its own RANSAC
+    frames = [frame]
+    if config.localize.map_verified:
+        stars = _stars(positions, db, seen, config.localize.inlier_m)
+        verified = summary.map_verified(method)
+        frames.append(
+            _localize(config, groups, seen, where, top, correct, positions, db, verified, train_seed, draw, stars)
+        )
+        spent[verified] = (retrieved - start) + (time.perf_counter() - fixed)
+    return frames, spent
+
+
+#: Each worker's maps (a Constellation per database draw), built once.
+_MAPS: dict[tuple, constellation.Constellation] = {}
+
+
+def _stars(positions: np.ndarray, db: pd.DataFrame, seen: pd.DataFrame, inlier_m: float):
+    """The draw's landmark map as the geometry baseline verifies against it (kept per worker)."""
+    key = tuple(db["landmark_id"])
+    if key not in _MAPS:
+        _MAPS.clear()  # one draw at a time is enough; a worker's tasks come draw by draw
+        reach = 2 * float(seen["range"].max()) + 2 * inlier_m  # two poles in view are at most this apart
+        _MAPS[key] = constellation.Constellation(positions, max_separation_m=reach)
+    return _MAPS[key]
 
 
 def _pairs(methods: list[str]) -> list[tuple[str, str]]:
-    """CL against SL (the study's question), then every method against the geometry baseline."""
-    pairs = [("cl", "sl")] if {"cl", "sl"} <= set(methods) else []
+    """CL against SL (the study's question; also verified against the map), then every method against
+    the geometry baseline."""
+    both = [("cl", "sl"), (summary.map_verified("cl"), summary.map_verified("sl"))]
+    pairs = [(a, b) for a, b in both if {a, b} <= set(methods)]
     return pairs + [(m, summary.GEOMETRY) for m in methods if m != summary.GEOMETRY and summary.GEOMETRY in methods]
 
 
@@ -229,21 +264,21 @@ def _retrieve(describer: RowDescriptors, method: str, k: int, seen: pd.DataFrame
     return top[back], correct[back]
 
 
-def _localize(config, groups, seen, where, top, correct, positions, db, method, train_seed, draw) -> pd.DataFrame:
-    """One row per place: what it observed, how much of it the method retrieved, and the fix."""
+def _localize(
+    config, groups, seen, where, top, correct, positions, db, method, train_seed, draw, stars=None
+) -> pd.DataFrame:
+    """One row per place: what it observed, how much of it the method retrieved, and the fix (its
+    hypotheses' consensus over the candidates, or over the whole map `stars` where given)."""
     lc = config.localize
     xy = seen[["rx", "ry"]].to_numpy(np.float64)
     fixes = {}
     for (session, view, place), index in groups:
         stream = [config.seed, RANSAC_STREAM, int(draw), int(place), _session_index(config, session)]
-        fixes[session, view, place] = ransac(
-            xy[index],
-            positions[top[index]],
-            lc.inlier_m,
-            lc.min_inliers,
-            lc.max_hypotheses,
-            np.random.default_rng(stream),
-        )
+        args = (lc.inlier_m, lc.min_inliers, lc.max_hypotheses, np.random.default_rng(stream))
+        if stars is None:
+            fixes[session, view, place] = ransac(xy[index], positions[top[index]], *args)
+        else:
+            fixes[session, view, place] = map_verified(xy[index], positions[top[index]], stars, *args)
     return _labelled(_outcomes(config, groups, seen, where, fixes, correct, db), method, train_seed, draw)
 
 
@@ -272,6 +307,8 @@ def _outcomes(config, groups, seen, where, fixes, correct, db) -> pd.DataFrame:
                 "correct_top_k": int(((correct[index] >= 0) & (correct[index] < lc.top_k)).sum()),
                 "found": fix.found,
                 "inliers": fix.inliers,
+                "runner_up": fix.runner_up,
+                "margin": fix.margin,
                 "hypotheses": fix.hypotheses,
                 "x": fix.x,
                 "y": fix.y,
@@ -281,7 +318,8 @@ def _outcomes(config, groups, seen, where, fixes, correct, db) -> pd.DataFrame:
             }
         )
     empty = {"n_poles": 0, "n_mapped": 0, "spl_share": np.nan, "median_range": np.nan, "correct_top1": 0}
-    empty.update(correct_top_k=0, found=False, inliers=0, hypotheses=0, x=np.nan, y=np.nan, yaw=np.nan)
+    empty.update(correct_top_k=0, found=False, inliers=0, runner_up=0, margin=0, hypotheses=0)
+    empty.update(x=np.nan, y=np.nan, yaw=np.nan)
     empty.update(error_m=np.nan, yaw_error_deg=np.nan)
     for view, (session, place) in itertools.product(lc.views, zip(where["session"], where["place"])):
         if (session, view, int(place)) not in fixes:  # no pole in view there: no fix

@@ -19,6 +19,16 @@ from spl import paired
 
 YAW_DEG = 5.0
 GEOMETRY = "geometry"
+#: A descriptor's hypotheses verified against the whole map, as geometry's are: "<method>+map".
+MAP_VERIFIED = "+map"
+#: The wrong-fix rates a robot may accept, for `tradeoff_table`'s success at each.
+WRONG_FIX_BUDGETS = (1.0, 0.1)
+
+
+def map_verified(method: str) -> str:
+    return method + MAP_VERIFIED
+
+
 #: Breakdowns of success at 1 m: by the poles observed at the place, the share of them that are SPL
 #: observations, their median range, and how many of them the method retrieved within its top K.
 #: Bins are [edge, next edge); a place without a pole has no SPL share or range and is in no bin of those.
@@ -90,6 +100,7 @@ def summary_table(
         row["fixes"] = len(fixes)
         row["median_error_m"] = float(fixes["error_m"].median()) if len(fixes) else np.nan
         row["median_yaw_error_deg"] = float(fixes["yaw_error_deg"].median()) if len(fixes) else np.nan
+        row["median_hypotheses"] = float(g["hypotheses"].median())
         row["mean_observed_poles"] = float(g["n_poles"].mean())
         row["mean_mapped_poles"] = float(g["n_mapped"].mean())  # of them, landmarks of the draw's database
         rows.append(row)
@@ -191,3 +202,43 @@ def reliable_fix(breakdown: pd.DataFrame, threshold: float, share: float = 90.0)
         needed = float(ok[ok].index.min()) if ok.any() else np.nan
         rows.append({"session": session, "view": view, "correct_needed": needed})
     return pd.DataFrame(rows)
+
+
+CURVE_COLUMNS = ["session", "view", "method", "min_margin", "accepted", "success", "wrong_fix"]
+
+
+def tradeoff_table(places: pd.DataFrame, methods: list[str], threshold: float) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Success against wrong-fix rate as a fix is accepted only from a confidence (its margin: inliers
+    less the runner-up's) up: (curve, one row per acceptance margin; budgets, the success at a
+    wrong-fix rate of at most each of WRONG_FIX_BUDGETS %, NaN where no margin keeps it that low
+    while fixing anything). Rates are % of every place (seeds, draws and places pooled)."""
+    column = success_column(threshold)
+    curves, budgets = [], []
+    for (session, view, method), g in _by_session_method(places, methods):
+        margin = np.where(g["found"].to_numpy(), g["margin"].to_numpy(np.float64), -np.inf)
+        success, wrong = g[column].to_numpy(bool), g["wrong_fix"].to_numpy(bool)
+        levels = np.unique(margin[np.isfinite(margin)])
+        rows = []
+        for level in levels:
+            accepted = margin >= level
+            rows.append(
+                {
+                    "session": session,
+                    "view": view,
+                    "method": method,
+                    "min_margin": float(level),
+                    "accepted": float(accepted.mean() * 100),
+                    "success": float((accepted & success).mean() * 100),
+                    "wrong_fix": float((accepted & wrong).mean() * 100),
+                }
+            )
+        curve = pd.DataFrame(rows, columns=CURVE_COLUMNS)
+        curves.append(curve)
+        row = {"session": session, "view": view, "method": method, "outcomes": len(g)}  # places x seeds x draws
+        for budget in WRONG_FIX_BUDGETS:
+            kept = curve[curve["wrong_fix"] <= budget]
+            best = kept.loc[kept["success"].idxmax()] if len(kept) and kept["success"].max() > 0 else None
+            row[f"success_at_wrong_{budget:g}pct"] = float(best["success"]) if best is not None else np.nan
+            row[f"min_margin_at_wrong_{budget:g}pct"] = float(best["min_margin"]) if best is not None else np.nan
+        budgets.append(row)
+    return pd.concat(curves, ignore_index=True) if curves else pd.DataFrame(), pd.DataFrame(budgets)

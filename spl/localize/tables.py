@@ -35,6 +35,8 @@ def summary_style(table: pd.DataFrame, thresholds: list[float], session: str | N
         out["median error of fixes (m, deg)"] = (
             f"{row['median_error_m']:.2f}, {row['median_yaw_error_deg']:.1f}" if row["fixes"] else "no fix"
         )
+        if "median_hypotheses" in row:  # runs made before it was recorded have none
+            out["hypotheses per place (median)"] = f"{row['median_hypotheses']:.0f}"
         out["places/s"] = f"{row['places_per_s']:.0f}"
         rows.append(out)
     return pd.DataFrame(rows)
@@ -87,3 +89,21 @@ def recall_needed(breakdown: pd.DataFrame, table: pd.DataFrame, threshold: float
             "per place."
         )
     return sentences
+
+
+def wrong_fix_style(budgets: pd.DataFrame, session: str | None = None) -> pd.DataFrame:
+    """Per view and method: the success a robot keeps when it accepts a fix only from the confidence
+    margin that holds wrong fixes to each budget (localize_wrong_fix.csv)."""
+    if budgets.empty:
+        return budgets
+    session = session or budgets["session"].iloc[0]
+    rows = []
+    for _, row in budgets[budgets["session"] == session].iterrows():
+        out = {"view": row["view"], "method": row["method"], "places x seeds x draws": int(row["outcomes"])}
+        for budget in summary.WRONG_FIX_BUDGETS:
+            value, margin = row[f"success_at_wrong_{budget:g}pct"], row[f"min_margin_at_wrong_{budget:g}pct"]
+            out[f"success at wrong fixes <= {budget:g} %"] = (
+                "never that low" if not np.isfinite(value) else f"{value:.1f} (margin >= {margin:.0f})"
+            )
+        rows.append(out)
+    return pd.DataFrame(rows)
