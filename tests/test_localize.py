@@ -24,6 +24,7 @@ from spl.localize.pose import (
     pair_hypotheses,
     ransac,
     rotation,
+    top_pair_fix,
     transform,
     wrap,
 )
@@ -437,3 +438,30 @@ def test_the_wrong_fix_tradeoff_by_hand():
     assert by.loc[5, ["accepted", "success", "wrong_fix"]].tolist() == pytest.approx([100 / 6, 100 / 6, 0.0])
     row = budgets.iloc[0]
     assert row["success_at_wrong_1pct"] == pytest.approx(100 / 6) and row["min_margin_at_wrong_1pct"] == 5
+
+
+@settings(max_examples=40, deadline=None)
+@given(poses, st.integers(0, 2**31 - 1))
+def test_a_planted_pose_is_recovered_from_two_correspondences(pose, seed):
+    """Two poles in view whose first candidates are their landmarks: the pose exactly (no noise),
+    with nothing else needed; a wrong first candidate at another separation gives no fix."""
+    rng = np.random.default_rng(seed)
+    x, y, yaw = pose
+    positions = rng.uniform(-60, 60, (30, 2)) + [x, y]
+    a, b = 3, 17
+    if np.linalg.norm(positions[a] - positions[b]) < 2 * MIN_BASELINE_M:
+        return
+    observed = to_robot(positions[[a, b]], x, y, yaw)
+    candidates = positions[rng.integers(0, 30, (2, 4))]
+    candidates[:, 0] = positions[[a, b]]
+    stars = Constellation(positions, max_separation_m=300.0)
+    fix = top_pair_fix(observed, candidates, stars, 0.5)
+    assert fix.found and fix.inliers >= 2 and list(fix.matches) == [a, b]
+    assert np.hypot(fix.x - x, fix.y - y) < 1e-6 and abs(wrap(fix.yaw - yaw)) < 1e-9
+    wrong = candidates.copy()
+    far = np.argmax(
+        np.abs(np.linalg.norm(positions - positions[a], axis=1) - np.linalg.norm(observed[1] - observed[0]))
+    )
+    wrong[1, 0] = positions[far]
+    assert not top_pair_fix(observed, wrong, stars, 0.5).found
+    assert not top_pair_fix(observed[:1], candidates[:1], stars, 0.5).found

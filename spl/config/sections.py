@@ -502,6 +502,7 @@ class LocalizeConfig(Section):
     draws: int = 0  # 06's database draws used; 0 = every one
     geometry: bool = True  # also the geometry-only baseline (pole constellations, no descriptor)
     map_verified: bool = True  # also each descriptor's hypotheses verified against the whole map ("<method>+map")
+    two_pole: bool = True  # and, where that finds no fix, two poles whose first candidates agree ("<method>+map2")
     #: which observed poles a place uses: every one ("all") and, on their own, the SPL ones ("spl")
     views: list[str] = field(default_factory=lambda: list(LOCALIZE_VIEWS))
 

@@ -17,9 +17,10 @@ from spl.pipeline import StageContext
 def _style(method: str) -> tuple[str, str]:
     if method == summary.GEOMETRY:
         return "black", "geometry only"
-    if method.endswith(summary.MAP_VERIFIED):  # a spare colour of its own, the base method's name
-        colour, _ = method_style(method)
-        return colour, f"{method_style(method.removesuffix(summary.MAP_VERIFIED))[1]}, map-verified"
+    base = summary.base_method(method)
+    if base != method:  # a spare colour of its own, the base method's name
+        how = "map-verified" if method == summary.map_verified(base) else "map-verified, 2-pole fixes"
+        return method_style(method)[0], f"{method_style(base)[1]}, {how}"
     return method_style(method)
 
 
@@ -189,7 +190,7 @@ def confidence_curves(curve: pd.DataFrame, views: list[str], threshold: float) -
         for method, g in mine.groupby("method", sort=False) if len(mine) else []:
             if method not in shown:  # the rest are in localize_wrong_fix.csv and the report's table
                 continue
-            base = method.removesuffix(summary.MAP_VERIFIED)
+            base = summary.base_method(method)
             colour, label = _style(base)
             label = f"{label}, map-verified" if method != base else label
             g = g.sort_values("min_margin")

@@ -226,3 +226,34 @@ def map_verified(
         lambda held, matches: stars.positions[matches[held]],
         min_inliers,
     )
+
+
+def top_pair_fix(observed: np.ndarray, candidates: np.ndarray, stars, inlier_m: float) -> Fix:
+    """A fix from two poles where the descriptor agrees with itself: of the pairs of observed poles
+    at least MIN_BASELINE_M apart whose first candidates lie at their separation (within 2
+    inlier_m), the longest; its pose counted against the whole map (`stars`), refined by least
+    squares on the inliers. Two correspondences fix a 2-D pose; what verifies it is that both are
+    the descriptor's first choice and agree in separation, and that no third pole is needed: the map
+    consensus is reported (at least 2), the margin is 0 (nothing was weighed against it)."""
+    observed, candidates = np.asarray(observed, np.float64), np.asarray(candidates, np.float64)
+    if len(observed) < 2:
+        return NO_FIX
+    first = candidates[:, 0]
+    i, j = np.triu_indices(len(observed), 1)
+    baseline = np.linalg.norm(observed[j] - observed[i], axis=1)
+    with np.errstate(invalid="ignore"):
+        agree = (baseline >= MIN_BASELINE_M) & (
+            np.abs(np.linalg.norm(first[j] - first[i], axis=1) - baseline) <= 2 * inlier_m
+        )
+    if not agree.any():
+        return NO_FIX
+    h = np.flatnonzero(agree)[np.argmax(baseline[agree])]  # the first of the longest
+    a, b = i[h : h + 1], j[h : h + 1]
+    yaw, t = segment_poses(observed[a], observed[b], first[a], first[b])
+    inliers, _, matches = stars.consensus(observed, yaw, t, inlier_m)
+    matches = matches[0]
+    held = np.flatnonzero(matches >= 0)
+    if len(held) < 2:  # the pair's own poles always land on their landmarks; a map without them cannot
+        return Fix(False, np.nan, np.nan, np.nan, int(inliers[0]), 1, matches)
+    yaw_ls, t_ls = fit_rigid(observed[held], stars.positions[matches[held]])
+    return Fix(True, float(t_ls[0]), float(t_ls[1]), float(wrap(yaw_ls)), int(inliers[0]), 1, matches)

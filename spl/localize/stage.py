@@ -30,7 +30,7 @@ from spl.descriptors.methods import RowDescriptors, available_methods, descripto
 from spl.descriptors.points import PointDescriptors
 from spl.localize import constellation, summary
 from spl.localize.places import observed_poles, places
-from spl.localize.pose import map_verified, ransac, wrap
+from spl.localize.pose import map_verified, ransac, top_pair_fix, wrap
 from spl.pipeline import StageContext, StageOutput
 
 RANSAC_STREAM = 11  # a place's hypothesis subset: default_rng([seed, RANSAC_STREAM, draw, place index])
@@ -77,6 +77,7 @@ def compute(ctx: StageContext) -> StageOutput:
         for draw in draws
     ]
     verified = [summary.map_verified(m) for m in methods] if lc.map_verified and len(seen) else []
+    verified += [summary.two_pole(m) for m in methods] if lc.map_verified and lc.two_pole and len(seen) else []
     if lc.geometry and len(seen):
         tasks.insert(0, (summary.GEOMETRY, -1, 0, -1))  # the longest task first: the workers finish together
         methods = [*methods, *verified, summary.GEOMETRY]
@@ -166,17 +167,30 @@ def _localize_task(task: tuple[str, int, int, int]) -> tuple[list[pd.DataFrame],
     top, correct = _retrieve(inputs.describer, method, k, seen, db, config.localize.top_k)
     positions = inputs.landmarks.loc[db["landmark_id"], ["x", "y"]].to_numpy(np.float64)
     retrieved = time.perf_counter()
-    frame = _localize(config, groups, seen, where, top, correct, positions, db, method, train_seed, draw)
+    lc = config.localize
+    label = (train_seed, draw)
+
+    def outcomes(fixes, name):
+        return _labelled(_outcomes(config, groups, seen, where, fixes, correct, db), name, *label)
+
+    fixes = _fixes(config, groups, seen, top, positions, draw)
+    frames = [outcomes(fixes, method)]
     fixed = time.perf_counter()
     spent = {method: fixed - start}  # each: the retrieval and its own RANSAC
-    frames = [frame]
-    if config.localize.map_verified:
-        stars = _stars(positions, db, seen, config.localize.inlier_m)
-        verified = summary.map_verified(method)
-        frames.append(
-            _localize(config, groups, seen, where, top, correct, positions, db, verified, train_seed, draw, stars)
-        )
-        spent[verified] = (retrieved - start) + (time.perf_counter() - fixed)
+    if lc.map_verified:
+        stars = _stars(positions, db, seen, lc.inlier_m)
+        with_map = _fixes(config, groups, seen, top, positions, draw, stars)
+        frames.append(outcomes(with_map, summary.map_verified(method)))
+        spent[summary.map_verified(method)] = (retrieved - start) + (time.perf_counter() - fixed)
+        if lc.two_pole:
+            paired = time.perf_counter()
+            xy = seen[["rx", "ry"]].to_numpy(np.float64)
+            two = {
+                key: fix if fix.found else top_pair_fix(xy[index], positions[top[index]], stars, lc.inlier_m)
+                for (key, index), fix in zip(groups, with_map.values(), strict=True)
+            }
+            frames.append(outcomes(two, summary.two_pole(method)))
+            spent[summary.two_pole(method)] = spent[summary.map_verified(method)] + time.perf_counter() - paired
     return frames, spent
 
 
@@ -264,11 +278,16 @@ def _retrieve(describer: RowDescriptors, method: str, k: int, seen: pd.DataFrame
     return top[back], correct[back]
 
 
-def _localize(
-    config, groups, seen, where, top, correct, positions, db, method, train_seed, draw, stars=None
-) -> pd.DataFrame:
-    """One row per place: what it observed, how much of it the method retrieved, and the fix (its
-    hypotheses' consensus over the candidates, or over the whole map `stars` where given)."""
+def _localize(config, groups, seen, where, top, correct, positions, db, method, train_seed, draw) -> pd.DataFrame:
+    """One row per place of one method's candidates-only RANSAC: what it observed, how much of it the
+    method retrieved, and the fix."""
+    fixes = _fixes(config, groups, seen, top, positions, draw)
+    return _labelled(_outcomes(config, groups, seen, where, fixes, correct, db), method, train_seed, draw)
+
+
+def _fixes(config, groups, seen, top, positions, draw, stars=None) -> dict:
+    """Each place's fix from the method's candidates: their hypotheses' consensus over the
+    candidates, or over the whole map `stars` where given; keyed (session, view, place) in `groups`' order."""
     lc = config.localize
     xy = seen[["rx", "ry"]].to_numpy(np.float64)
     fixes = {}
@@ -279,7 +298,7 @@ def _localize(
             fixes[session, view, place] = ransac(xy[index], positions[top[index]], *args)
         else:
             fixes[session, view, place] = map_verified(xy[index], positions[top[index]], stars, *args)
-    return _labelled(_outcomes(config, groups, seen, where, fixes, correct, db), method, train_seed, draw)
+    return fixes
 
 
 def _outcomes(config, groups, seen, where, fixes, correct, db) -> pd.DataFrame:

@@ -25,8 +25,24 @@ MAP_VERIFIED = "+map"
 WRONG_FIX_BUDGETS = (1.0, 0.1)
 
 
+#: ... and where that finds no 3-pole fix, two poles whose first candidates agree: "<method>+map2".
+TWO_POLE = "+map2"
+
+
 def map_verified(method: str) -> str:
     return method + MAP_VERIFIED
+
+
+def two_pole(method: str) -> str:
+    return method + TWO_POLE
+
+
+def base_method(method: str) -> str:
+    """The descriptor a localization method's name starts with ("sl+map2" -> "sl")."""
+    for suffix in (TWO_POLE, MAP_VERIFIED):
+        if method.endswith(suffix):
+            return method.removesuffix(suffix)
+    return method
 
 
 #: Breakdowns of success at 1 m: by the poles observed at the place, the share of them that are SPL
