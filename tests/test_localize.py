@@ -274,6 +274,7 @@ def test_summary_paired_and_breakdown_tables():
                             n_mapped=place % 12,
                             spl_share=0.5,
                             median_range=12.0,
+                            regularity=(place % 4) / 4,
                             correct_top1=place % 5,
                             correct_top_k=place % 7,
                             found=hit or place % 3 == 0,
@@ -465,3 +466,12 @@ def test_a_planted_pose_is_recovered_from_two_correspondences(pose, seed):
     wrong[1, 0] = positions[far]
     assert not top_pair_fix(observed, wrong, stars, 0.5).found
     assert not top_pair_fix(observed[:1], candidates[:1], stars, 0.5).found
+
+
+def test_regularity_is_one_for_a_row_at_one_spacing_and_lower_for_a_scatter():
+    row = np.stack([np.arange(6) * 12.0, np.zeros(6)], axis=1)
+    assert summary.regularity(row) == pytest.approx(1.0)
+    uneven = np.array([[0.0, 0.0], [1.0, 0.0], [20.0, 0.0], [21.0, 3.0], [50.0, 40.0]])
+    d = [1.0, 1.0, np.hypot(1, 3), np.hypot(1, 3), np.hypot(29, 37)]  # each pole's nearest neighbour
+    assert summary.regularity(uneven) == pytest.approx(max(0.0, 1 - np.std(d) / np.mean(d)))
+    assert np.isnan(summary.regularity(row[:2]))

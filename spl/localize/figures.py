@@ -29,6 +29,7 @@ LABELS = {
     "spl_share": "share of SPL observations among them",
     "median_range_m": "median range of the poles in view (m)",
     "correct_in_top_k": "poles whose landmark is in the method's top K",
+    "regularity": "regularity of the poles in view (1: evenly spaced)",
 }
 
 
@@ -54,7 +55,7 @@ def write(ctx: StageContext) -> None:
     mine = breakdown[breakdown["session"] == session] if len(breakdown) else breakdown
     views = list(lc.views)
     save_figure(by_bins(mine, ["observed_poles"], column, session, views), ctx.figure("success_by_poles.png"))
-    others = ["spl_share", "median_range_m", "correct_in_top_k"]
+    others = ["spl_share", "median_range_m", "correct_in_top_k", "regularity"]
     save_figure(by_bins(mine, others, column, session, views), ctx.figure("success_breakdown.png"))
     save_figure(paired_intervals(paired, list(lc.success_m)), ctx.figure("localize_paired.png"))
     here = places[places["session"] == session]
@@ -72,7 +73,7 @@ def _read(path) -> pd.DataFrame:
 
 
 def _bin_label(low: float, high: float, by: str) -> str:
-    if by == "spl_share":
+    if by in ("spl_share", "regularity"):
         return f"{low:.2g}-{min(high, 1):.2g}"
     if np.isinf(high):
         return f">= {low:g}"

@@ -309,6 +309,7 @@ def _outcomes(config, groups, seen, where, fixes, correct, db) -> pd.DataFrame:
     in_db = np.isin(seen["landmark_id"].to_numpy(np.int64), db["landmark_id"].to_numpy())
     spl = seen["is_spl"].to_numpy(bool)
     ranges = seen["range"].to_numpy(np.float64)
+    xy = seen[["rx", "ry"]].to_numpy(np.float64)
     rows = []
     for key, index in groups:
         session, view, place = key
@@ -322,6 +323,7 @@ def _outcomes(config, groups, seen, where, fixes, correct, db) -> pd.DataFrame:
                 "n_mapped": int(in_db[index].sum()),
                 "spl_share": float(spl[index].mean()),
                 "median_range": float(np.median(ranges[index])),
+                "regularity": summary.regularity(xy[index]),
                 "correct_top1": int(((correct[index] >= 0) & (correct[index] < 1)).sum()),
                 "correct_top_k": int(((correct[index] >= 0) & (correct[index] < lc.top_k)).sum()),
                 "found": fix.found,
@@ -336,7 +338,8 @@ def _outcomes(config, groups, seen, where, fixes, correct, db) -> pd.DataFrame:
                 "yaw_error_deg": float(abs(np.degrees(wrap(fix.yaw - t["yaw"])))) if fix.found else np.nan,
             }
         )
-    empty = {"n_poles": 0, "n_mapped": 0, "spl_share": np.nan, "median_range": np.nan, "correct_top1": 0}
+    empty = {"n_poles": 0, "n_mapped": 0, "spl_share": np.nan, "median_range": np.nan, "regularity": np.nan}
+    empty["correct_top1"] = 0
     empty.update(correct_top_k=0, found=False, inliers=0, runner_up=0, margin=0, hypotheses=0)
     empty.update(x=np.nan, y=np.nan, yaw=np.nan)
     empty.update(error_m=np.nan, yaw_error_deg=np.nan)

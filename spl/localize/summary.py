@@ -53,7 +53,22 @@ BREAKDOWNS = {
     "spl_share": ("spl_share", [0.0, 0.25, 0.5, 0.75, 1.0 + 1e-9]),
     "median_range_m": ("median_range", [0.0, 10.0, 15.0, 20.0, 25.0, np.inf]),
     "correct_in_top_k": ("correct_top_k", [0, 1, 2, 3, 4, 6, 10, np.inf]),
+    "regularity": ("regularity", [0.0, 0.25, 0.5, 0.75, 1.0 + 1e-9]),
 }
+
+
+def regularity(points: np.ndarray) -> float:
+    """How evenly spaced the poles in view are: 1 - the coefficient of variation of each pole's
+    distance to its nearest neighbour, clipped to [0, 1] (a row of lamp posts at one spacing is
+    near 1, a scatter near 0; NaN with fewer than 3 poles). Where it is high, many stretches of the
+    map look alike to pole geometry alone."""
+    points = np.asarray(points, np.float64)
+    if len(points) < 3:
+        return np.nan
+    d = np.hypot(points[:, None, 0] - points[None, :, 0], points[:, None, 1] - points[None, :, 1])
+    np.fill_diagonal(d, np.inf)
+    nearest = d.min(axis=1)
+    return float(np.clip(1.0 - nearest.std() / nearest.mean(), 0.0, 1.0)) if nearest.mean() > 0 else np.nan
 
 
 def outcome_columns(frame: pd.DataFrame, thresholds: list[float]) -> pd.DataFrame:
@@ -140,6 +155,8 @@ def breakdown_table(
         for name, (field, edges) in BREAKDOWNS.items():
             if field == "correct_top_k" and method == GEOMETRY:
                 continue  # the geometry baseline retrieves nothing
+            if field not in g.columns:
+                continue  # places of a run made before 08 recorded it
             values = g[field].to_numpy(np.float64)
             bins = np.where(np.isfinite(values), np.searchsorted(edges, values, side="right") - 1, -1)
             for b in range(len(edges) - 1):
