@@ -270,6 +270,7 @@ LOCALIZE = Stage(
         "localize_paired.csv",
         "localize_confidence.csv",
         "localize_wrong_fix.csv",
+        "localize_first_fix.csv",
     ),
     figures=(
         Figure(

@@ -12,7 +12,7 @@ from spl.config import LocalizeConfig, load_config
 from spl.errors import ConfigError
 from spl.localize import constellation, summary
 from spl.localize.constellation import Constellation
-from spl.localize.places import observed_poles, places
+from spl.localize.places import Odometry, observed_poles, odometry_poses, places
 from spl.localize.pose import (
     DISTINCT_DEG,
     DISTINCT_M,
@@ -475,3 +475,78 @@ def test_regularity_is_one_for_a_row_at_one_spacing_and_lower_for_a_scatter():
     d = [1.0, 1.0, np.hypot(1, 3), np.hypot(1, 3), np.hypot(29, 37)]  # each pole's nearest neighbour
     assert summary.regularity(uneven) == pytest.approx(max(0.0, 1 - np.std(d) / np.mean(d)))
     assert np.isnan(summary.regularity(row[:2]))
+
+
+def _turning_route():
+    """Five scans 2 m apart along a quarter circle's chords, heading changing by 0.2 rad per scan."""
+    yaw = np.arange(5) * 0.2
+    xy = np.cumsum(np.stack([2 * np.cos(yaw), 2 * np.sin(yaw)], axis=1), axis=0)
+    return pd.DataFrame({"session": "s", "utime": np.arange(5), "x": xy[:, 0], "y": xy[:, 1], "yaw": yaw})
+
+
+def test_a_window_in_metres_holds_the_scans_of_that_travel_and_perfect_odometry_is_the_true_frame():
+    scans = _turning_route()
+    pole = np.array([[10.0, 12.0]])
+    obs = pd.DataFrame(
+        {
+            "obs_id": np.arange(5),
+            "session": "s",
+            "utime": np.arange(5),
+            "track_id": np.arange(5),  # one track per scan: every scan's pole is kept
+            "landmark_id": -1,
+            "x": pole[0, 0] + np.arange(5),
+            "y": pole[0, 1],
+            "range": 10.0,
+            "is_spl": False,
+        }
+    )
+    last = scans.iloc[-1]
+    where = pd.DataFrame({"place": [0], "session": "s", "utime": [4], "x": [last.x], "y": [last.y], "yaw": [last.yaw]})
+    held = observed_poles(where, scans, obs, window=1, window_m=4.5)  # 4 m back: scans 2, 3 and 4
+    assert held["obs_id"].tolist() == [2, 3, 4]
+    c, s = np.cos(last.yaw), np.sin(last.yaw)  # by hand: world -> the place's frame
+    dx, dy = obs["x"].to_numpy()[2:] - last.x, obs["y"].to_numpy()[2:] - last.y
+    np.testing.assert_allclose(
+        held[["rx", "ry"]].to_numpy(), np.stack([c * dx + s * dy, -s * dx + c * dy], 1), atol=1e-9
+    )
+    noisy = observed_poles(where, scans, obs, 1, 4.5, Odometry(0.05, 1.0, seed=3))
+    again = observed_poles(where, scans, obs, 1, 4.5, Odometry(0.05, 1.0, seed=3))
+    np.testing.assert_array_equal(noisy[["rx", "ry"]].to_numpy(), again[["rx", "ry"]].to_numpy())  # seeded
+    np.testing.assert_allclose(noisy[["rx", "ry"]].to_numpy()[-1], held[["rx", "ry"]].to_numpy()[-1], atol=1e-12)
+    drift = np.hypot(*(noisy[["rx", "ry"]].to_numpy() - held[["rx", "ry"]].to_numpy()).T)
+    assert drift[0] > drift[1] > 0  # the earliest scan's pole has travelled through the most noisy steps
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-3, 3), st.integers(0, 2**31 - 1))
+def test_noiseless_odometry_poses_are_the_true_relative_poses(turn, seed):
+    rng = np.random.default_rng(seed)
+    yaw = np.cumsum(rng.uniform(-0.3, 0.3, 6)) + turn
+    xy = np.cumsum(rng.uniform(0.5, 3.0, (6, 1)) * np.stack([np.cos(yaw), np.sin(yaw)], axis=1), axis=0)
+    poses = np.column_stack([xy, yaw])
+    relative = odometry_poses(poses, Odometry(), np.random.default_rng(0))
+    c, s = np.cos(yaw[-1]), np.sin(yaw[-1])
+    d = xy - xy[-1]
+    expected = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], wrap(yaw - yaw[-1])])
+    np.testing.assert_allclose(relative, expected, atol=1e-9)
+
+
+def test_the_distance_to_a_first_fix_by_hand():
+    """Places 20 m apart, successes at the third and the fifth: from place 0 the robot drives 40 m,
+    from 1 20 m, from 2 0, from 3 20, from 4 0; from 5 it is never fixed."""
+    where = pd.DataFrame({"session": "t", "place": range(6), "route_m": np.arange(6) * 20.0})
+    frame = pd.DataFrame(
+        {
+            "session": "t",
+            "view": "all",
+            "method": "cl",
+            "train_seed": 0,
+            "seed": 0,
+            "place": range(6),
+            "success_1m": [False, False, True, False, True, False],
+        }
+    )
+    row = summary.first_fix_table(frame, where, ["cl"], 1.0).iloc[0]
+    assert row["starts"] == 6 and row["median_m_to_first_fix"] == 20.0
+    assert row["p90_m_to_first_fix"] == pytest.approx(np.quantile([40, 20, 0, 20, 0], 0.9))
+    assert row["never_fixed"] == pytest.approx(100 / 6)

@@ -494,6 +494,9 @@ class LocalizeConfig(Section):
 
     stride_m: float = 20.0  # a place every this many metres of a test session's route
     window: int = 1  # poles observed in this many scans up to the place (1: one scan's view)
+    window_m: float = 0.0  # ... or in every scan of this many metres of travel up to it (the larger window)
+    odometry_translation: float = 0.02  # an earlier scan's poles through odometry: sd per axis, share of each step
+    odometry_yaw_deg_per_m: float = 0.1  # ... and sd of each step's heading error, degrees per metre
     top_k: int = 5  # candidate landmarks per observed pole
     inlier_m: float = 1.0  # a pose's inlier: a pole within this of one of its candidates
     min_inliers: int = 3  # fewer: no fix (two poles always agree with some pose)
@@ -516,6 +519,9 @@ class LocalizeConfig(Section):
                 raise ConfigError(f"localize.{name} must be >= 1, got {getattr(self, name)}")
         if self.draws < 0:
             raise ConfigError(f"localize.draws must be >= 0 (0 = every draw of 06), got {self.draws}")
+        for name in ("window_m", "odometry_translation", "odometry_yaw_deg_per_m"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"localize.{name} must be >= 0, got {getattr(self, name)}")
         d = self.success_m
         if not d or sorted(d) != list(d) or len(set(d)) != len(d) or d[0] <= 0:
             raise ConfigError(f"localize.success_m must be strictly increasing and > 0, got {d}")

@@ -29,7 +29,7 @@ from spl.descriptors import registry
 from spl.descriptors.methods import RowDescriptors, available_methods, descriptor, point_methods, training_seeds
 from spl.descriptors.points import PointDescriptors
 from spl.localize import constellation, summary
-from spl.localize.places import observed_poles, places
+from spl.localize.places import Odometry, observed_poles, places
 from spl.localize.pose import map_verified, ransac, top_pair_fix, wrap
 from spl.pipeline import StageContext, StageOutput
 
@@ -50,9 +50,12 @@ def compute(ctx: StageContext) -> StageOutput:
     draws = np.unique(database["seed"].to_numpy())
     draws = draws[: lc.draws] if lc.draws else draws
     where = pd.concat([places(scans, s, lc.stride_m) for s in config.test_sessions], ignore_index=True)
+    odometry = Odometry(lc.odometry_translation, lc.odometry_yaw_deg_per_m, config.seed)
     seen = pd.concat(
         [
-            observed_poles(where, scans, observations[_in_view(observations, view)], lc.window).assign(view=view)
+            observed_poles(
+                where, scans, observations[_in_view(observations, view)], lc.window, lc.window_m, odometry
+            ).assign(view=view)
             for view in lc.views
         ],
         ignore_index=True,
@@ -112,6 +115,7 @@ def compute(ctx: StageContext) -> StageOutput:
     write_csv(
         ctx.output("localize_paired.csv"), summary.paired_table(result, _pairs(methods), list(lc.success_m), **stats)
     )
+    write_csv(ctx.output("localize_first_fix.csv"), summary.first_fix_table(result, where, methods, middle))
     curve, budgets = summary.tradeoff_table(result, methods, middle)
     write_csv(ctx.output("localize_confidence.csv"), curve)
     write_csv(ctx.output("localize_wrong_fix.csv"), budgets)

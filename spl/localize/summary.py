@@ -275,3 +275,40 @@ def tradeoff_table(places: pd.DataFrame, methods: list[str], threshold: float) -
             row[f"min_margin_at_wrong_{budget:g}pct"] = float(best["min_margin"]) if best is not None else np.nan
         budgets.append(row)
     return pd.concat(curves, ignore_index=True) if curves else pd.DataFrame(), pd.DataFrame(budgets)
+
+
+def first_fix_table(places: pd.DataFrame, where: pd.DataFrame, methods: list[str], threshold: float) -> pd.DataFrame:
+    """The kidnapped robot keeps driving: from each place, the route distance to the first place at
+    or after it with a success at `threshold` (places are `localize.stride_m` apart, so 0 means a
+    fix at once). Per session, view and method over every start place, seed and draw: the median
+    distance and its 90th percentile among the starts that are ever fixed, and the share never fixed
+    before the route ends."""
+    column = success_column(threshold)
+    route = where.set_index(["session", "place"])["route_m"]
+    rows = []
+    for (session, view, method), g in _by_session_method(places, methods):
+        distances, never = [], 0
+        for _, run in g.groupby(["train_seed", "seed"], sort=False):
+            run = run.assign(route_m=route.loc[list(zip(run["session"], run["place"], strict=True))].to_numpy())
+            run = run.sort_values("route_m", kind="stable")
+            at = run["route_m"].to_numpy(np.float64)
+            ok = run[column].to_numpy(bool)
+            # the next success at or after each place: a reversed running minimum of its route position
+            next_at = np.minimum.accumulate(np.where(ok, at, np.inf)[::-1])[::-1]
+            gap = next_at - at
+            distances.append(gap[np.isfinite(gap)])
+            never += int(np.isinf(gap).sum())
+        found = np.concatenate(distances) if distances else np.zeros(0)
+        total = len(found) + never
+        rows.append(
+            {
+                "session": session,
+                "view": view,
+                "method": method,
+                "starts": total,
+                "median_m_to_first_fix": float(np.median(found)) if len(found) else np.nan,
+                "p90_m_to_first_fix": float(np.quantile(found, 0.9)) if len(found) else np.nan,
+                "never_fixed": 100.0 * never / total if total else np.nan,
+            }
+        )
+    return pd.DataFrame(rows)
