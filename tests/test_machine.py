@@ -331,3 +331,14 @@ def test_an_avx512_machines_recorded_runs_key_as_the_kernels_that_computed_them(
     assert machine.platform_key(portable) == "d106223dc11a"  # the AVX2 reference machine's key
     assert machine.platform_key(native) == "edc302011d24" != machine.platform_key(portable)
     assert "portable mode" in machine.summary(portable)
+
+
+def test_every_notebook_imports_spl_before_numpy():
+    """A notebook kernel started with SPL_PORTABLE=1 (JupyterLab, papermill) caps NumPy only if spl
+    is imported before anything that loads NumPy: the first import of every notebook is spl's."""
+    import nbformat
+
+    for path in sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb")):
+        cells = [c.source for c in nbformat.read(path, as_version=4).cells if c.cell_type == "code"]
+        imports = [line for src in cells for line in src.splitlines() if line.startswith(("import ", "from "))]
+        assert imports and imports[0].startswith("import spl"), f"{path.name}: first import {imports[:1]}"
