@@ -391,8 +391,12 @@ def test_localization_places_fixes_and_tables(study):
     assert (places["success_0.5m"] <= places["success_1m"]).all() and (
         places["success_1m"] <= places["success_2m"]
     ).all()
-    fixes = places[places["found"]]
+    two_pole = places["method"].str.endswith("+map2")  # fixes from two poles whose first candidates agree
+    fixes = places[places["found"] & ~two_pole]
     assert (fixes["inliers"] >= cfg.localize.min_inliers).all() and fixes["error_m"].notna().all()
+    assert (places.loc[places["found"] & two_pole, "inliers"] >= 2).all()
+    assert {"sl+map", "cl+map2"} <= set(places["method"])
+    assert (places["margin"] == places["inliers"] - places["runner_up"]).all()
     summary = pd.read_csv(folder / "localize_summary.csv")
     paired = pd.read_csv(folder / "localize_paired.csv")
     assert {("cl", "sl"), ("sl", "geometry")} <= set(zip(paired["method_a"], paired["method_b"]))
@@ -417,7 +421,14 @@ def test_localization_in_one_process_writes_the_pooled_runs_bytes(study, tmp_pat
     run = Run(dataclasses.replace(run.config, workers=1), run.dir)
     out = compute(Elsewhere(stages.LOCALIZE, run, progress=False))
     first = cfg.run_dir / stages.LOCALIZE.name
-    for name in ("places.parquet", "localize_breakdown.csv", "localize_paired.csv"):
+    for name in (
+        "places.parquet",
+        "localize_breakdown.csv",
+        "localize_paired.csv",
+        "localize_confidence.csv",
+        "localize_wrong_fix.csv",
+        "localize_first_fix.csv",
+    ):
         assert (tmp_path / name).read_bytes() == (first / name).read_bytes(), name
     summary = [
         pd.read_csv(folder / "localize_summary.csv").drop(columns="places_per_s") for folder in (tmp_path, first)
@@ -430,7 +441,14 @@ def test_localization_in_one_process_writes_the_pooled_runs_bytes(study, tmp_pat
     database = catalog.draws(run)[0]
     draws = np.unique(database.loc[database["database"] == cfg.evaluate.database_size, "seed"])
     draws = draws[: cfg.localize.draws] if cfg.localize.draws else draws
-    wanted = [(m, s, d) for m in available_methods(cfg, run) for s, _ in training_seeds(cfg, m) for d in draws]
+    variants = ("", "+map", "+map2")  # each task's candidates-only, map-verified and 2-pole fixes
+    wanted = [
+        (m + v, s, d)
+        for m in available_methods(cfg, run)
+        for s, _ in training_seeds(cfg, m)
+        for d in draws
+        for v in variants
+    ]
     wanted += [("geometry", -1, d) for d in draws]
     places = pd.read_parquet(first / "places.parquet")
     blocks = places[["method", "train_seed", "seed"]].drop_duplicates()
