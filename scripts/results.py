@@ -82,6 +82,7 @@ class RunResults:
         self.localize = (
             catalog.localize_tables(self.run) if (self.dir / "08_localize" / "localize_summary.csv").exists() else None
         )
+        self.upstream: str | None = None  # the run whose 01-07 this one's 08 read, where only 08 is its own
 
     @property
     def run_id(self) -> str:
@@ -102,8 +103,9 @@ class RunResults:
 
     def construction(self) -> str:
         detect = self.config.detect
-        extent = f"{detect.square_m:g} × {detect.square_m:g} m square" if detect.extent == "square" else "disc"
-        return f"detector `{detect.method}`, local map {extent}"
+        if detect.extent == "square":
+            return f"detector `{detect.method}` in {detect.square_m:g} × {detect.square_m:g} m squares"
+        return f"detector `{detect.method}` in a {detect.max_range:g} m disc"
 
     def _headline(self, name: str) -> pd.DataFrame:
         from spl.evaluate import summary
@@ -207,6 +209,28 @@ class RunResults:
             "Our rows and the paper's (real NCLT, 359 landmarks; different data, for reference only).\n",
             markdown(paper_style(by_range[by_range["method"].isin(["sl", "cl"])], min_queries=self.few)),
         ]
+        parts += self._localization()
+        parts += [
+            "### Stage times\n",
+            "From the run's manifest: seconds computing (figures apart) and the peak resident memory of the "
+            "stage's process tree.\n",
+            markdown(self.stage_table()),
+        ]
+        return "\n".join(parts)
+
+    def localization_section(self) -> str:
+        """08 alone: a run that recomputed only 08 on another run's 01-07 (hard-linked)."""
+        head = [
+            f"## Localization, run `{self.run_id}`\n",
+            f"08_localize computed with {self.stamp()}, on the 01–07 outputs of run `{self.upstream}` "
+            "(linked, not recomputed).\n",
+        ]
+        seconds = self.manifest.get("stages", {}).get("08_localize", {}).get("seconds")
+        tail = [f"08 took {seconds:.1f} s.\n"] if seconds is not None else []
+        return "\n".join(head + self._localization() + tail)
+
+    def _localization(self) -> list[str]:
+        parts = []
         if self.localize is not None and not self.localize["summary"].empty:
             from spl.localize.tables import summary_style
 
@@ -225,13 +249,7 @@ class RunResults:
                     "other pose's) that holds wrong fixes to each budget; pooled over seeds, draws and places.\n",
                     markdown(wrong_fix_style(self.localize["wrong_fix"], self.config.test_sessions[0])),
                 ]
-        parts += [
-            "### Stage times\n",
-            "From the run's manifest: seconds computing (figures apart) and the peak resident memory of the "
-            "stage's process tree.\n",
-            markdown(self.stage_table()),
-        ]
-        return "\n".join(parts)
+        return parts
 
     def stage_table(self) -> pd.DataFrame:
         rows = []
@@ -251,10 +269,31 @@ def verdict_table(results: list[RunResults]) -> str:
     return markdown(pd.DataFrame([r.verdict_row() for r in results]))
 
 
+def verdict_sentence(r: RunResults) -> str:
+    """The run's answer in words, every number from its tables."""
+    row = r.verdict_row()
+    verdict = {
+        "SL ahead": "SL identifies a landmark better than CL",
+        "CL ahead": "CL identifies a landmark better than SL",
+        "no difference shown": "CL and SL do not differ measurably",
+    }.get(row["verdict"], "there are too few queries to compare CL and SL")
+    near = row["CL − SL, (5, 10] m"]
+    near_text = (
+        "too few SPL queries lie in (5, 10] m to test the paper's range claim"
+        if near.startswith("too few")
+        else f"in (5, 10] m CL − SL is {near}"
+    )
+    return (
+        f"- With {r.construction()} (`{r.run_id}`): {verdict}, CL − SL {row['CL − SL, all']} Recall@1 points "
+        f"over {row['SPL queries per draw']} SPL queries per draw against {row['landmarks']} landmarks; "
+        f"{near_text}.\n"
+    )
+
+
 def headline_block(results: list[RunResults]) -> str:
     stamps = "; ".join(f"`{r.run_id}`: {r.stamp()}" for r in results)
     return (
-        f"{BEGIN}\n"
+        f"{BEGIN}\n" + "".join(verdict_sentence(r) for r in results) + "\n"
         "Recall@1 (%) of SPL queries against every common landmark, mean [95 % interval over training seeds, "
         "database draws and queries]; CL − SL paired on the same queries (percentage points; the (5, 10] m "
         "column gives its queries per draw).\n\n"
@@ -264,9 +303,10 @@ def headline_block(results: list[RunResults]) -> str:
     )
 
 
-def document(results: list[RunResults], studies: bool = True) -> str:
+def document(results: list[RunResults], studies: bool = True, localized: list[RunResults] = ()) -> str:
     """The whole results page; `studies` adds the tables of studies over several runs that scripts
-    keep under docs/ (the construction crossing, the twin's sensitivity)."""
+    keep under docs/ (the construction crossing, the twin's sensitivity); `localized`, runs whose own
+    part is 08 on another run's 01-07, adds their localization."""
     parts = [
         "# Results\n",
         "Written by `scripts/results.py` from the runs below, each stamped with its commit, platform key and mode "
@@ -279,7 +319,7 @@ def document(results: list[RunResults], studies: bool = True) -> str:
         f"{results[0].few if results else 20} queries per draw.\n",
         verdict_table(results),
     ]
-    sections = [r.section() for r in results]
+    sections = [r.section() for r in results] + [r.localization_section() for r in localized]
     if not studies:
         return "\n".join(parts + sections)
     return "\n".join(parts + construction_section(CONSTRUCTION) + sections + sensitivity_section(SENSITIVITY))
@@ -353,12 +393,36 @@ def snapshot(run_dir: Path, into: Path) -> Path:
     return target
 
 
-def snapshots() -> list[Path]:
-    """The committed run snapshots, in the order docs/runs/order.txt gives (else by name)."""
+def snapshots() -> list[tuple[Path, str | None]]:
+    """The committed run snapshots in the order docs/runs/order.txt gives (else by name), each with
+    the run whose 01-07 it shares where only its 08 is its own (a line `RUN localization OF`)."""
     order = SNAPSHOTS / "order.txt"
-    if order.exists():
-        return [SNAPSHOTS / line.strip() for line in order.read_text().splitlines() if line.strip()]
-    return sorted(p for p in SNAPSHOTS.iterdir() if (p / "manifest.json").exists())
+    if not order.exists():
+        return [(p, None) for p in sorted(SNAPSHOTS.iterdir()) if (p / "manifest.json").exists()]
+    out = []
+    for line in order.read_text().splitlines():
+        words = line.split()
+        if not words:
+            continue
+        if len(words) == 3 and words[1] == "localization":
+            out.append((SNAPSHOTS / words[0], words[2]))
+        elif len(words) == 1:
+            out.append((SNAPSHOTS / words[0], None))
+        else:
+            raise SystemExit(f"{order}: {line!r}: expected RUN, or RUN localization OF_RUN")
+    return out
+
+
+def load(entries: list[tuple[Path, str | None]]) -> tuple[list[RunResults], list[RunResults]]:
+    """(whole runs, runs whose own part is 08 on another run's 01-07)."""
+    whole = [RunResults(p) for p, of in entries if of is None]
+    localized = []
+    for p, of in entries:
+        if of is not None:
+            r = RunResults(p)
+            r.upstream = of
+            localized.append(r)
+    return whole, localized
 
 
 def readme_with(headline: str, readme: str) -> str:
@@ -379,8 +443,8 @@ def main() -> None:
             print(snapshot(run_dir, args.snapshot), file=sys.stderr)
         return
     if args.write:
-        results = [RunResults(p) for p in snapshots()]
-        RESULTS.write_text(document(results))
+        results, localized = load(snapshots())
+        RESULTS.write_text(document(results, localized=localized))
         README.write_text(readme_with(headline_block(results), README.read_text()))
         return
     if not args.runs:

@@ -594,6 +594,7 @@ def test_the_results_script_prints_the_runs_own_numbers(study, tmp_path):
     header = {i - 1 for i, line in enumerate(lines) if line.startswith("|---")}
     rows = [line for i, line in enumerate(lines) if line.startswith("| ") and i not in header]
     cells = [cell for line in rows for cell in line.strip("| ").split(" | ")[1:]]  # the first column names the row
+    allowed |= _printed_forms([cfg.detect.max_range, cfg.detect.square_m])  # the construction's extent
     labels = " ".join(tables["recall_by_range"]["range_bin"].unique())  # "(5, 10] m" is a label, not a value
     allowed |= set(re.findall(r"\d+", labels))
     numbers = [n for cell in cells for n in re.findall(r"[-+]?\d+(?:\.\d+)?", cell)]
