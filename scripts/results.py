@@ -45,6 +45,7 @@ KEPT = (
     "08_localize/localize_paired.csv",
     "08_localize/localize_breakdown.csv",
     "08_localize/localize_wrong_fix.csv",
+    "08_localize/localize_first_fix.csv",
 )
 
 
@@ -83,6 +84,7 @@ class RunResults:
             catalog.localize_tables(self.run) if (self.dir / "08_localize" / "localize_summary.csv").exists() else None
         )
         self.upstream: str | None = None  # the run whose 01-07 this one's 08 read, where only 08 is its own
+        self.localized_in: str | None = None  # the run whose 08 stands in for this one's (see `load`)
 
     @property
     def run_id(self) -> str:
@@ -175,7 +177,8 @@ class RunResults:
             return "too few" if pd.isna(value) else f"{value:.1f}"
 
         views = [" / ".join(cell(view, m) for m in ("sl", "cl", summary.GEOMETRY)) for view in ("all", "spl")]
-        return {name: "; ".join(views)}
+        where = f" (08 of `{self.localized_in}`)" if self.localized_in else ""
+        return {name: "; ".join(views) + where}
 
     def _difference(self, r: pd.Series | None, with_count: bool = False) -> str:
         if r is None:
@@ -248,6 +251,23 @@ class RunResults:
                     "Success kept when a fix is accepted only from the confidence margin (inliers over the best "
                     "other pose's) that holds wrong fixes to each budget; pooled over seeds, draws and places.\n",
                     markdown(wrong_fix_style(self.localize["wrong_fix"], self.config.test_sessions[0])),
+                ]
+            if not self.localize["paired"].empty:
+                from spl.localize.tables import paired_style
+
+                parts += [
+                    "Paired on the same places: success at each distance, A − B in points [95 % interval], and "
+                    "McNemar's test at the middle distance.\n",
+                    markdown(paired_style(self.localize["paired"], thresholds, self.config.test_sessions[0])),
+                ]
+            first = self.dir / "08_localize" / "localize_first_fix.csv"
+            if first.exists():
+                table = pd.read_csv(first)
+                table = table[table["session"] == self.config.test_sessions[0]].drop(columns="session")
+                parts += [
+                    "Driving on: from each place, the route distance (m) to the first correct fix at or after it "
+                    "(places 20 m apart), and the share of starts never fixed before the route ends (%).\n",
+                    markdown(table.round(1)),
                 ]
         return parts
 
@@ -422,6 +442,9 @@ def load(entries: list[tuple[Path, str | None]]) -> tuple[list[RunResults], list
             r = RunResults(p)
             r.upstream = of
             localized.append(r)
+            for w in whole:
+                if w.run_id == of and w.localize is None:  # its own 08 was not run: the headline shows this one's
+                    w.localize, w.localized_in = r.localize, r.run_id
     return whole, localized
 
 

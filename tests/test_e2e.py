@@ -582,7 +582,8 @@ def test_the_results_script_prints_the_runs_own_numbers(study, tmp_path):
         name: pd.read_csv(cfg.run_dir / "06_range_analysis" / f"{name}.csv")
         for name in ("recall_overall", "recall_by_range", "recall_paired")
     }
-    tables["localize"] = pd.read_csv(cfg.run_dir / "08_localize" / "localize_summary.csv")
+    for name in ("summary", "paired", "wrong_fix", "first_fix"):
+        tables[f"localize_{name}"] = pd.read_csv(cfg.run_dir / "08_localize" / f"localize_{name}.csv")
     allowed = set().union(*(_printed_forms(t.to_numpy().ravel()) for t in tables.values()))
     allowed |= _printed_forms(PAPER.select_dtypes("number").to_numpy().ravel()) | {f"{100 / 359:.2f}"}
     recorded = json.loads((cfg.run_dir / "manifest.json").read_text())["stages"].values()
