@@ -31,8 +31,7 @@ import numpy as np
 import scipy.fft
 from threadpoolctl import threadpool_limits
 
-from spl import catalog, parallel
-from spl.artifacts import Run
+from spl.compute import parallel
 from spl.config import load_config
 from spl.descriptors import ringkey
 from spl.descriptors.fourier import Fourier
@@ -40,7 +39,9 @@ from spl.descriptors.fpfh import Fpfh
 from spl.descriptors.points import PointDescriptors, PointTask, pole_frame_clouds
 from spl.descriptors.raw import raw_embeddings, raw_sparse, sparse_cosine
 from spl.descriptors.ringkey import Ringkey
-from spl.scan_images import scan_groups, scan_points_world
+from spl.poles.scan_images import scan_groups, scan_points_world
+from spl.runs import catalog
+from spl.runs.artifacts import Run
 
 MATCH_REPEATS = 4  # best of: a shared machine's other work moves a single run by 30 %
 
@@ -80,7 +81,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     query_rows = rng.choice(len(block), min(args.queries, len(block)), replace=False)
     db_rows = rng.choice(len(block), min(args.database, len(block)), replace=False)
-    with threadpool_limits(1, user_api="blas"):  # as in a stage (spl.parallel.fixed_threads)
+    with threadpool_limits(1, user_api="blas"):  # as in a stage (spl.compute.parallel.fixed_threads)
         for kind in (Fourier, Ringkey):
             name, descriptor = kind.name, kind.from_config(config)
             described = rate(lambda d=descriptor: d.describe(block), len(block))

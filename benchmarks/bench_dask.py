@@ -16,10 +16,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from spl import catalog, stages
-from spl.artifacts import Run
+from spl import stages
 from spl.config import load_config
-from spl.pipeline import StageContext, run_stage
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.pipeline import StageContext, run_stage
 
 
 def _time_stage(stage, run: Run) -> float:

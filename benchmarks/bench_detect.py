@@ -18,11 +18,11 @@ import time
 import pandas as pd
 from _profile import print_shares, step_shares
 
-from spl import parallel
+from spl.compute import parallel
 from spl.config import load_config
 from spl.datasets.nclt import NCLTSession, read_scan
-from spl.detect.stage import LocalMapTask, detect_local_map
-from spl.local_maps import local_maps
+from spl.geometry.local_maps import local_maps
+from spl.stages.detect.stage import LocalMapTask, detect_local_map
 
 #: The steps of one local map, as (label, function name in the profile).
 STEPS = [

@@ -1,4 +1,4 @@
-"""glibc's default heap against the one 05's training and 07's ranking workers set (spl/heap.py):
+"""glibc's default heap against the one 05's training and 07's ranking workers set (spl/compute/heap.py):
 seconds and kernel seconds on a finished paper run, each piece in a fresh process, alternated.
 
     python benchmarks/bench_heap.py [--run runs/paper] [--queries 8192] [--epochs 6] [--repeats 2]
@@ -28,8 +28,8 @@ import time
 def _rank(run_dir: str, n: int) -> str:
     import pandas as pd
 
-    from spl.artifacts import Run
-    from spl.sweep import retrieval
+    from spl.runs.artifacts import Run
+    from spl.stages.sweep import retrieval
 
     run = Run.open(run_dir)
     observations = pd.read_parquet(run.dir / "07_range_sweep/observations.parquet").iloc[:n]
@@ -38,8 +38,8 @@ def _rank(run_dir: str, n: int) -> str:
 
 
 def _train(run_dir: str, epochs: int) -> str:
-    from spl import parallel
-    from spl.artifacts import Run
+    from spl.compute import parallel
+    from spl.runs.artifacts import Run
 
     threads = Run.open(run_dir).config.train.threads
     digests = parallel.imap_spawned(
@@ -58,12 +58,12 @@ def _train_one(args: tuple[str, str, int]) -> str:
     """`epochs` epochs of one method as 05 trains it; a digest of the weights."""
     import torch
 
-    from spl import catalog
-    from spl.artifacts import Run
-    from spl.npy_rows import NpyRows
+    from spl.runs import catalog
+    from spl.runs.artifacts import Run
+    from spl.runs.npy_rows import NpyRows
     from spl.stages import POLE_IMAGE
-    from spl.train.loop import _epoch, build, validate
-    from spl.train.stage import training_inputs
+    from spl.stages.train.loop import _epoch, build, validate
+    from spl.stages.train.stage import training_inputs
 
     run_dir, method, epochs = args
     run = Run.open(run_dir)

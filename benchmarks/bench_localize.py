@@ -4,7 +4,7 @@
     python benchmarks/bench_localize.py --run runs/paper [--workers 2]
 
 Synthetic places like the paper profile's (18 poles in view, 5 candidates each, a third of the
-poles' true landmark among them, the rest wrong): `spl.localize.pose.ransac` (every pair
+poles' true landmark among them, the rest wrong): `spl.stages.localize.pose.ransac` (every pair
 hypothesis's consensus in blocks of arrays) against the same search written per hypothesis, in
 this process, on the same places. Prints places per second of each and their ratio, and checks
 that both give the same inlier counts.
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spl.localize.pose import hypothesis_poses, pair_hypotheses, ransac, rotation
+from spl.stages.localize.pose import hypothesis_poses, pair_hypotheses, ransac, rotation
 
 
 def place(rng: np.random.Generator, poles: int, k: int):
@@ -55,8 +55,8 @@ def ransac_one_at_a_time(observed, candidates, inlier_m):
 def stage_seconds(run_dir: str, workers: int, folder: Path) -> float:
     """Seconds of 08's compute on the run with `workers`, its outputs written to `folder`."""
     from spl import stages
-    from spl.artifacts import Run
-    from spl.pipeline import StageContext, compute
+    from spl.runs.artifacts import Run
+    from spl.runs.pipeline import StageContext, compute
 
     class Scratch(StageContext):
         def output(self, name: str) -> Path:

@@ -1,4 +1,4 @@
-"""What the stage's memory sampler costs (spl/memory.py): its CPU time beside two busy workers.
+"""What the stage's memory sampler costs (spl/compute/memory.py): its CPU time beside two busy workers.
 
     python benchmarks/bench_memory.py [--seconds 20] [--workers 2] [--megabytes 600]
 
@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from spl.memory import PeakMemory
+from spl.compute.memory import PeakMemory
 
 
 def busy_worker(args: tuple[float, int]) -> int:

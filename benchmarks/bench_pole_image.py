@@ -23,12 +23,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from spl import parallel, stages
-from spl.artifacts import Run
+from spl import stages
+from spl.compute import parallel
 from spl.config import load_config
 from spl.datasets.nclt import read_scan
-from spl.pipeline import StageContext, run_stage
-from spl.pole_image import stage
+from spl.runs.artifacts import Run
+from spl.runs.pipeline import StageContext, run_stage
+from spl.stages.pole_image import stage
 
 REAL_SCAN = (
     Path(__file__).resolve().parent.parent / "spl/data/nclt_sample/2012-01-15/velodyne_sync/1326652795280148.bin"

@@ -6,7 +6,7 @@ Takes `--maps` consecutive local maps from the middle of a twin session and dete
 settings in one process, one after the other, on the same maps: the spl extractor in its disc
 (today's default), the spl extractor in Polex's 30 x 30 m square, and Polex in that square.
 Each is scored against the twin's truth (`poles_gt.csv`) with one matcher (1:1 within 1 m,
-`spl.detect.scoring.score_local_maps`) inside its own extent, and the square settings also
+`spl.stages.detect.scoring.score_local_maps`) inside its own extent, and the square settings also
 inside the same square, so that their rows compare like with like. Prints seconds per local map,
 the ratio to the spl extractor's, precision and recall, and Polex's time by step (profiled apart).
 The original Polex code took 1.29 s per local map on one core of this kind of machine (issue #27).
@@ -25,11 +25,11 @@ from _profile import print_shares, step_shares
 
 from spl.config import load_config
 from spl.datasets.nclt import NCLTSession
-from spl.detect import scoring
-from spl.detect.stage import LocalMapTask, detect_local_map
-from spl.extent import Extent
-from spl.local_maps import local_maps, reference_scan
-from spl.pole_map import load_pole_map
+from spl.geometry.extent import Extent
+from spl.geometry.local_maps import local_maps, reference_scan
+from spl.poles.pole_map import load_pole_map
+from spl.stages.detect import scoring
+from spl.stages.detect.stage import LocalMapTask, detect_local_map
 
 POLEX_STEPS = [
     ("read scans, to W (load_local_map)", "load_local_map"),

@@ -23,7 +23,7 @@ from pathlib import Path
 
 
 def environment(portable: bool) -> dict[str, str]:
-    from spl import machine
+    from spl.compute import machine
 
     env = machine.native_environment()  # this machine's own variables, whatever this process runs in
     env.update(SPL_PORTABLE="1" if portable else "0", SPL_PROGRESS="0")
@@ -75,7 +75,7 @@ def main() -> None:
         print(f"pair {pair}: portable / native {ratios[-1]:.2f}", flush=True)
     ratios.sort()
     print(f"median portable / native over {len(ratios)} pairs: {ratios[len(ratios) // 2]:.2f}")
-    from spl.digests import run_digests
+    from spl.runs.digests import run_digests
 
     native, portable = run_digests(runs["native-0"]), run_digests(runs["portable-0"])
     same = [k for k in native if native[k] == portable.get(k)]

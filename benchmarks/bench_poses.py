@@ -7,7 +7,7 @@ terrain, the placement, the routes' timing and poses), and the ground truth as `
 it (`world_to_nclt_pose`) and as 01_decode reads it back at every written scan's time
 (`GroundTruth.interpolate`: slerp and the frame change). `--against CHECKOUT` runs the same in
 another checkout's code (`git worktree add /tmp/before HEAD~1`), alternated, medians of
-`--repeats`, and prints the ratios: what computing the poses with spl/libm.py (the same last bits
+`--repeats`, and prints the ratios: what computing the poses with spl/geometry/libm.py (the same last bits
 on every CPU) costs against NumPy's and SciPy's CPU-dependent functions.
 """
 
@@ -24,9 +24,9 @@ from pathlib import Path
 
 def measure(profile: str) -> dict[str, float]:
     import spl
-    from spl import frames
     from spl.config import load_config
     from spl.datasets.nclt import GroundTruth
+    from spl.geometry import frames
     from spl.twin.writer import world_and_routes
 
     cfg = load_config(profile)

@@ -24,10 +24,10 @@ from pathlib import Path
 from _profile import print_shares, step_shares
 
 from spl import stages
-from spl.artifacts import Run
-from spl.pipeline import StageContext
-from spl.sweep import casting
-from spl.sweep import stage as sweep
+from spl.runs.artifacts import Run
+from spl.runs.pipeline import StageContext
+from spl.stages.sweep import casting
+from spl.stages.sweep import stage as sweep
 
 
 class _Scratch(StageContext):
@@ -99,9 +99,10 @@ def rank_shares(run: Run, observations, images: Path, scale: float) -> None:
     """Each method's ranking of the cast observations against 06's draws."""
     import torch
 
-    from spl import catalog, protocol
     from spl.descriptors.methods import available_methods, training_seeds
-    from spl.sweep import retrieval
+    from spl.retrieval import protocol
+    from spl.runs import catalog
+    from spl.stages.sweep import retrieval
 
     torch.set_num_threads(run.config.train.threads or 1)
     config = run.config

@@ -24,9 +24,9 @@ import numpy as np
 import open3d as o3d
 from _profile import print_shares, step_shares
 
-from spl import sensor
+from spl.compute.parallel import one_thread_per_worker
 from spl.config import twin_profile
-from spl.parallel import one_thread_per_worker
+from spl.geometry import sensor
 from spl.twin.route import build_route, select_path, session_pieces
 from spl.twin.sensor_model import Caster
 from spl.twin.world import build_world, load_path, load_poles
@@ -51,7 +51,7 @@ def middle_stretch(written: np.ndarray, n: int) -> np.ndarray:
 
 def raw_rays(caster: Caster, xyz: np.ndarray, rpy: np.ndarray) -> np.ndarray:
     """The scan pattern's rays at one body pose, as `Caster.scan` builds them."""
-    from spl import frames
+    from spl.geometry import frames
 
     m = frames.body_to_world_matrix(xyz, rpy)
     rays = np.empty((len(caster.pattern.dirs_body), 6), np.float32)

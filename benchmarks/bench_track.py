@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from spl import catalog, parallel
-from spl.artifacts import Run
+from spl.compute import parallel
 from spl.datasets.nclt import read_scan
-from spl.observations import cut_scan, scan_tasks, sensor_positions
-from spl.track.stage import session_windows
-from spl.track.tracker import track_detections
+from spl.poles.observations import cut_scan, scan_tasks, sensor_positions
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.stages.track.stage import session_windows
+from spl.stages.track.tracker import track_detections
 
 
 def best_of(fn, repeats: int) -> float:

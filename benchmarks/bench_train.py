@@ -41,13 +41,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from spl.compute.machine import PORTABLE_ENVIRONMENT, native_environment
+from spl.compute.parallel import PASSIVE_OPENMP, fixed_worker_threads, imap_spawned
 from spl.config import TrainConfig
 from spl.encoders.model import PoleEncoder, images_to_tensor, ring_pad, uint8_tensor
-from spl.machine import PORTABLE_ENVIRONMENT, native_environment
-from spl.parallel import PASSIVE_OPENMP, fixed_worker_threads, imap_spawned
-from spl.train.augment import augment
-from spl.train.losses import classification, nt_xent
-from spl.train.objectives import SupervisedObjective
+from spl.stages.train.augment import augment
+from spl.stages.train.losses import classification, nt_xent
+from spl.stages.train.objectives import SupervisedObjective
 
 
 def synthetic_images(n: int, seed: int = 0) -> np.ndarray:
@@ -170,14 +170,14 @@ def pool_ratios(batch_tracks: int, repeats: int = 7) -> None:
 
 
 def epoch_profile(run_dir: str) -> None:
-    """One epoch of SL and CL on the run's training set, timed per step of `spl.train.loop._epoch`."""
-    from spl import catalog
-    from spl.artifacts import Run
-    from spl.npy_rows import NpyRows
+    """One epoch of SL and CL on the run's training set, timed per step of `spl.stages.train.loop._epoch`."""
+    from spl.runs import catalog
+    from spl.runs.artifacts import Run
+    from spl.runs.npy_rows import NpyRows
     from spl.stages import POLE_IMAGE
-    from spl.train.loop import build, read_batch, validate
-    from spl.train.sampler import epoch_batches
-    from spl.train.stage import training_inputs
+    from spl.stages.train.loop import build, read_batch, validate
+    from spl.stages.train.sampler import epoch_batches
+    from spl.stages.train.stage import training_inputs
 
     run = Run.open(run_dir)
     config, cfg = run.config, run.config.train

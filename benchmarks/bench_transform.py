@@ -14,8 +14,9 @@ import numpy as np
 from bench_track import best_of
 from threadpoolctl import threadpool_limits
 
-from spl import DATA_DIR, frames
+from spl import DATA_DIR
 from spl.datasets.nclt import read_scan
+from spl.geometry import frames
 
 
 def main() -> None:

@@ -1,11 +1,15 @@
-"""What decides the verdict: the construction crossing's table, effects and figure (spl/construction.py).
+"""What decides the verdict: the construction crossing's table, effects and figure (spl/app/construction.py).
 
-    .venv/bin/python scripts/construction_table.py OUT_FOLDER RUN_DIR [RUN_DIR ...]
+    .venv/bin/python scripts/construction_table.py OUT_FOLDER RUN_DIR [RUN_DIR ...] [--previous FOLDER]
 
 Writes OUT_FOLDER/construction_cells.csv (one row per run: detector x extent, what the encoders saw,
-the queries, SL and CL recall, CL - SL paired), construction_effects.csv (each factor's effect on
-CL - SL with its interval) and construction.png, and prints both tables as Markdown. With OUT_FOLDER
-`reports/<run id>` the run's report shows them; `docs/` is where docs/results.md reads them from.
+the queries, SL and CL recall, CL - SL paired), construction_replicates.csv (each run's bootstrap
+replicates of its CL - SL, which the effects' intervals are made of), construction_effects.csv (each
+factor's effect on CL - SL with its interval) and construction.png, and prints both tables as
+Markdown. With `--previous FOLDER`, the cells and replicates that an earlier call wrote there are
+kept for every run not given again (a cell computed in another session need not be run again to
+enter the effects; each row names its commit). With OUT_FOLDER `reports/<run id>` the run's report
+shows them; `docs/` is where docs/results.md reads them from.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ def figure(cells, effects, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from spl.figures import save_figure
+    from spl.stages.figures import save_figure
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.2), gridspec_kw={"width_ratios": [1.2, 1]})
     y = range(len(cells))
@@ -55,15 +59,35 @@ def figure(cells, effects, path: Path) -> None:
     save_figure(fig, path)
 
 
-def main(out: Path, run_dirs: list[Path]) -> None:
-    from spl import construction
-    from spl.artifacts import Run, write_csv
+def main(out: Path, run_dirs: list[Path], previous: Path | None = None) -> None:
+    import numpy as np
+    import pandas as pd
+
+    from spl.app import construction
+    from spl.runs.artifacts import Run
+    from spl.runs.atomic import write_csv
 
     runs = [Run.open(d) for d in run_dirs]
     cells = construction.cells(runs)
-    effects = construction.effects(runs, cells)
+    cells.insert(1, "commit", [str((run.manifest().get("git") or {}).get("commit") or "")[:7] for run in runs])
+    draws = construction.all_replicates(runs)
+    if previous is not None:
+        kept = pd.read_csv(previous / "construction_cells.csv")
+        kept = kept[~kept["run"].isin(cells["run"])]
+        replicated = pd.read_csv(previous / "construction_replicates.csv")
+        for run_id in kept["run"]:
+            draws[run_id] = replicated.loc[replicated["run"] == run_id, "cl_sl_R@1"].to_numpy()
+            if not len(draws[run_id]):
+                raise SystemExit(f"{previous / 'construction_replicates.csv'}: no replicates of run {run_id!r}")
+        cells = pd.concat([kept, cells], ignore_index=True)
+    effects = construction.effects_from(cells, draws)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "construction_cells.csv", cells)
+    replicates = pd.DataFrame(
+        [(run_id, i, v) for run_id, values in draws.items() for i, v in enumerate(np.asarray(values))],
+        columns=["run", "replicate", "cl_sl_R@1"],
+    )
+    write_csv(out / "construction_replicates.csv", replicates)
     write_csv(out / "construction_effects.csv", effects)
     figure(cells, effects, out / "construction.png")
     for frame in (construction.formatted(cells), construction.effects_formatted(effects)):
@@ -74,6 +98,14 @@ def main(out: Path, run_dirs: list[Path]) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) < 3:
+    args = sys.argv[1:]
+    previous = None
+    if "--previous" in args:
+        at = args.index("--previous")
+        if at + 1 >= len(args):
+            raise SystemExit(__doc__)
+        previous = Path(args[at + 1])
+        del args[at : at + 2]
+    if len(args) < 2:
         raise SystemExit(__doc__)
-    main(Path(sys.argv[1]), [Path(p) for p in sys.argv[2:]])
+    main(Path(args[0]), [Path(p) for p in args[1:]], previous)

@@ -22,9 +22,9 @@ EXAMPLE = ROOT / "reports" / "example"
 
 
 def main(run_dir: Path) -> None:
-    from spl.artifacts import Run
-    from spl.digests import run_digests, twin_digests
-    from spl.report import build_report
+    from spl.app.report import build_report
+    from spl.runs.artifacts import Run
+    from spl.runs.digests import run_digests, twin_digests
 
     run = Run.open(run_dir)
     manifest = json.loads((run_dir / "manifest.json").read_text())

@@ -22,10 +22,10 @@ import time
 import numpy as np
 import pandas as pd
 
-from spl import fidelity
 from spl.config import load_config
+from spl.datasets import fidelity
+from spl.datasets.fidelity import REAL_DATE, REAL_SCAN
 from spl.datasets.nclt import ScanPoints, read_scan
-from spl.fidelity import REAL_DATE, REAL_SCAN
 from spl.twin.sensor_model import Caster
 from spl.twin.writer import _scan_rng, world_and_routes
 

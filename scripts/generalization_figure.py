@@ -18,11 +18,11 @@ import matplotlib
 matplotlib.use("Agg")
 import pandas as pd  # noqa: E402
 
-from spl import catalog  # noqa: E402
-from spl.evaluate import summary  # noqa: E402
-from spl.evaluate.figures import paired_by_setting  # noqa: E402
-from spl.figures import save_figure  # noqa: E402
-from spl.notebook import open_run  # noqa: E402
+from spl.app.notebook import open_run  # noqa: E402
+from spl.runs import catalog  # noqa: E402
+from spl.stages.evaluate import summary  # noqa: E402
+from spl.stages.evaluate.figures import paired_by_setting  # noqa: E402
+from spl.stages.figures import save_figure  # noqa: E402
 
 PAIRED = ["run", "setting", "n_query", "diff_R@1", "diff_R@1_ci_low", "diff_R@1_ci_high", "mcnemar_p_median"]
 

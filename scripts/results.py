@@ -12,7 +12,7 @@ README's headline block (between its `results:headline` markers); `tests/test_re
 fails when either differs from what the snapshots give.
 
 Every number comes from the run's CSV files and manifest, through the same formatting the HTML
-report uses (`spl.evaluate.tables`, `spl.localize.tables`); each run is stamped with its commit,
+report uses (`spl.stages.evaluate.tables`, `spl.stages.localize.tables`); each run is stamped with its commit,
 its platform key and its mode.
 """
 
@@ -67,8 +67,8 @@ class RunResults:
     """One run's tables, read as the report reads them."""
 
     def __init__(self, run_dir: Path):
-        from spl import catalog
-        from spl.artifacts import Run
+        from spl.runs import catalog
+        from spl.runs.artifacts import Run
 
         self.dir = Path(run_dir)
         self.run = Run.open(self.dir)
@@ -91,7 +91,7 @@ class RunResults:
         return self.manifest.get("run_id", self.dir.name)
 
     def stamp(self) -> str:
-        from spl import machine
+        from spl.compute import machine
 
         git = self.manifest.get("git", {})
         platform = self.manifest.get("platform")
@@ -110,16 +110,18 @@ class RunResults:
         return f"detector `{detect.method}` in a {detect.max_range:g} m disc"
 
     def _headline(self, name: str) -> pd.DataFrame:
-        from spl.evaluate import summary
+        from spl.stages.evaluate import summary
 
         return summary.headline(self.tables[name], self.size)
 
     def cl_sl(self, landmarks: str = "all", range_bin: str = "all") -> pd.Series | None:
+        from spl.config import HEADLINE_PAIR
+
         paired = self.tables["recall_paired"]
         rows = paired[
             (paired["database"] == self.size)
-            & (paired["method_a"] == "cl")
-            & (paired["method_b"] == "sl")
+            & (paired["method_a"] == HEADLINE_PAIR[0])
+            & (paired["method_b"] == HEADLINE_PAIR[1])
             & (paired["landmarks"] == landmarks)
             & (paired["range_bin"] == range_bin)
         ]
@@ -127,7 +129,7 @@ class RunResults:
 
     def verdict_row(self) -> dict[str, str]:
         """One line of the across-runs table: the data, SL and CL R@1 and CL - SL paired."""
-        from spl.evaluate.tables import recall_cell
+        from spl.stages.evaluate.tables import recall_cell
 
         overall = self._headline("recall_overall").set_index("method")
         row = {
@@ -160,7 +162,7 @@ class RunResults:
 
     def localization_cells(self) -> dict[str, str]:
         """Success of SL, CL and geometry alone at the middle threshold, every pole in view and SPL poles only."""
-        from spl.localize import summary
+        from spl.stages.localize import summary
 
         middle = sorted(self.config.localize.success_m)[len(self.config.localize.success_m) // 2]
         name = f"fixed within {middle:g} m: SL / CL / geometry, every pole in view; SPL poles only"
@@ -189,13 +191,18 @@ class RunResults:
         return text + (f" ({r['n_query']:.1f})" if with_count else "")
 
     def section(self) -> str:
-        from spl.evaluate.tables import paired_style, paper_style, versus_style
+        from spl.config import HEADLINE_PAIR
+        from spl.stages.evaluate.tables import paired_style, paper_style, versus_style
 
         by_range = self._headline("recall_by_range")
         paired = self.tables["recall_paired"]
         head_pairs = paired[(paired["database"] == self.size) & (paired["landmarks"] == "all")]
         sizes = [self.size, *self.config.evaluate.extra_database_sizes]
-        cl_sl = paired[paired["database"].isin(sizes) & (paired["method_a"] == "cl") & (paired["method_b"] == "sl")]
+        cl_sl = paired[
+            paired["database"].isin(sizes)
+            & (paired["method_a"] == HEADLINE_PAIR[0])
+            & (paired["method_b"] == HEADLINE_PAIR[1])
+        ]
         parts = [
             f"## Run `{self.run_id}`\n",
             f"{self.stamp()}; {self.construction()}; database session {self.config.train_session}, "
@@ -235,7 +242,7 @@ class RunResults:
     def _localization(self) -> list[str]:
         parts = []
         if self.localize is not None and not self.localize["summary"].empty:
-            from spl.localize.tables import summary_style
+            from spl.stages.localize.tables import summary_style
 
             thresholds = list(self.config.localize.success_m)
             parts += [
@@ -245,7 +252,7 @@ class RunResults:
                 markdown(summary_style(self.localize["summary"], thresholds, self.config.test_sessions[0])),
             ]
             if not self.localize["wrong_fix"].empty:
-                from spl.localize.tables import wrong_fix_style
+                from spl.stages.localize.tables import wrong_fix_style
 
                 parts += [
                     "Success kept when a fix is accepted only from the confidence margin (inliers over the best "
@@ -253,7 +260,7 @@ class RunResults:
                     markdown(wrong_fix_style(self.localize["wrong_fix"], self.config.test_sessions[0])),
                 ]
             if not self.localize["paired"].empty:
-                from spl.localize.tables import paired_style
+                from spl.stages.localize.tables import paired_style
 
                 parts += [
                     "Paired on the same places: success at each distance, A − B in points [95 % interval], and "
@@ -349,7 +356,7 @@ def construction_section(path: Path) -> list[str]:
     """The construction crossing: docs/construction_cells.csv and _effects.csv (scripts/construction_table.py)."""
     if not path.exists():
         return []
-    from spl import construction
+    from spl.app import construction
 
     effects = pd.read_csv(path.with_name("construction_effects.csv"))
     parts = [
@@ -379,7 +386,7 @@ def sensitivity_section(path: Path, min_queries: int = 20) -> list[str]:
     """The verdict under the twin's known errors: docs/sensitivity.csv (scripts/sensitivity_table.py)."""
     if not path.exists():
         return []
-    from spl import sensitivity
+    from spl.app import sensitivity
 
     frame = pd.read_csv(path, keep_default_na=False, na_values=[""])
     frame["change"] = frame["change"].fillna("")

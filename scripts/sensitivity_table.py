@@ -1,4 +1,4 @@
-"""Issue #29's sensitivity table: the study's verdict on each twin variant (spl/sensitivity.py).
+"""Issue #29's sensitivity table: the study's verdict on each twin variant (spl/app/sensitivity.py).
 
     .venv/bin/python scripts/sensitivity_table.py OUT.csv RUN_DIR[:LABEL[:SEEDS]] ...
 
@@ -13,8 +13,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from spl import sensitivity
-from spl.artifacts import write_csv
+from spl.app import sensitivity
+from spl.runs.atomic import write_csv
 
 
 def main(out: str, specs: list[str]) -> None:

@@ -1,5 +1,5 @@
 import sys
 
-from spl.cli import main
+from spl.app.cli import main
 
 sys.exit(main())

@@ -31,5 +31,5 @@ class ChangedInputError(SplError):
 
 
 class UndeclaredInputError(SplError):
-    """A stage read a stage spl/stages.py does not list in its `reads`: that stage's output digests
+    """A stage read a stage spl/stages/__init__.py does not list in its `reads`: that stage's output digests
     would be missing from its cache key."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-# The suite computes in the portable mode (spl/machine.py) where the CPU allows, so that the pinned
+# The suite computes in the portable mode (spl/compute/machine.py) where the CPU allows, so that the pinned
 # bytes are one set on every x86-64-v3 machine; SPL_PORTABLE=0 runs it on native kernels. Set
 # before anything loads NumPy: `import spl` applies it.
 os.environ.setdefault("SPL_PORTABLE", "1")
@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from spl.datasets.nclt import write_groundtruth, write_scan
-from spl.frames import world_to_nclt_pose
+from spl.geometry.frames import world_to_nclt_pose
 
 REPO = Path(__file__).resolve().parent.parent
 REAL_SCAN = REPO / "spl" / "data" / "nclt_sample" / "2012-01-15" / "velodyne_sync" / "1326652795280148.bin"

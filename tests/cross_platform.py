@@ -1,7 +1,7 @@
 """What must hold on every platform: a quick run against the portable pin's, with tolerances.
 
 Bytes are pinned for the portable mode (tests/quick_digests.json), the same on every x86-64-v3
-machine. A native run on other kernels (spl/machine.py: an AVX-512 machine's, or a CPU below v3)
+machine. A native run on other kernels (spl/compute/machine.py: an AVX-512 machine's, or a CPU below v3)
 has floats that differ in the last bits, and a near-tie can fall the other way; what it must still
 agree on, and how closely, is `check` against the pin's `summary` (tests/quick_reference.json,
 written with the pin):

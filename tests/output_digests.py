@@ -1,7 +1,7 @@
 """The quick study's pinned digests: what a refactor must not change, on every x86-64-v3 machine.
 
-`tests/quick_digests.json` holds the digests of the quick study's key outputs (spl/digests.py)
-under the portable mode (`reference`: spl/machine.py caps every library at x86-64-v3, which the
+`tests/quick_digests.json` holds the digests of the quick study's key outputs (spl/runs/digests.py)
+under the portable mode (`reference`: spl/compute/machine.py caps every library at x86-64-v3, which the
 suite runs in, tests/conftest.py): an AVX2 machine's native kernels and an AVX-512 machine's
 capped ones make these bytes. A native platform may add a pin of its own beside it; a native run
 without one is checked against the portable pin's values with measured tolerances

@@ -7,7 +7,7 @@ import json
 import pandas as pd
 import pytest
 
-from spl.ablate import ablate, parse_vary
+from spl.app.ablate import ablate, parse_vary
 from spl.config import load_config
 from spl.errors import ConfigError
 
@@ -138,7 +138,7 @@ def test_variants_that_stop_before_the_evaluation_write_no_table(small_twin, tmp
 
 
 def test_a_twin_key_writes_a_variant_twin_that_differs_only_in_that_parameter(small_twin, tmp_path):
-    from spl.ablate import variant_config
+    from spl.app.ablate import variant_config
 
     overrides = {**TINY, "data.root": str(small_twin), "output_root": str(tmp_path / "runs")}
     base = load_config("quick", overrides=overrides)

@@ -1,4 +1,4 @@
-"""spl.artifacts.NpyRowWriter: the bytes of a memmap filled the same way, without mapping the file;
+"""spl.runs.artifacts.NpyRowWriter: the bytes of a memmap filled the same way, without mapping the file;
 and the 04 figure's mean images by range (integer sums) against an explicit accumulation."""
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl.artifacts import NpyRowWriter
 from spl.config import load_config
-from spl.pole_image.figures import mean_images_by_range
+from spl.runs.atomic import NpyRowWriter
+from spl.stages.pole_image.figures import mean_images_by_range
 
 
 def _memmap_bytes(path, shape, dtype, writes) -> bytes:

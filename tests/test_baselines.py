@@ -12,12 +12,12 @@ import scipy.fft
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import protocol
 from spl.config import PoleImageConfig, load_config
 from spl.config.sections import BASELINES
 from spl.descriptors import fourier, fpfh, registry, ringkey
 from spl.errors import ConfigError
-from spl.imaging import pole_images
+from spl.poles.imaging import pole_images
+from spl.retrieval import protocol
 
 
 def _scan_context_distance(a: np.ndarray, b: np.ndarray) -> float:
@@ -243,11 +243,12 @@ def test_fpfh_tells_a_pole_from_a_wall():
 
 def test_fpfh_describes_the_pole_images_cut(small_twin, tmp_path):
     """The points fpfh describes are exactly those the Pole-Image was made of (04's points_used)."""
-    from spl import catalog, stages
-    from spl.artifacts import Run
+    from spl import stages
     from spl.descriptors.points import PointDescriptors, PointTask, pole_frame_clouds
-    from spl.pipeline import run_stage
-    from spl.scan_images import scan_groups, scan_points_world
+    from spl.poles.scan_images import scan_groups, scan_points_world
+    from spl.runs import catalog
+    from spl.runs.artifacts import Run
+    from spl.runs.pipeline import run_stage
 
     config = load_config(
         "quick", overrides={"data.root": str(small_twin), "output_root": str(tmp_path), "twin.max_scans": 80}

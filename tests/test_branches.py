@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spl import sensor
 from spl.config import load_config
 from spl.datasets.nclt import NCLTSession
+from spl.geometry import sensor
 from spl.twin import synth
 from spl.twin.meshes import CLASS_ID, MeshSoup
 

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import protocol
-from spl.evaluate import grid
+from spl.retrieval import protocol
+from spl.stages.evaluate import grid
 from tests.test_evaluate import observations
 
 

@@ -1,10 +1,10 @@
-"""The cache on content (spl/pipeline.py, spl/artifacts.py): a stage's key takes the digests of the
+"""The cache on content (spl/runs/pipeline.py, spl/runs/artifacts.py): a stage's key takes the digests of the
 upstream outputs it reads (not their keys) and its code from its imports; recorded outputs are
 checked before they are reused or read; records of the earlier format still load.
 
 The runs are 01_decode on the two fixture sessions and 04_pole_image on observations written by
 hand into 03_track (a folder without a record), with the code fingerprints taken from a copy of
-spl/ that a test edits (`artifacts.SPL_ROOT` pointed at it): the checkout itself is never touched.
+spl/ that a test edits (`code.SPL_ROOT` pointed at it): the checkout itself is never touched.
 """
 
 from __future__ import annotations
@@ -18,25 +18,20 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spl import artifacts, stages
-from spl.artifacts import (
-    STAGE_RECORD,
-    ChangedOutputWarning,
-    Run,
-    code_fingerprint,
-    computing,
-    file_sha256,
-    module_sources,
-)
-from spl.cli import main
+from spl import stages
+from spl.app.cli import main
 from spl.config import load_config
 from spl.datasets.nclt import read_scan
 from spl.errors import ChangedInputError, UndeclaredInputError
-from spl.frames import body_to_world
-from spl.pipeline import run_stage, stage_code, stage_sources
+from spl.geometry.frames import body_to_world
+from spl.runs import code, fingerprints
+from spl.runs.artifacts import STAGE_RECORD, ChangedOutputWarning, Run, computing
+from spl.runs.code import code_fingerprint, module_sources
+from spl.runs.fingerprints import file_sha256
+from spl.runs.pipeline import run_stage, stage_code, stage_sources
 from tests.conftest import write_fixture_session
 
-SPL = Path(artifacts.__file__).resolve().parent
+SPL = code.SPL_ROOT
 
 
 def _spl_copy(tmp_path: Path, name: str = "clone") -> Path:
@@ -56,31 +51,59 @@ def _append_comment(root: Path, source: str) -> None:
 
 def test_each_stage_code_is_the_modules_it_imports():
     code = {stage.name: set(stage_sources(stage)) for stage in stages.STAGES}
-    shared = {"__init__.py", "pipeline.py", "artifacts.py", "machine.py", "config/__init__.py", "config/sections.py"}
+    shared = {
+        "__init__.py",
+        "runs/pipeline.py",
+        "runs/artifacts.py",
+        "compute/machine.py",
+        "config/__init__.py",
+        "config/sections.py",
+    }
     for stage in stages.STAGES:
         mine = code[stage.name]
         assert shared | {stage.module.removeprefix("spl.").replace(".", "/") + ".py"} <= mine, stage.name
         assert not [s for s in mine if s.endswith("figures.py")], stage.name  # redrawing never recomputes
-        assert "stages.py" not in mine  # the registry is declarations
-    assert {"scans/stage.py", "datasets/nclt.py", "frames.py", "sensor.py", "parallel.py"} <= code[stages.DECODE.name]
-    assert {"frames.py", "sensor.py", "datasets/nclt.py", "local_maps.py"} <= code[stages.DETECT.name]
-    four = {"frames.py", "imaging.py", "scan_images.py", "pole_image/stage.py", "datasets/nclt.py", "catalog.py"}
+        assert "stages/__init__.py" not in mine  # the registry is declarations
+    assert {
+        "stages/scans/stage.py",
+        "datasets/nclt.py",
+        "geometry/frames.py",
+        "geometry/sensor.py",
+        "compute/parallel.py",
+    } <= code[stages.DECODE.name]
+    assert {"geometry/frames.py", "geometry/sensor.py", "datasets/nclt.py", "geometry/local_maps.py"} <= code[
+        stages.DETECT.name
+    ]
+    four = {
+        "geometry/frames.py",
+        "poles/imaging.py",
+        "poles/scan_images.py",
+        "stages/pole_image/stage.py",
+        "datasets/nclt.py",
+        "runs/catalog.py",
+    }
     assert four <= code[stages.POLE_IMAGE.name]
-    assert {"encoders/model.py", "train/stage.py", "descriptors/raw.py"} <= code[stages.TRAIN.name]
-    assert {"protocol.py", "descriptors/fpfh.py", "scan_images.py"} <= code[stages.EVALUATE.name]
+    assert {"encoders/model.py", "stages/train/stage.py", "descriptors/raw.py"} <= code[stages.TRAIN.name]
+    assert {"retrieval/protocol.py", "descriptors/fpfh.py", "poles/scan_images.py"} <= code[stages.EVALUATE.name]
     # 07 imports the twin's writer inside a function, and the modules the hand list used to name
     assert {"twin/writer.py", "twin/sensor_model.py", "extractors/extractor.py", "descriptors/methods.py"} <= code[
         stages.RANGE_SWEEP.name
     ]
-    assert not {s for s in code[stages.DECODE.name] if s.startswith(("detect/", "pole_image/", "train/", "twin/"))}
-    assert not {s for s in code[stages.DETECT.name] if s.startswith(("track/", "pole_image/", "train/"))}
+    assert not {
+        s
+        for s in code[stages.DECODE.name]
+        if s.startswith(("stages/detect/", "stages/pole_image/", "stages/train/", "twin/"))
+    }
+    assert not {
+        s for s in code[stages.DETECT.name] if s.startswith(("stages/track/", "stages/pole_image/", "stages/train/"))
+    }
 
 
 def test_imports_are_followed_relative_inside_functions_and_not_into_figures(tmp_path):
     root = tmp_path / "spl"
     files = {
         "__init__.py": "",
-        "stages.py": "",
+        "stages/__init__.py": "",
         "shared.py": "import numpy\n",
         "lazy.py": "",
         "figures.py": "from spl import plotted\n",
@@ -127,18 +150,18 @@ def test_the_code_fingerprint_is_the_same_in_a_fresh_clone(tmp_path):
         assert code_fingerprint(reversed(sources)) == stage_code(stage)
 
 
-@pytest.mark.parametrize("shared", ["frames.py", "imaging.py", "config/sections.py"])
+@pytest.mark.parametrize("shared", ["geometry/frames.py", "poles/imaging.py", "config/sections.py"])
 def test_a_shared_module_changes_the_code_of_exactly_the_stages_that_import_it(tmp_path, shared, monkeypatch):
     before = {stage.name: stage_code(stage) for stage in stages.STAGES}
     importers = {stage.name for stage in stages.STAGES if shared in stage_sources(stage)}
-    monkeypatch.setattr(artifacts, "SPL_ROOT", _spl_copy(tmp_path))
+    monkeypatch.setattr(code, "SPL_ROOT", _spl_copy(tmp_path))
     assert {stage.name: stage_code(stage) for stage in stages.STAGES} == before
-    _append_comment(artifacts.SPL_ROOT, shared)
+    _append_comment(code.SPL_ROOT, shared)
     changed = {stage.name for stage in stages.STAGES if stage_code(stage) != before[stage.name]}
     assert changed == importers
-    if shared == "frames.py":  # the hand list had frames.py in 01's code only
+    if shared == "geometry/frames.py":  # the hand list had frames.py in 01's code only
         assert {stages.DECODE.name, stages.DETECT.name, stages.POLE_IMAGE.name} <= changed
-    if shared == "imaging.py":  # 06, 07 and 08 describe fpfh's cut with it
+    if shared == "poles/imaging.py":  # 06, 07 and 08 describe fpfh's cut with it
         assert changed == {stages.POLE_IMAGE.name, stages.EVALUATE.name, stages.RANGE_SWEEP.name, stages.LOCALIZE.name}
 
 
@@ -185,8 +208,8 @@ def _run_01_and_04(tmp_path, nclt_root, **extra) -> tuple[Run, dict[str, bool]]:
 
 @pytest.fixture
 def studied(tmp_path, nclt_root, monkeypatch):
-    """01 and 04 computed with their code taken from a copy of spl/ (`artifacts.SPL_ROOT`)."""
-    monkeypatch.setattr(artifacts, "SPL_ROOT", _spl_copy(tmp_path))
+    """01 and 04 computed with their code taken from a copy of spl/ (`code.SPL_ROOT`)."""
+    monkeypatch.setattr(code, "SPL_ROOT", _spl_copy(tmp_path))
     run, reused = _run_01_and_04(tmp_path, nclt_root)
     assert not any(reused.values())
     return run
@@ -207,7 +230,7 @@ def test_outputs_are_digested_once_when_written(studied):
 def test_a_code_change_that_keeps_the_outputs_recomputes_that_stage_only(studied, tmp_path, nclt_root):
     """01's code changes, its outputs do not: 01 is computed again, 04 reused (under keys chained
     on keys it was computed again); a change of 01's outputs does recompute 04."""
-    _append_comment(artifacts.SPL_ROOT, "scans/stage.py")
+    _append_comment(code.SPL_ROOT, "stages/scans/stage.py")
     decoded = studied.recorded(stages.DECODE)
     run, reused = _run_01_and_04(tmp_path, nclt_root)
     assert reused == {stages.DECODE.name: False, stages.POLE_IMAGE.name: True}
@@ -222,16 +245,16 @@ def test_a_code_change_that_keeps_the_outputs_recomputes_that_stage_only(studied
 
 
 def test_a_shared_module_recomputes_the_stages_that_import_it(studied, tmp_path, nclt_root):
-    _append_comment(artifacts.SPL_ROOT, "imaging.py")  # 04's, not 01's
+    _append_comment(code.SPL_ROOT, "poles/imaging.py")  # 04's, not 01's
     assert _run_01_and_04(tmp_path, nclt_root)[1] == {stages.DECODE.name: True, stages.POLE_IMAGE.name: False}
-    _append_comment(artifacts.SPL_ROOT, "frames.py")  # both import it
+    _append_comment(code.SPL_ROOT, "geometry/frames.py")  # both import it
     assert _run_01_and_04(tmp_path, nclt_root)[1] == {stages.DECODE.name: False, stages.POLE_IMAGE.name: False}
 
 
 def test_an_edited_figures_module_redraws_without_recomputing(studied, tmp_path, nclt_root):
     figures = studied.dir / stages.POLE_IMAGE.name / "figures" / "_figures.json"
     before = json.loads(figures.read_text())["key"]
-    _append_comment(artifacts.SPL_ROOT, "pole_image/figures.py")
+    _append_comment(code.SPL_ROOT, "stages/pole_image/figures.py")
     assert _run_01_and_04(tmp_path, nclt_root)[1] == {stages.DECODE.name: True, stages.POLE_IMAGE.name: True}
     assert json.loads(figures.read_text())["key"] != before
 
@@ -291,7 +314,7 @@ def test_a_downstream_stage_refuses_a_changed_input_before_reading_it(studied, c
 
 
 def test_a_stage_that_fails_midway_keeps_a_record_its_outputs_no_longer_match(studied):
-    import spl.pole_image.stage as pole_image
+    import spl.stages.pole_image.stage as pole_image
 
     def dies_halfway(ctx):
         ctx.output("images.npy").write_bytes(b"\x93NUMPY half")
@@ -328,7 +351,7 @@ def test_an_edit_of_the_same_size_is_found_by_its_sha256(studied):
 def test_a_large_output_is_hashed_again_only_where_its_time_moved(studied, monkeypatch):
     """Above `VERIFY_SHA256_BYTES` a reused output is checked by size, and by sha256 where its
     modification time is not the recorded one; an edit that restores the time is not seen."""
-    monkeypatch.setattr(artifacts, "VERIFY_SHA256_BYTES", 0)
+    monkeypatch.setattr(fingerprints, "VERIFY_SHA256_BYTES", 0)
     images = studied.dir / stages.POLE_IMAGE.name / "images.npy"
     st = images.stat()
     data = bytearray(images.read_bytes())
@@ -387,8 +410,8 @@ def test_a_stage_reads_only_the_stages_it_declares(studied):
 
 
 def test_the_registry_is_not_a_stage_code(tmp_path, monkeypatch):
-    """A caption, a figure or a new stage in spl/stages.py recomputes nothing."""
+    """A caption, a figure or a new stage in spl/stages/__init__.py recomputes nothing."""
     before = {stage.name: stage_code(stage) for stage in stages.STAGES}
-    monkeypatch.setattr(artifacts, "SPL_ROOT", _spl_copy(tmp_path))
-    _append_comment(artifacts.SPL_ROOT, "stages.py")
+    monkeypatch.setattr(code, "SPL_ROOT", _spl_copy(tmp_path))
+    _append_comment(code.SPL_ROOT, "stages/__init__.py")
     assert {stage.name: stage_code(stage) for stage in stages.STAGES} == before

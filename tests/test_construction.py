@@ -1,4 +1,4 @@
-"""The construction crossing's factor effects (spl/construction.py): every simple effect is the
+"""The construction crossing's factor effects (spl/app/construction.py): every simple effect is the
 difference of two cells' CL - SL with the interval of their replicates' differences, the main
 effect their mean; a cell that is missing leaves its effects out."""
 
@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import construction, paired
+from spl.app import construction
+from spl.retrieval import paired
 
 CELLS = [("spl", "disc", -5.0), ("polex", "disc", -3.0), ("spl", "square", -2.0), ("polex", "square", 1.0)]
 

@@ -1,4 +1,4 @@
-"""The Dask backend of spl.parallel: the same outputs as the local pool, a killed worker survived,
+"""The Dask backend of spl.compute.parallel: the same outputs as the local pool, a killed worker survived,
 clear errors for an unreachable scheduler or data a worker cannot see, no Dask for `local`."""
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ from pathlib import Path
 import pytest
 
 from spl import stages
-from spl.artifacts import Run
 from spl.config import ParallelConfig, load_config
-from spl.digests import digest
-from spl.pipeline import run_stage
+from spl.runs.artifacts import Run
+from spl.runs.digests import digest
+from spl.runs.pipeline import run_stage
 
 pytest.importorskip("distributed")
 
@@ -62,7 +62,7 @@ def test_dask_writes_what_the_local_pool_writes(small_twin, tmp_path):
 
 
 def test_a_worker_killed_during_detection_changes_nothing(small_twin, tmp_path):
-    from spl import dask_backend
+    from spl.compute import dask_backend
 
     local = _run(small_twin, tmp_path, "undisturbed")
     cfg = _config(small_twin, tmp_path, "killed", backend="dask", max_in_flight=2)
@@ -92,7 +92,7 @@ def test_a_worker_killed_during_detection_changes_nothing(small_twin, tmp_path):
 
 
 def test_an_unreachable_scheduler_is_a_clear_error_within_seconds():
-    from spl.dask_backend import DaskBackendError, client
+    from spl.compute.dask_backend import DaskBackendError, client
 
     backend = ParallelConfig(backend="dask", scheduler="tcp://127.0.0.1:9", connect_timeout_s=2.0)
     start = time.monotonic()
@@ -102,8 +102,8 @@ def test_an_unreachable_scheduler_is_a_clear_error_within_seconds():
 
 
 def test_a_worker_that_cannot_see_the_sessions_fails_at_the_start(tmp_path):
-    from spl import parallel
-    from spl.dask_backend import DaskBackendError
+    from spl.compute import parallel
+    from spl.compute.dask_backend import DaskBackendError
 
     backend = ParallelConfig(backend="dask")
     with pytest.raises(DaskBackendError, match=r"cannot read .*nowhere.*same path"):
@@ -123,7 +123,9 @@ def test_bad_parallel_settings_name_the_key():
 def test_the_local_backend_never_imports_dask(tmp_path):
     code = (
         "import sys\n"
-        "from spl import parallel, pipeline, cli, reproduce\n"
+        "from spl.app import cli, reproduce\n"
+        "from spl.compute import parallel\n"
+        "from spl.runs import pipeline\n"
         "from spl.config import load_config\n"
         "cfg = load_config('quick')\n"
         "assert list(parallel.imap(abs, [-1, -2], workers=2, backend=cfg.parallel, progress=False)) == [1, 2]\n"

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spl.artifacts import file_sha256
+from spl.runs.fingerprints import file_sha256
 
 DATA = Path(__file__).resolve().parent.parent / "spl" / "data"
 DOCUMENTED = dict(
@@ -41,7 +41,7 @@ def test_real_polex_output_gives_the_documented_statistics():
     """spl/data/nclt_polex on 2012-01-15 as the shared data's README measured it: 6.0 poles per
     local map (median 5), range p50 10.5 m, 11.0 % within 5 m and 35.0 % in (5, 10] m; the
     session map's 1,579 poles 51 % on a PRBonn pole (1 m), its route 7.52 km."""
-    from spl.detect import real_polex
+    from spl.stages.detect import real_polex
 
     table, n_maps = real_polex.real_local_maps("2012-01-15")
     assert n_maps == 5054 and len(table) == 30331
@@ -56,8 +56,8 @@ def test_real_polex_output_gives_the_documented_statistics():
 
 
 def test_a_changed_real_polex_file_is_refused_before_it_is_unpickled(tmp_path, monkeypatch):
-    from spl.detect import real_polex
     from spl.errors import InputFormatError
+    from spl.stages.detect import real_polex
 
     (tmp_path / "2012-01-15").mkdir()
     (tmp_path / "2012-01-15" / "localmaps_6_7.npz").write_bytes(b"not the shipped file")

@@ -9,13 +9,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spl import catalog, stages
-from spl.artifacts import Run
-from spl.cli import main
+from spl import stages
+from spl.app.cli import main
 from spl.config import load_config
 from spl.errors import InputFormatError
-from spl.pipeline import run_stage
-from spl.scans.stage import SCAN_COLUMNS
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.pipeline import run_stage
+from spl.stages.scans.stage import SCAN_COLUMNS
 from tests.conftest import T0
 
 

@@ -14,12 +14,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import catalog, protocol, stages
+from spl import stages
 from spl.config import load_config
 from spl.descriptors import Descriptor, registry
 from spl.descriptors.methods import available_methods, training_seeds
 from spl.errors import ConfigError
-from spl.pipeline import cache_key, run_stage
+from spl.retrieval import protocol
+from spl.runs import catalog
+from spl.runs.pipeline import cache_key, run_stage
 from tests.test_evaluate import _small_study, _sparse_patterns
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "descriptors.md"
@@ -149,7 +151,7 @@ def test_a_change_to_a_users_descriptor_code_changes_the_stages_key(tmp_path, mo
     run = _small_study(tmp_path / "run", **{"evaluate.extra_descriptors": ["my_descriptor:Mine"]})
     import importlib
 
-    from spl.evaluate import stage as evaluate_stage
+    from spl.stages.evaluate import stage as evaluate_stage
 
     before = cache_key(stages.EVALUATE, run, evaluate_stage)
     module.write_text(module.read_text().replace("np.ones", "np.zeros"))

@@ -8,18 +8,19 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from spl import DATA_DIR, catalog, stages
-from spl.artifacts import Run
+from spl import DATA_DIR, stages
 from spl.config import DetectConfig, load_config
-from spl.detect.scoring import merge_detections, score_merged
-from spl.detect.stage import COLUMNS
 from spl.errors import ConfigError, InputFormatError
 from spl.extractors import extractor
 from spl.extractors.canopy import reject_canopied
 from spl.extractors.extractor import extract_poles, fit_centre_radius, heights_above_ground
-from spl.local_maps import local_maps
-from spl.pipeline import run_stage
-from spl.pole_map import load_pole_map, match
+from spl.geometry.local_maps import local_maps
+from spl.poles.pole_map import load_pole_map, match
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.pipeline import run_stage
+from spl.stages.detect.scoring import merge_detections, score_merged
+from spl.stages.detect.stage import COLUMNS
 
 SENSOR = np.array([0.0, 0.0])
 AZ_STEP = np.radians(0.122)  # the real scan's azimuth step

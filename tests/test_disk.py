@@ -1,4 +1,4 @@
-"""Disk space (spl/disk.py): a stage that will not fit is refused before it starts, naming the
+"""Disk space (spl/compute/disk.py): a stage that will not fit is refused before it starts, naming the
 stage, the folder, the bytes needed and free; a write that fails for want of space ends in one line
 naming the stage, the file and the cause, with nothing partial left; a rerun with space writes the
 bytes a run that never failed writes. The full disk is a fake (a free-space reading, a file whose
@@ -11,10 +11,12 @@ import errno
 import numpy as np
 import pytest
 
-from spl import disk, stages
-from spl.artifacts import NpyRowWriter, Run, atomic_path
-from spl.cli import main
-from spl.pipeline import run_stage
+from spl import stages
+from spl.app.cli import main
+from spl.compute import disk
+from spl.runs.artifacts import Run
+from spl.runs.atomic import NpyRowWriter, atomic_path
+from spl.runs.pipeline import run_stage
 from tests.test_cache import _config, _write_observations
 
 
@@ -44,8 +46,8 @@ def test_04s_estimate_is_its_images(tmp_path, nclt_root):
     run = _prepared(tmp_path, nclt_root)
     result = run_stage(stages.POLE_IMAGE, run, progress=False)
     images = run.path(stages.POLE_IMAGE, "images.npy").stat().st_size
-    from spl.pipeline import StageContext
-    from spl.pole_image import stage
+    from spl.runs.pipeline import StageContext
+    from spl.stages.pole_image import stage
 
     estimate = stage.estimate_bytes(StageContext(stages.POLE_IMAGE, run))
     assert images <= estimate * disk.MARGIN and estimate <= images * 1.05, (estimate, images)

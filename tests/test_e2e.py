@@ -21,11 +21,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spl import catalog, machine, protocol, reproduce, stages
-from spl.artifacts import Run
-from spl.cli import main
+from spl import stages
+from spl.app import reproduce
+from spl.app.cli import main
+from spl.compute import machine
 from spl.config import load_config
-from spl.digests import run_digests, twin_digests
+from spl.retrieval import protocol
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.digests import run_digests, twin_digests
 from tests.cross_platform import REFERENCE, check, load_reference, summary
 from tests.output_digests import PINNED
 from tests.predictions import long_predictions
@@ -137,7 +141,7 @@ def native_run(study, tmp_path_factory) -> Path:
     ones (an AVX2 machine), the study itself."""
     cfg, _ = study
     env = {**machine.native_environment(), "SPL_PROGRESS": "0"}
-    probe = "import spl; from spl import machine; print(machine.current_key())"
+    probe = "import spl; from spl.compute import machine; print(machine.current_key())"
     native_key = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True)
     if native_key.stdout.strip() == _platform_of(cfg.run_dir):
         return cfg.run_dir
@@ -278,9 +282,9 @@ def test_the_range_sweep_is_reproducible_byte_for_byte(study, tmp_path, monkeypa
     import torch
     from threadpoolctl import threadpool_limits
 
-    from spl.artifacts import Run
-    from spl.pipeline import StageContext, compute
-    from spl.sweep import casting, retrieval
+    from spl.runs.artifacts import Run
+    from spl.runs.pipeline import StageContext, compute
+    from spl.stages.sweep import casting, retrieval
 
     cfg, _ = study
     assert cfg.workers == 2
@@ -316,7 +320,7 @@ def test_the_range_sweep_is_reproducible_byte_for_byte(study, tmp_path, monkeypa
 
 def test_a_sweep_ranking_task_describes_only_the_answered_queries(study, monkeypatch):
     """A missed detection ranks last whatever its descriptor, so none is described; the ranks are the run's."""
-    from spl.sweep import retrieval
+    from spl.stages.sweep import retrieval
 
     cfg, _ = study
     run = Run.open(cfg.run_dir)
@@ -408,7 +412,7 @@ def test_localization_places_fixes_and_tables(study):
 def test_localization_in_one_process_writes_the_pooled_runs_bytes(study, tmp_path):
     """08's tasks (method, training seed, draw) ran on the run's two forked workers; in this
     process they give the same places and tables (the summary's places/s aside: a timing)."""
-    from spl.pipeline import StageContext, compute
+    from spl.runs.pipeline import StageContext, compute
 
     cfg, _ = study
     assert cfg.workers == 2
@@ -458,10 +462,10 @@ def test_localization_in_one_process_writes_the_pooled_runs_bytes(study, tmp_pat
 def test_a_place_whose_poles_are_all_retrieved_at_rank_one_is_found_at_its_true_pose(study):
     """The oracle descriptor: every mapped pole's own landmark first (an unmapped pole gets a far-off
     one): the pose the twin's scan has, within the detector's centre errors."""
-    from spl import catalog
-    from spl.artifacts import Run
-    from spl.localize import stage
-    from spl.localize.places import observed_poles, places
+    from spl.runs import catalog
+    from spl.runs.artifacts import Run
+    from spl.stages.localize import stage
+    from spl.stages.localize.places import observed_poles, places
 
     cfg, _ = study
     run = Run.open(cfg.run_dir)
@@ -478,8 +482,8 @@ def test_a_place_whose_poles_are_all_retrieved_at_rank_one_is_found_at_its_true_
     top = np.where(own >= 0, own, far)[:, None]
     correct = np.where(own >= 0, 0, -1)
     config = dataclasses.replace(cfg, localize=dataclasses.replace(cfg.localize, views=["all"]))
-    groups = stage._place_groups(seen)
-    out = stage._localize(config, groups, seen, where, top, correct, positions, db, "oracle", 0, cfg.seed)
+    on = stage.Places(config, stage._place_groups(seen), seen, where)
+    out = stage._localize(on, stage.Candidates(db, positions, top, correct), "oracle", 0, cfg.seed)
     able = out[out["n_mapped"] >= 3]
     assert len(able) >= 10 and able["found"].all()
     assert able["error_m"].max() < 0.3 and able["yaw_error_deg"].max() < 2.0
@@ -489,11 +493,11 @@ def test_a_place_whose_poles_are_all_retrieved_at_rank_one_is_found_at_its_true_
 def test_the_geometry_baseline_reads_no_descriptor(study, tmp_path, monkeypatch):
     """With every descriptor, image and embedding read refused, the geometry baseline alone gives the
     run's own geometry rows (draw 0)."""
-    from spl import catalog
-    from spl.artifacts import Run
     from spl.descriptors.methods import RowDescriptors
-    from spl.localize import stage
-    from spl.pipeline import StageContext, compute
+    from spl.runs import catalog
+    from spl.runs.artifacts import Run
+    from spl.runs.pipeline import StageContext, compute
+    from spl.stages.localize import stage
 
     def refuse(*args, **kwargs):
         raise AssertionError("the geometry baseline read a descriptor")
@@ -521,8 +525,8 @@ def test_the_geometry_baseline_reads_no_descriptor(study, tmp_path, monkeypatch)
 def test_the_quick_run_exported_and_cl_rescored_elsewhere_gives_06s_numbers(study, tmp_path):
     """`spl export` of the quick run, CL's embeddings compared outside the study (one similarity per
     draw, query and entry), `spl score`: 06's own CL rows to the last digit."""
-    from spl.export import export
-    from spl.score import score
+    from spl.app.export import export
+    from spl.app.score import score
 
     cfg, _ = study
     run = Run.open(cfg.run_dir)
@@ -573,7 +577,7 @@ def test_the_results_script_prints_the_runs_own_numbers(study, tmp_path):
     run's exactly, and a snapshot of the run renders the same document."""
     import re
 
-    from spl.evaluate.tables import PAPER
+    from spl.stages.evaluate.tables import PAPER
 
     cfg, _ = study
     results = _results_script()

@@ -8,12 +8,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import catalog, protocol, stages
-from spl.artifacts import Run, write_json, write_parquet
+from spl import stages
 from spl.config import load_config
-from spl.evaluate import summary
-from spl.evaluate.tables import paper_style
-from spl.pipeline import run_stage
+from spl.retrieval import protocol
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.atomic import write_json, write_parquet
+from spl.runs.pipeline import run_stage
+from spl.stages.evaluate import summary
+from spl.stages.evaluate.tables import paper_style
 
 
 def observations(n_landmarks=30, per_track=6, seed=0):
@@ -224,7 +227,7 @@ def _sparse_patterns(seed: int, n: int = 31) -> np.ndarray:
 
 def test_ranks_and_tables_do_not_depend_on_the_workers(tmp_path, monkeypatch):
     """06 ranks a draw's jobs in pool tasks: the same bytes from one process as from two."""
-    from spl.evaluate import stage
+    from spl.stages.evaluate import stage
 
     monkeypatch.setattr(stage, "POOL_MIN_PAIRS", 0)  # a pool even for this small study
     outputs = {}
@@ -237,10 +240,10 @@ def test_ranks_and_tables_do_not_depend_on_the_workers(tmp_path, monkeypatch):
 
 
 def test_row_descriptors_are_each_methods_descriptors_of_the_rows_asked(tmp_path):
-    from spl import catalog
     from spl.descriptors import fourier, ringkey
     from spl.descriptors.methods import RowDescriptors
     from spl.descriptors.raw import raw_embeddings
+    from spl.runs import catalog
 
     run = _small_study(tmp_path, _sparse_patterns(4))
     rows = np.array([40, 3, 17, 3, 90, 41, 0])  # a row twice: kept once, in first-seen order
@@ -285,7 +288,7 @@ def test_raw_sparse_holds_raw_embeddings_bits_and_compares_as_their_cosines(seed
 
 
 def test_every_method_against_cl_reads_either_order_of_a_pair_and_says_too_few():
-    from spl.evaluate.tables import versus_style
+    from spl.stages.evaluate.tables import versus_style
 
     def recall(method, bin_, n, r1):
         row = {"method": method, "range_bin": bin_, "n_query": n}
@@ -414,7 +417,7 @@ def test_the_stage_evaluates_every_test_session_on_the_same_database(tmp_path):
 
 
 def test_the_season_matrix_table_has_a_column_per_session_and_k_and_a_paired_row():
-    from spl.evaluate.tables import matrix_style
+    from spl.stages.evaluate.tables import matrix_style
 
     def row(session, method, n, r1):
         cells = {"session": session, "method": method, "database_entries": 30, "n_query": n}

@@ -9,17 +9,18 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spl import catalog, stages
-from spl.artifacts import Run
-from spl.cli import main
+from spl import stages
+from spl.app.cli import main
+from spl.app.export import export
+from spl.app.score import score
 from spl.config import load_config
 from spl.descriptors.points import PointTask, pole_frame_clouds
 from spl.descriptors.raw import raw_embeddings
 from spl.errors import InputFormatError, SplError
-from spl.export import export
-from spl.pipeline import run_stage
-from spl.scan_images import scan_points_world
-from spl.score import score
+from spl.poles.scan_images import scan_points_world
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.pipeline import run_stage
 from tests.predictions import long_predictions
 
 
@@ -130,7 +131,7 @@ def test_what_score_and_export_refuse(evaluated, tmp_path):
 
 
 def test_a_failed_export_leaves_no_folder(evaluated, tmp_path, monkeypatch):
-    from spl import export as export_module
+    from spl.app import export as export_module
 
     def broken(*args, **kwargs):
         raise OSError("disk full")

@@ -7,12 +7,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import catalog, fidelity, sensor, stages
-from spl.artifacts import Run
+from spl import stages
 from spl.config import load_config
+from spl.datasets import fidelity
+from spl.datasets.fidelity import REAL_SCAN
 from spl.datasets.nclt import ScanPoints, read_scan
-from spl.fidelity import REAL_SCAN
-from spl.pipeline import run_stage
+from spl.geometry import sensor
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.pipeline import run_stage
 
 LOWEST = int(np.argmin(sensor.LASER_ELEVATION_DEG))  # the most downward laser
 

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy.spatial.transform import Rotation
 
-from spl import frames, sensor
+from spl.geometry import frames, sensor
 
 angles = st.tuples(
     st.floats(-np.pi + 1e-3, np.pi - 1e-3),  # roll

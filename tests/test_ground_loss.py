@@ -8,11 +8,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import fidelity, sensor
 from spl.config import load_config
 from spl.config.twin import TwinConfig
+from spl.datasets import fidelity
 from spl.datasets.nclt import NCLTSession, ScanPoints
 from spl.errors import ConfigError
+from spl.geometry import sensor
 from spl.twin import synth
 from spl.twin.meshes import CLASS_ID, MATERIAL_ID
 from spl.twin.sensor_model import Caster

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spl import frames
 from spl.datasets.nclt import read_groundtruth, write_groundtruth
 from spl.errors import GroundTruthError
+from spl.geometry import frames
 
 
 def _write(tmp_path, text, name="groundtruth_2012-05-26.csv"):

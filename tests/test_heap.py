@@ -1,4 +1,4 @@
-"""spl's heap settings (spl/heap.py): freed large blocks are reused, never faulted in again."""
+"""spl's heap settings (spl/compute/heap.py): freed large blocks are reused, never faulted in again."""
 
 from __future__ import annotations
 
@@ -9,13 +9,13 @@ import sys
 
 import pytest
 
-from spl import heap
+from spl.compute import heap
 
 #: Make a 64 MB array, free it, make and fill it again: the page faults of the second filling.
 _REFILL = """
 import json, resource
 import numpy as np
-from spl import heap
+from spl.compute import heap
 heap.keep_freed_memory()
 a = np.ones(8 * 2**20); del a
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
@@ -74,7 +74,7 @@ def test_a_stage_gives_back_what_it_freed(tmp_path):
 _RELEASE = """
 import json, os
 import numpy as np
-from spl import heap
+from spl.compute import heap
 heap.keep_freed_memory()
 PAGE = os.sysconf("SC_PAGE_SIZE")
 def resident():

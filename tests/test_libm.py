@@ -1,4 +1,4 @@
-"""spl/libm.py: the C library's elementary functions element by element, and the Gaussian filters on
+"""spl/geometry/libm.py: the C library's elementary functions element by element, and the Gaussian filters on
 their kernel: each equal to the explicit loop over `math`, and to NumPy's and SciPy's within rounding."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy import ndimage
 
-from spl import libm
+from spl.geometry import libm
 
 finite = st.floats(-1e3, 1e3, allow_nan=False)
 vectors = hnp.arrays(np.float64, st.integers(0, 40), elements=finite)

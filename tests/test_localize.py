@@ -10,10 +10,10 @@ from hypothesis import strategies as st
 
 from spl.config import LocalizeConfig, load_config
 from spl.errors import ConfigError
-from spl.localize import constellation, summary
-from spl.localize.constellation import Constellation
-from spl.localize.places import Odometry, observed_poles, odometry_poses, places
-from spl.localize.pose import (
+from spl.stages.localize import constellation, summary
+from spl.stages.localize.constellation import Constellation
+from spl.stages.localize.places import Odometry, observed_poles, odometry_poses, places
+from spl.stages.localize.pose import (
     DISTINCT_DEG,
     DISTINCT_M,
     MIN_BASELINE_M,

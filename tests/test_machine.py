@@ -19,9 +19,11 @@ import pytest
 import torch
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from spl import doctor, machine, parallel, protocol
-from spl.cli import main
+from spl.app import doctor
+from spl.app.cli import main
+from spl.compute import machine, parallel
 from spl.descriptors import ringkey
+from spl.retrieval import protocol
 
 
 def _blas_threads() -> set[int]:
@@ -229,7 +231,7 @@ def _python(code: str, **env) -> subprocess.CompletedProcess:
 
 def test_spl_portable_caps_numpy_before_it_loads():
     code = (
-        "import spl, numpy, os, json; from spl import machine; "
+        "import spl, numpy, os, json; from spl.compute import machine; "
         "print(json.dumps([os.environ.get(k) for k in machine.PORTABLE_ENVIRONMENT]) + '|' "
         "+ ' '.join(machine.numpy_dispatch()['enabled']) + '|' + machine.current()['mode'])"
     )
@@ -245,7 +247,10 @@ def test_spl_portable_caps_numpy_before_it_loads():
 
 
 def test_spl_portable_0_runs_native_and_a_bad_value_is_a_clear_error():
-    code = "import spl, os; from spl import machine as m; print(m.current()['mode'], os.getenv('ATEN_CPU_CAPABILITY'))"
+    code = (
+        "import spl, os; from spl.compute import machine as m; "
+        "print(m.current()['mode'], os.getenv('ATEN_CPU_CAPABILITY'))"
+    )
     done = _python(code, SPL_PORTABLE="0")
     assert done.returncode == 0 and done.stdout.split() == ["native", "None"], done.stderr
     done = _python("import spl", SPL_PORTABLE="yes")
@@ -269,8 +274,8 @@ def test_the_test_suite_computes_in_the_portable_mode_where_the_cpu_allows():
 
 def test_the_manifest_records_the_platform(tmp_path):
     from spl import stages
-    from spl.artifacts import Run, StageResult
     from spl.config import load_config
+    from spl.runs.artifacts import Run, StageResult
 
     run = Run.create(load_config("quick", overrides={"output_root": str(tmp_path)}))
     run.record(stages.DECODE, StageResult(outputs=[], platform_key=machine.current_key()))
@@ -282,13 +287,13 @@ def test_the_manifest_records_the_platform(tmp_path):
 
 def test_the_stages_that_run_torch_load_it_at_import():
     """`fixed_threads` pins torch's threads only where a stage's modules loaded it (05 and 07)."""
-    done = _python("import sys, spl.train.stage, spl.sweep.stage; print('torch' in sys.modules)")
+    done = _python("import sys, spl.stages.train.stage, spl.stages.sweep.stage; print('torch' in sys.modules)")
     assert done.returncode == 0 and done.stdout.strip() == "True", done.stderr
 
 
 def test_doctor_stages_digest_the_twin_and_every_key_output(tmp_path, capsys):
     """`spl doctor --stages` on a small stretch: the twin's sessions and every key output, as pinned."""
-    from spl.digests import KEY_OUTPUTS
+    from spl.runs.digests import KEY_OUTPUTS
 
     small = ["twin.max_scans=60", "train.epochs=1", "sweep.max_landmarks=2", "sweep.bearings=1"]
     flags = [f for s in small for f in ("--set", s)]
@@ -307,9 +312,9 @@ def test_a_native_child_of_a_capped_process_gets_the_machines_own_variables():
     """`native_environment` restores what the cap replaced (here OPENBLAS_CORETYPE unset, ONEDNN's
     cap absent), through a capped child's own child too."""
     code = (
-        "import spl, os, json, subprocess, sys; from spl import machine; "
+        "import spl, os, json, subprocess, sys; from spl.compute import machine; "
         "env = machine.native_environment(); "
-        "child = subprocess.run([sys.executable, '-c', 'import spl, os; from spl import machine as m; "
+        "child = subprocess.run([sys.executable, '-c', 'import spl, os; from spl.compute import machine as m; "
         'print(m.current()["mode"], os.getenv("OPENBLAS_CORETYPE"), os.getenv("ONEDNN_MAX_CPU_ISA"))\'], '
         "env=env, capture_output=True, text=True, check=True); print(child.stdout.strip())"
     )

@@ -1,4 +1,4 @@
-"""spl/memory.py: the peak resident memory of a stage's process tree."""
+"""spl/compute/memory.py: the peak resident memory of a stage's process tree."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import multiprocessing
 import numpy as np
 import psutil
 
-from spl.memory import PeakMemory
+from spl.compute.memory import PeakMemory
 
 
 def _own_pss() -> int:
@@ -25,7 +25,7 @@ def _hold(megabytes: int) -> int:
 def test_the_peak_sees_an_allocation_that_is_gone_by_the_end():
     before = _own_pss()
     with PeakMemory(interval=0.01) as peak:
-        _hold(600)  # above spl.heap.MMAP_THRESHOLD: never a freed block this process kept
+        _hold(600)  # above spl.compute.heap.MMAP_THRESHOLD: never a freed block this process kept
     assert peak.bytes > before + 550 * 1024 * 1024
 
 

@@ -1,4 +1,4 @@
-"""spl/npy_rows.py: rows read through the file equal numpy's own indexing, bad files are named."""
+"""spl/runs/npy_rows.py: rows read through the file equal numpy's own indexing, bad files are named."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from spl.errors import InputFormatError
-from spl.npy_rows import NpyRows
+from spl.runs.npy_rows import NpyRows
 
 
 @settings(max_examples=40, deadline=None)

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from spl import paired
+from spl.retrieval import paired
 
 
 def brute_force_means(cube: np.ndarray, n_resamples: int, seed: int) -> np.ndarray:

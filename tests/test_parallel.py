@@ -1,4 +1,4 @@
-"""spl.parallel's local pool and the twin's spawned casters: one BLAS thread per worker process.
+"""spl.compute.parallel's local pool and the twin's spawned casters: one BLAS thread per worker process.
 
 OpenBLAS's own threads, one set per worker, spin between calls and starve the other workers
 (measured: two twin workers 10 scans/s each with them, 25 without), so every pool worker runs
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_info
 
-from spl import heap, parallel
+from spl.compute import heap, parallel
 from spl.config import twin_profile
 from spl.twin import writer
 
@@ -101,7 +101,7 @@ def test_the_main_process_keeps_its_blas_threads():
 
 
 def _refill_faults(_item) -> int:
-    """Page faults of filling a 64 MB array again after one was made and freed (spl/heap.py)."""
+    """Page faults of filling a 64 MB array again after one was made and freed (spl/compute/heap.py)."""
     import resource
 
     block = np.ones(8 * 2**20)

@@ -10,14 +10,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import catalog, stages
-from spl.artifacts import Run
+from spl import stages
 from spl.config import PoleImageConfig, load_config
 from spl.datasets.nclt import read_scan
 from spl.errors import ConfigError, InputFormatError, MissingInputError
-from spl.frames import body_to_world
-from spl.imaging import neighbours, pole_images
-from spl.pipeline import run_stage
+from spl.geometry.frames import body_to_world
+from spl.poles.imaging import neighbours, pole_images
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.pipeline import run_stage
 
 DR = 3.0 / 80  # row height (m) with the defaults
 CENTRE = np.array([[12.5, -7.25]])

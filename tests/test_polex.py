@@ -12,8 +12,8 @@ from scipy import special
 
 from spl.config import DetectConfig
 from spl.errors import ConfigError
-from spl.extent import Extent
 from spl.extractors import methods, polex
+from spl.geometry.extent import Extent
 
 
 def walk_ray(start, end, shape):
@@ -266,10 +266,12 @@ def test_bad_detect_settings_are_named(field, value):
 
 
 def test_the_stage_detects_with_polex_in_the_square_and_03_observes_only_inside_it(small_twin, tmp_path):
-    from spl import catalog, frames, stages
-    from spl.artifacts import Run
+    from spl import stages
     from spl.config import load_config
-    from spl.pipeline import run_stage
+    from spl.geometry import frames
+    from spl.runs import catalog
+    from spl.runs.artifacts import Run
+    from spl.runs.pipeline import run_stage
 
     overrides = {
         "data.root": str(small_twin),

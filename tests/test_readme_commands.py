@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from spl import cli
-from spl.ablate import parse_vary, variant_config
+from spl.app import cli
+from spl.app.ablate import parse_vary, variant_config
 from spl.config import parse_set_flags
 
 ROOT = Path(__file__).resolve().parents[1]

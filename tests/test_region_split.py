@@ -10,12 +10,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
-from spl import catalog, stages
+from spl import stages
 from spl.config import load_config
 from spl.errors import ConfigError
-from spl.pipeline import run_stage
-from spl.train.sampler import training_set
-from spl.train.split import Region, hold_out_region, pole_spacing, split_tracks, validation_set
+from spl.runs import catalog
+from spl.runs.pipeline import run_stage
+from spl.stages.train.sampler import training_set
+from spl.stages.train.split import Region, hold_out_region, pole_spacing, split_tracks, validation_set
 from tests.test_evaluate import _small_study
 
 SESSION = "2012-05-26"
@@ -159,7 +160,7 @@ def test_06_gives_every_subset_with_any_observation_as_the_query(tmp_path):
 
 
 def test_a_subset_without_queries_is_a_row_of_0_queries_not_absent():
-    from spl.evaluate import summary
+    from spl.stages.evaluate import summary
 
     rng = np.random.default_rng(0)
     rows = [

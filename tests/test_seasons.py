@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from spl import catalog, stages
-from spl.artifacts import Run
+from spl import stages
 from spl.config import load_config, twin_profile
 from spl.config.twin import SEASON_DATES
 from spl.datasets.nclt import NCLTSession
 from spl.errors import ConfigError
-from spl.pipeline import run_stage
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.pipeline import run_stage
 from spl.twin import synth
 from spl.twin.meshes import CLASS_ID
 from spl.twin.route import select_path, session_pieces

@@ -1,4 +1,4 @@
-"""The sensitivity table (spl/sensitivity.py): the verdict of each twin variant's finished study."""
+"""The sensitivity table (spl/app/sensitivity.py): the verdict of each twin variant's finished study."""
 
 from __future__ import annotations
 
@@ -6,10 +6,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spl import catalog, report, sensitivity, stages
-from spl.artifacts import Run, write_csv
+from spl import stages
+from spl.app import report, sensitivity
 from spl.config import load_config
-from spl.pipeline import run_stage
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.atomic import write_csv
+from spl.runs.pipeline import run_stage
 from tests.test_evaluate import _small_study, observations
 
 

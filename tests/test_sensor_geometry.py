@@ -1,6 +1,6 @@
 """Sensor facts established from the real NCLT scan (2012-01-15, utime 1326652795280148).
 
-These tests re-derive every constant of `spl.sensor` from the data, so a wrong constant,
+These tests re-derive every constant of `spl.geometry.sensor` from the data, so a wrong constant,
 a wrong decoder or a wrong frame fails here.
 """
 
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from spl import sensor
-from spl.artifacts import file_sha256
 from spl.datasets.nclt import read_scan
+from spl.geometry import sensor
+from spl.runs.fingerprints import file_sha256
 from tests.conftest import REAL_SCAN
 
 

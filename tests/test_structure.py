@@ -11,8 +11,9 @@ import pytest
 
 import spl
 from spl import stages
-from spl.artifacts import module_sources
-from spl.pipeline import stage_sources
+from spl.runs import code
+from spl.runs.code import module_sources
+from spl.runs.pipeline import stage_sources
 
 SPL = Path(spl.__file__).resolve().parent
 HEAVY = ("torch", "open3d", "matplotlib", "sklearn", "papermill")
@@ -34,7 +35,7 @@ def _imported_after(code: str) -> set[str]:
     "code",
     [
         "import spl.config",
-        "from spl.cli import main\nimport contextlib, io\nwith contextlib.redirect_stdout(io.StringIO()):\n"
+        "from spl.app.cli import main\nimport contextlib, io\nwith contextlib.redirect_stdout(io.StringIO()):\n"
         "    main(['config', '--profile', 'quick'])",
     ],
 )
@@ -64,7 +65,7 @@ def test_stage_names_are_string_literals_only_in_the_registry():
     names = [s.name for s in stages.STAGES]
     offending = []
     for path in sorted(SPL.rglob("*.py")):
-        if path == SPL / "stages.py":
+        if path == SPL / "stages" / "__init__.py":
             continue
         for line, value in _string_literals(path):
             if any(name in value for name in names):
@@ -92,7 +93,7 @@ def test_registry_names_existing_modules_code_and_notebooks():
 
 
 def _source(module: str) -> str:
-    """`spl.detect.stage` -> `detect/stage.py` (relative to spl/)."""
+    """`spl.stages.detect.stage` -> `detect/stage.py` (relative to spl/)."""
     return "/".join(module.split(".")[1:]) + ".py"
 
 
@@ -102,56 +103,40 @@ def test_figure_code_is_not_part_of_a_stage_key():
     for stage in stages.STAGES:
         assert not [s for s in stage_sources(stage) if s.endswith("figures.py")], stage.name
         figure_code = module_sources(stage.figures_module, figures=True)
-        assert {_source(stage.figures_module), "figures.py"} <= set(figure_code), stage.name
+        assert {_source(stage.figures_module), "stages/figures.py"} <= set(figure_code), stage.name
 
 
 # --------------------------------------------------------------------------- the import graph
 
 #: The packages of the stages 01-08 (the twin is a data source the sweep also renders, not a stage).
 STAGE_ONLY = tuple(dict.fromkeys(s.module.rsplit(".", 1)[0] for s in stages.STAGES))
-#: What runs the stages or reads several: the CLI, the report, reproduce, ablate, doctor, export, score.
-APPLICATION = (
-    "spl.cli",
-    "spl.report",
-    "spl.reproduce",
-    "spl.ablate",
-    "spl.sensitivity",
-    "spl.construction",
-    "spl.doctor",
-    "spl.export",
-    "spl.score",
-)
+#: What runs the stages or reads several (the CLI, the report, reproduce, ablate, doctor, export, score):
+#: the one layer that may import any stage, and that nothing else imports.
+APPLICATION = "spl.app"
 
 
 def _package_of(module: str) -> str | None:
     return next((p for p in STAGE_ONLY if module == p or module.startswith(p + ".")), None)
 
 
-def _spl_imports(path: Path) -> set[str]:
-    """Every `spl` module a file imports, at its top or inside a function."""
-    out = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom) and node.module == "spl":
-            out |= {f"spl.{a.name}" for a in node.names}  # from spl import detect
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            out.add(node.module)
-        elif isinstance(node, ast.Import):
-            out |= {a.name for a in node.names}
-    return {m for m in out if m == "spl" or m.startswith("spl.")}
+def _in_application(module: str) -> bool:
+    return module in (APPLICATION, "spl.__main__") or module.startswith(APPLICATION + ".")
 
 
 def import_violations(root: Path) -> list[str]:
-    """'a -> b' for every module of a stage package importing another stage's package, and every
-    library module (neither a stage's nor the application's) importing any stage's package."""
+    """'a -> b' for every module of a stage package importing another stage's package, every library
+    module (neither a stage's nor the application's) importing any stage's package, and every module
+    outside the application importing it. Imports are read as the cache keys read them
+    (`code.imported_modules`: anywhere in a file, relative ones resolved)."""
     found = []
     for path in sorted(root.rglob("*.py")):
         module = ".".join(("spl", *path.relative_to(root).with_suffix("").parts)).removesuffix(".__init__")
-        mine = _package_of(module)
-        if mine is None and module.startswith(APPLICATION):
+        if _in_application(module):
             continue
-        for imported in sorted(_spl_imports(path)):
+        mine = _package_of(module)
+        for imported in sorted(code.imported_modules(module, path, root)):
             theirs = _package_of(imported)
-            if theirs is not None and theirs != mine:
+            if (theirs is not None and theirs != mine) or _in_application(imported):
                 found.append(f"{module} -> {imported}")
     return found
 
@@ -162,14 +147,103 @@ def test_no_stage_package_imports_another_and_no_library_module_imports_a_stage(
 
 
 def test_the_import_graph_check_finds_a_sibling_import_even_inside_a_function(tmp_path):
-    (tmp_path / "sweep").mkdir()
-    (tmp_path / "sweep" / "late.py").write_text("def f():\n    from spl.track.stage import compute\n")
-    (tmp_path / "helpers.py").write_text("from spl import catalog\nfrom spl.detect import scoring\n")
-    (tmp_path / "report.py").write_text("from spl.evaluate import tables\n")  # the application may
-    (tmp_path / "more.py").write_text("import spl.localize.stage\nfrom spl import evaluate, frames\n")
+    for package in ("stages/track", "stages/detect", "stages/evaluate", "stages/localize", "app", "geometry"):
+        (tmp_path / package).mkdir(parents=True)
+        (tmp_path / package / "__init__.py").write_text("")
+    (tmp_path / "__init__.py").write_text("")
+    (tmp_path / "stages" / "__init__.py").write_text("")
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "catalog.py").write_text("")
+    (tmp_path / "geometry" / "frames.py").write_text("")
+    (tmp_path / "stages" / "track" / "stage.py").write_text("")
+    (tmp_path / "stages" / "localize" / "stage.py").write_text("")
+    (tmp_path / "stages" / "sweep").mkdir()
+    (tmp_path / "stages" / "sweep" / "late.py").write_text("def f():\n    from spl.stages.track.stage import compute\n")
+    (tmp_path / "stages" / "sweep" / "early.py").write_text("from ..track import stage\n")  # relative, resolved
+    (tmp_path / "helpers.py").write_text("from spl.runs import catalog\nfrom spl.stages.detect import scoring\n")
+    (tmp_path / "app" / "report.py").write_text("from spl.stages.evaluate import tables\n")  # the application may
+    (tmp_path / "more.py").write_text("import spl.stages.localize.stage\nfrom spl.stages import evaluate\n")
+    (tmp_path / "geometry" / "up.py").write_text("from spl.app import report\n")  # nothing below may
     assert import_violations(tmp_path) == [
-        "spl.helpers -> spl.detect",
-        "spl.more -> spl.evaluate",
-        "spl.more -> spl.localize.stage",
-        "spl.sweep.late -> spl.track.stage",
+        "spl.geometry.up -> spl.app",
+        "spl.geometry.up -> spl.app.report",
+        "spl.helpers -> spl.stages.detect",
+        "spl.more -> spl.stages.evaluate",
+        "spl.more -> spl.stages.localize",
+        "spl.more -> spl.stages.localize.stage",
+        "spl.stages.sweep.early -> spl.stages.track",
+        "spl.stages.sweep.early -> spl.stages.track.stage",
+        "spl.stages.sweep.late -> spl.stages.track",
+        "spl.stages.sweep.late -> spl.stages.track.stage",
+    ]
+
+
+#: The layers from the top: a module imports only modules of its own layer or of a layer below it.
+LAYERS = (
+    ("spl.app", "spl.__main__"),
+    ("spl.stages.",),  # the stage packages and what their figures share
+    ("spl.twin", "spl.extractors", "spl.encoders", "spl.descriptors"),
+    ("spl.geometry", "spl.datasets", "spl.poles", "spl.retrieval"),
+    ("spl.runs", "spl.compute", "spl.config", "spl.errors", "spl.stages"),  # spl.stages: the registry's declarations
+)
+#: The twin's defaults are the sensor's measured constants (spl/geometry/sensor.py imports nothing).
+LAYER_EXCEPTIONS = {("spl.config.twin", "spl.geometry.sensor"), ("spl.config.twin", "spl.geometry")}
+
+
+def layer_of(module: str) -> int | None:
+    """The layer's index (0 = the top), None for the package root (`spl/__init__.py`, which sets the
+    portable mode before NumPy loads)."""
+    if module == "spl":
+        return None
+    for index, prefixes in enumerate(LAYERS):
+        for prefix in prefixes:
+            if prefix.endswith(".") and module.startswith(prefix):
+                return index
+            if not prefix.endswith(".") and (module == prefix or module.startswith(prefix + ".")):
+                return index
+    raise AssertionError(f"{module} is in no layer: add its package to LAYERS and docs/architecture.md")
+
+
+def layer_violations(root: Path) -> list[str]:
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        if "data" in path.relative_to(root).parts:
+            continue
+        module = ".".join(("spl", *path.relative_to(root).with_suffix("").parts)).removesuffix(".__init__")
+        mine = layer_of(module)
+        for imported in sorted(code.imported_modules(module, path, root)):
+            theirs = layer_of(imported)
+            if mine is not None and theirs is not None and theirs < mine and (module, imported) not in LAYER_EXCEPTIONS:
+                found.append(f"{module} -> {imported}")
+    return found
+
+
+def test_each_layer_imports_only_its_own_and_the_layers_below():
+    assert layer_violations(SPL) == []
+
+
+def test_every_folder_of_the_package_is_in_a_layer():
+    folders = sorted(p.name for p in SPL.iterdir() if p.is_dir() and p.name not in ("data", "__pycache__"))
+    modules = sorted(p.stem for p in SPL.glob("*.py"))
+    assert modules == ["__init__", "__main__", "errors"]  # the rest of spl/ is folders, one per concept
+    for name in folders:
+        layer_of(f"spl.{name}.x")  # raises for a folder no layer names
+
+
+def test_the_layer_check_finds_an_import_that_runs_up(tmp_path):
+    for package in ("geometry", "poles", "descriptors", "stages/track", "runs"):
+        (tmp_path / package).mkdir(parents=True)
+        (tmp_path / package / "__init__.py").write_text("")
+    (tmp_path / "__init__.py").write_text("")
+    (tmp_path / "stages" / "__init__.py").write_text("")
+    (tmp_path / "descriptors" / "raw.py").write_text("from spl.geometry import frames\n")  # down: fine
+    (tmp_path / "geometry" / "frames.py").write_text("def f():\n    from spl.descriptors import raw\n")  # up
+    (tmp_path / "poles" / "cut.py").write_text("from spl.geometry import frames\n")  # same layer: fine
+    (tmp_path / "runs" / "catalog.py").write_text("from spl import stages\nfrom spl.stages.track import stage\n")
+    (tmp_path / "stages" / "track" / "stage.py").write_text("from spl.runs import catalog\n")
+    assert layer_violations(tmp_path) == [
+        "spl.geometry.frames -> spl.descriptors",
+        "spl.geometry.frames -> spl.descriptors.raw",
+        "spl.runs.catalog -> spl.stages.track",
+        "spl.runs.catalog -> spl.stages.track.stage",
     ]

@@ -10,14 +10,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import frames
 from spl.config import SweepConfig, load_config
 from spl.config.twin import TwinConfig, twin_profile
 from spl.datasets.nclt import decode_scan, encode_scan
-from spl.paired import resample_weights
-from spl.sweep import summary
-from spl.sweep.positions import Probe, Surroundings, free_ground, pick_bearings, place_sensors
-from spl.sweep.render import SweepTarget, cast, observe, sector_rays
+from spl.geometry import frames
+from spl.retrieval.paired import resample_weights
+from spl.stages.sweep import summary
+from spl.stages.sweep.positions import Probe, Surroundings, free_ground, pick_bearings, place_sensors
+from spl.stages.sweep.render import SweepTarget, cast, observe, sector_rays
 from spl.twin.meshes import CLASS_ID, MATERIAL_ID, MeshSoup
 from spl.twin.sensor_model import Caster, RayPattern
 
@@ -296,9 +296,9 @@ def test_bad_sweep_settings_name_the_key(key, value, message):
 
 def test_on_real_data_the_sweep_writes_empty_tables_and_says_why(tmp_path):
     from spl import stages
-    from spl.artifacts import Run
-    from spl.pipeline import StageContext, StageWarning
-    from spl.sweep import stage as sweep_stage
+    from spl.runs.artifacts import Run
+    from spl.runs.pipeline import StageContext, StageWarning
+    from spl.stages.sweep import stage as sweep_stage
 
     cfg = load_config("nclt", overrides={"output_root": str(tmp_path / "runs"), "data.root": str(tmp_path)})
     ctx = StageContext(stages.RANGE_SWEEP, Run.create(cfg), progress=False)

@@ -10,19 +10,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spl import catalog, stages
-from spl.artifacts import Run, write_parquet
+from spl import stages
 from spl.config import TrackConfig, load_config
 from spl.datasets.nclt import write_scan
-from spl.detect.stage import COLUMNS as DETECTION_COLUMNS
-from spl.detect.stage import empty_detections
 from spl.errors import ConfigError, MissingInputError
-from spl.frames import FLIP_B_U
-from spl.landmarks import landmark_of_track, match_landmarks, mutual_nearest
-from spl.observations import OBS_COLUMNS, CutTask, cut_scan
-from spl.pipeline import StageWarning, run_stage
-from spl.track.scoring import score_tracks, true_pole_of
-from spl.track.tracker import TRACK_COLUMNS, merge_fragments, summarise_tracks, track_detections
+from spl.geometry.frames import FLIP_B_U
+from spl.poles.landmarks import landmark_of_track, match_landmarks, mutual_nearest
+from spl.poles.observations import OBS_COLUMNS, CutTask, cut_scan
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.atomic import write_parquet
+from spl.runs.pipeline import StageWarning, run_stage
+from spl.stages.detect.stage import COLUMNS as DETECTION_COLUMNS
+from spl.stages.detect.stage import empty_detections
+from spl.stages.track.scoring import score_tracks, true_pole_of
+from spl.stages.track.tracker import TRACK_COLUMNS, merge_fragments, summarise_tracks, track_detections
 
 PARAMS = TrackConfig()  # gate 0.5 + 0.02 r, 3 hits, 5 misses, merge 0.3 m
 VISIBLE = 30.0

@@ -9,12 +9,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spl import catalog, stages
-from spl.artifacts import Run
+from spl import stages
 from spl.config import load_config
 from spl.datasets.nclt import read_scan
-from spl.frames import body_to_world
-from spl.pipeline import run_stage
+from spl.geometry.frames import body_to_world
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.pipeline import run_stage
 
 SESSIONS = ["2012-05-26", "2012-08-04"]
 

@@ -11,8 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch import nn
 
-from spl import catalog, stages
-from spl.artifacts import Run, write_parquet
+from spl import stages
 from spl.config import TrainConfig, load_config
 from spl.descriptors.raw import raw_embeddings
 from spl.encoders.checkpoint import load_encoder
@@ -27,13 +26,16 @@ from spl.encoders.model import (
     uint8_tensor,
 )
 from spl.errors import ConfigError
-from spl.pipeline import run_stage
-from spl.train.augment import augment
-from spl.train.loop import recalibrate_batchnorm, replay, train_encoder
-from spl.train.losses import nt_xent, supcon
-from spl.train.objectives import SupervisedObjective
-from spl.train.sampler import epoch_batches, training_set
-from spl.train.split import split_tracks, validation_set
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.atomic import write_parquet
+from spl.runs.pipeline import run_stage
+from spl.stages.train.augment import augment
+from spl.stages.train.loop import recalibrate_batchnorm, replay, train_encoder
+from spl.stages.train.losses import nt_xent, supcon
+from spl.stages.train.objectives import SupervisedObjective
+from spl.stages.train.sampler import epoch_batches, training_set
+from spl.stages.train.split import split_tracks, validation_set
 
 
 def nt_xent_numpy(z1: np.ndarray, z2: np.ndarray, tau: float) -> float:

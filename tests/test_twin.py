@@ -12,10 +12,10 @@ import pandas as pd
 import pytest
 from scipy.spatial import cKDTree
 
-from spl import frames, sensor
 from spl.config import TwinConfig, twin_profile
 from spl.datasets.nclt import NCLTSession, read_groundtruth, read_scan
 from spl.errors import ConfigError, InputFormatError, SplError
+from spl.geometry import frames, sensor
 from spl.twin import LABEL_DTYPE, TwinOutputError, is_complete, synth
 from spl.twin import writer as twin_synth
 from spl.twin.calibration import REAL_SCAN, comparable_scan, real_stats

@@ -9,12 +9,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spl import catalog, protocol, stages
-from spl.artifacts import Run
+from spl import stages
 from spl.config import load_config
 from spl.errors import ConfigError
-from spl.pipeline import cache_key, run_stage
-from spl.train.stage import training_inputs
+from spl.retrieval import protocol
+from spl.runs import catalog
+from spl.runs.artifacts import Run
+from spl.runs.pipeline import cache_key, run_stage
+from spl.stages.train.stage import training_inputs
 from tests.test_evaluate import _small_study
 from tests.test_region_split import SESSION, route_session
 
@@ -86,8 +88,8 @@ def test_06_reports_every_landmark_as_unseen_session(tmp_path):
 
 
 def test_the_settings_rows_are_cl_minus_sl_over_all_ranges_per_subset_and_are_drawn():
-    from spl.evaluate import summary
-    from spl.evaluate.figures import paired_by_setting
+    from spl.stages.evaluate import summary
+    from spl.stages.evaluate.figures import paired_by_setting
 
     rows = []
     for pair in (("cl", "sl"), ("cl", "raw")):

@@ -40,7 +40,7 @@ def _yaml(text: str) -> Any:
 
 #: Keys that once existed and no longer do: what replaced them (their values are ignored).
 RETIRED = {
-    "image.chunk_size": "the Pole-Image stage writes images.npy through the file (spl.artifacts.NpyRowWriter)",
+    "image.chunk_size": "the Pole-Image stage writes images.npy through the file (spl.runs.artifacts.NpyRowWriter)",
 }
 
 

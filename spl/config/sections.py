@@ -20,6 +20,9 @@ ENCODINGS = ("max_height", "iris", "count")
 THETA_REFS = ("world", "sensor")
 GROUND_MODES = ("track", "scan", "sensor")
 METHODS = ("sl", "cl", "supcon", "random", "raw")
+#: The study's question, CL - SL: every paired table's first pair (method_a, method_b), the
+#: headline's difference, the comparison the figures draw intervals for.
+HEADLINE_PAIR = ("cl", "sl")
 BASELINES = ("fourier", "ringkey", "fpfh")  # hand-made descriptors (spl/descriptors/), scored beside METHODS
 SL_HEADS = ("linear", "cosine", "learnable")
 QUERY_SETS = ("spl", "all", "bands")
@@ -83,7 +86,7 @@ class DetectConfig(Section):
     method: str = "spl"  # spl: this project's extractor (below); polex: Schaefer et al. 2019 (polex_* below)
     window_m: float = 1.5  # travel accumulated into one local map (Polex: ~1.5 m)
     max_window_scans: int = 12  # a stopped robot still closes its window after this many scans
-    # Where a local map reports poles (spl/extent.py): disc = within max_range of its reference
+    # Where a local map reports poles (spl/geometry/extent.py): disc = within max_range of its reference
     # sensor; square = inside a square_m square centred there and turned with the robot's heading
     # (Polex's local map: 15 m along its axes, 21.2 m at its corners). 03 observes a pole only
     # where 02 could have reported it, so the same extent bounds the observations.
@@ -452,7 +455,7 @@ class EvaluateConfig(Section):
 
 @dataclass
 class SweepConfig(Section):
-    """07_range_sweep: the twin's landmarks observed again from chosen distances (spl/sweep/)."""
+    """07_range_sweep: the twin's landmarks observed again from chosen distances (spl/stages/sweep/)."""
 
     NAME: ClassVar[str] = "sweep"
 
@@ -462,7 +465,9 @@ class SweepConfig(Section):
     clearance_m: float = 1.0  # free ground: no object within this of the virtual robot
     max_landmarks: int = 0  # 0 = every eligible landmark; else a seeded subset of this many
     effective_share: float = 0.5  # effective range: where Recall@1 falls below this share of its nearest value
-    neighbourhood_m: float = 4.0  # rays cast: those that can reach within this of the pole (see spl/sweep/render.py)
+    neighbourhood_m: float = (
+        4.0  # rays cast: those that can reach within this of the pole (see spl/stages/sweep/render.py)
+    )
 
     def check(self) -> None:
         d = self.distances_m
@@ -488,7 +493,7 @@ LOCALIZE_VIEWS = ("all", "spl")
 
 @dataclass
 class LocalizeConfig(Section):
-    """08_localize: global localization from the poles in view (spl/localize/)."""
+    """08_localize: global localization from the poles in view (spl/stages/localize/)."""
 
     NAME: ClassVar[str] = "localize"
 
@@ -540,7 +545,7 @@ BACKENDS = ("local", "dask")
 
 @dataclass
 class ParallelConfig(Section):
-    """Where per-scan work runs (spl/parallel.py). How, not what: outputs do not depend on it."""
+    """Where per-scan work runs (spl/compute/parallel.py). How, not what: outputs do not depend on it."""
 
     NAME: ClassVar[str] = "parallel"
 

@@ -12,9 +12,9 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from spl import sensor
 from spl.config.checks import Section
 from spl.errors import ConfigError
+from spl.geometry import sensor
 
 
 @dataclass

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from spl import frames, sensor
 from spl.errors import GroundTruthError, MissingInputError, ScanFormatError
+from spl.geometry import frames, sensor
 
 RECORD_BYTES = 8
 GROUNDTRUTH_COLUMNS = ("utime", "x", "y", "z", "roll", "pitch", "yaw")

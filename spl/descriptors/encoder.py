@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from spl import catalog, stages
+from spl import stages
 from spl.descriptors.base import Descriptor
+from spl.runs import catalog
 
 
 class Encoder(Descriptor):

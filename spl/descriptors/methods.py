@@ -14,12 +14,12 @@ import warnings
 
 import numpy as np
 
-from spl import catalog
-from spl.artifacts import Run
 from spl.config import Config
 from spl.descriptors import registry
 from spl.descriptors.base import Descriptor
 from spl.descriptors.encoder import Encoder
+from spl.runs import catalog
+from spl.runs.artifacts import Run
 
 
 def descriptor_classes(config: Config) -> dict[str, type[Descriptor]]:

@@ -20,12 +20,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from spl import catalog, parallel
-from spl.artifacts import Run
+from spl.compute import parallel
 from spl.descriptors.base import Descriptor, PointBatch
 from spl.errors import ScanFormatError
-from spl.imaging import neighbours
-from spl.scan_images import scan_groups, scan_points_world
+from spl.poles.imaging import neighbours
+from spl.poles.scan_images import scan_groups, scan_points_world
+from spl.runs import catalog
+from spl.runs.artifacts import Run
 from spl.stages import TRACK
 
 
@@ -111,7 +112,7 @@ class PointDescriptors:
         mapper=None,
     ):
         """`mapper(fn, items, total=, desc=, chunksize=)` reads the scans: a stage's `ctx.map`
-        (None: `spl.parallel.imap` at the run's workers and backend)."""
+        (None: `spl.compute.parallel.imap` at the run's workers and backend)."""
         self.run, self.progress, self.mapper = run, progress, mapper
         self.descriptors = tuple(descriptors)
         self.observations = catalog.observations(run) if observations is None else observations

@@ -19,9 +19,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from spl.artifacts import atomic_path
 from spl.config import TrainConfig
 from spl.encoders.model import PoleEncoder
+from spl.runs.atomic import atomic_path
 
 FORMAT = 3
 

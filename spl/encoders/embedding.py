@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from spl.artifacts import NpyRowWriter, atomic_path
 from spl.encoders.model import PoleEncoder, images_to_tensor
+from spl.runs.atomic import NpyRowWriter, atomic_path
 
 
 def pick_device(name: str = "auto") -> torch.device:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from spl.pole_map import single_linkage
+from spl.poles.pole_map import single_linkage
 
 
 def reject_canopied(found: pd.DataFrame, merge_radius: float, max_share: float) -> tuple[pd.DataFrame, int]:

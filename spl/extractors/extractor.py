@@ -21,7 +21,7 @@ what made Polex slow, biased or blind to thin, distant poles:
    is `canopied` (a crown surrounds its trunk; a lamp arm, lamp head or cross-arm is a thin
    line on one side). One sparse, distant view of a crown is ambiguous, so the stage
    decides over all local maps of a session: a pole whose maps are mostly canopied is a
-   tree (`spl.detect.reject_canopied`).
+   tree (`spl.stages.detect.reject_canopied`).
 5. Centre and radius without Polex's width bias, from the returns below `fit_high` (sign
    plates and boxes hang higher and would widen the section): each return is on the visible
    surface of the pole. With u the horizontal unit ray from the return's own sensor position and l its
@@ -162,7 +162,7 @@ def extract_poles(
         p.canopy_sectors,
     )
     # Canopy evidence is kept, not acted on: one sparse view of a crown is ambiguous, so the
-    # stage decides per pole over all its local maps (see spl.detect.reject_canopied).
+    # stage decides per pole over all its local maps (see spl.stages.detect.reject_canopied).
     canopied = (sectors > p.max_canopy_sectors) | (crown_cells > p.max_crown_cells)
     canopy = np.minimum(
         np.maximum(sectors / max(p.max_canopy_sectors, 1), crown_cells / max(p.max_crown_cells, 1)), 1.0

@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 
 from spl.config import DetectConfig
-from spl.extent import Extent
 from spl.extractors import extractor, polex
+from spl.geometry.extent import Extent
 
 
 def extract(

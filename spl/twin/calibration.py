@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from spl import sensor
+from spl.datasets.fidelity import REAL_DATE, REAL_SCAN
 from spl.datasets.nclt import NCLTSession, Scan, ScanPoints, read_scan
-from spl.fidelity import REAL_DATE, REAL_SCAN
+from spl.geometry import sensor
 
 __all__ = ["REAL_DATE", "REAL_SCAN", "comparable_scan", "real_stats", "scan_stats", "session_stats"]
 PERCENTILES = (5, 25, 50, 75, 95)

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from spl import frames, sensor
 from spl.datasets.nclt import NCLTSession, read_groundtruth, read_scan
+from spl.geometry import frames, sensor
 from spl.twin.calibration import REAL_SCAN, comparable_scan, scan_stats
 
 POLE_STYLE = {
@@ -187,10 +187,10 @@ def sessions_against_real(out, sessions: list[str] | None = None, n_scans: int =
 
 def laser_shares_against_real(lasers: pd.DataFrame):
     """Figure: returns per firing of every laser (by elevation) in the comparable azimuths, each
-    twin session's median scan against the real NCLT scan (spl/fidelity.py)."""
+    twin session's median scan against the real NCLT scan (spl/datasets/fidelity.py)."""
     import matplotlib.pyplot as plt
 
-    from spl.fidelity import EXCLUDED_AZIMUTH_DEG, REAL_SOURCE
+    from spl.datasets.fidelity import EXCLUDED_AZIMUTH_DEG, REAL_SOURCE
 
     fig, (ax, ratio_ax) = plt.subplots(1, 2, figsize=(12, 4.5))
     first = lasers[lasers["session"] == lasers["session"].iloc[0]].sort_values("elevation_deg")

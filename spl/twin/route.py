@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spl import libm, sensor
 from spl.config.twin import TwinConfig
 from spl.errors import ConfigError
+from spl.geometry import libm, sensor
 
 RESAMPLE_M = 0.25
 PAUSE_S = 30.0

@@ -2,7 +2,7 @@
 
 Measured on the real scan (spl/data/nclt_sample, 23,546 points) and modelled here:
 
-- Elevations: `spl.sensor.LASER_ELEVATION_DEG` (upside-down mount), apex at body (0, 0, -1.03).
+- Elevations: `spl.geometry.sensor.LASER_ELEVATION_DEG` (upside-down mount), apex at body (0, 0, -1.03).
 - Azimuth: every laser's returns are spaced 0.122 deg (median), i.e. ~2950 firings a turn.
 - Rear blind sector: no laser returns anything in azimuth 173..193 deg (behind the robot,
   azimuth = atan2(y_right, x_forward) in the body frame), not even the down-looking lasers
@@ -44,8 +44,8 @@ os.environ.setdefault("OPEN3D_DISABLE_WEB_VISUALIZER", "true")
 
 import open3d as o3d  # noqa: E402
 
-from spl import frames, sensor
 from spl.config.twin import TwinConfig
+from spl.geometry import frames, sensor
 from spl.twin.meshes import CLASS_ID, REFLECTIVITY
 
 #: Body-frame box of the rear fixture (m): x, y, z ranges (z down: -1.45..-1.0 is 1.0..1.45 m up).

@@ -9,7 +9,7 @@ import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial import cKDTree
 
-from spl import libm
+from spl.geometry import libm
 
 if TYPE_CHECKING:  # annotations only
     from spl.config import TwinConfig

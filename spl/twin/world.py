@@ -33,8 +33,8 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-from spl import libm
 from spl.errors import InputFormatError
+from spl.geometry import libm
 
 # The placement numbers, by object kind; POLE_TYPES, POLE_DIMENSIONS, OTHER_ID_BASE and
 # TERRAIN_ID are also part of this module's interface.

@@ -30,12 +30,13 @@ import pandas as pd
 from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
-from spl import disk, frames
+from spl.compute import disk
+from spl.compute.parallel import check_reachable, imap, imap_spawned, one_thread_per_worker, progress_enabled
 from spl.config import ParallelConfig
 from spl.config.twin import TwinConfig, with_session_lists
 from spl.datasets.nclt import encode_scan, write_groundtruth
 from spl.errors import ConfigError, SplError
-from spl.parallel import check_reachable, imap, imap_spawned, one_thread_per_worker, progress_enabled
+from spl.geometry import frames
 from spl.twin.meshes import CLASSES
 from spl.twin.route import Route, build_route, select_path, session_pieces
 from spl.twin.sensor_model import Caster
@@ -223,7 +224,7 @@ _WORKER: dict = {}
 
 def _worker_init(scene_path: str, cfg_dict: dict, nthreads: int) -> None:
     """Spawned worker: load the cached scene once and build its ray caster (one BLAS thread, as
-    every pool worker: `spl.parallel.one_thread_per_worker`)."""
+    every pool worker: `spl.compute.parallel.one_thread_per_worker`)."""
     one_thread_per_worker()
     with np.load(scene_path) as npz:
         arrays = {k: npz[k] for k in npz.files}
@@ -365,14 +366,7 @@ def synth(
     `progress` is False, or it is None and SPL_PROGRESS=0.
     """
     t0 = time.perf_counter()
-    twin.validate()
-    sessions = list(sessions)
-    if not sessions:
-        raise ConfigError("sessions must name at least one session date, got []")
-    if len(set(sessions)) != len(sessions):
-        raise ConfigError(f"sessions must be distinct, got {sessions}")
-    if not isinstance(workers, int) or workers < 1:
-        raise ConfigError(f"workers must be an int >= 1, got {workers!r}")
+    sessions = _checked_arguments(twin, sessions, workers)
     out = Path(out)
     identity = _identity(twin, sessions, seed)
     state = _check_output(out, identity, sessions, force)
@@ -384,13 +378,42 @@ def synth(
     _write_json(out / "twin.json", {**identity, "complete": False})
 
     world, routes = world_and_routes(twin, sessions, seed)
-    missing = sum(
+    disk.require("the twin (spl synth)", out, _missing_scans(out, sessions, routes) * BYTES_PER_SCAN)
+    poles = _write_truth(out, world, routes, sessions)
+
+    summary = {"scans": {}, "bytes": 0, "rays": 0, "poles": int(len(poles)), "skipped": False, "resumed_scans_found": 0}
+    with disk.writing("the twin (spl synth)", out):
+        _write_sessions(out, sessions, routes, world, twin, seed, workers, progress, parallel, summary)
+    summary.update(_written(out, sessions, poles))
+    summary["seconds"] = time.perf_counter() - t0
+    _write_json(out / "twin.json", {**identity, "complete": True, "summary": summary})
+    return summary
+
+
+def _checked_arguments(twin: TwinConfig, sessions: Sequence[str], workers: int) -> list[str]:
+    twin.validate()
+    sessions = list(sessions)
+    if not sessions:
+        raise ConfigError("sessions must name at least one session date, got []")
+    if len(set(sessions)) != len(sessions):
+        raise ConfigError(f"sessions must be distinct, got {sessions}")
+    if not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"workers must be an int >= 1, got {workers!r}")
+    return sessions
+
+
+def _missing_scans(out: Path, sessions: list[str], routes) -> int:
+    """How many of the scans the routes write are not in `out` yet (what a resumed twin still writes)."""
+    return sum(
         not _scan_paths(out, date, int(routes[k].utime[i]))[0].is_file()
         for k, date in enumerate(sessions)
         for i in routes[k].written
     )
-    disk.require("the twin (spl synth)", out, missing * BYTES_PER_SCAN)
 
+
+def _write_truth(out: Path, world, routes, sessions: list[str]) -> pd.DataFrame:
+    """poles_gt.csv (each pole with its distance to every session's route) and objects.csv; the
+    folders the sessions' ground truth and the scene for the workers go in. Returns the poles."""
     poles = world.poles.copy()
     for k, date in enumerate(sessions):
         poles[f"dist_{date}"] = cKDTree(routes[k].xyz_w[:, :2]).query(poles[["x", "y"]].to_numpy())[0]
@@ -398,22 +421,21 @@ def synth(
     _write_csv(out / "objects.csv", world.objects)
     (out / "ground_truth").mkdir(exist_ok=True)
     (out / ".twin").mkdir(exist_ok=True)
+    return poles
 
-    summary = {"scans": {}, "bytes": 0, "rays": 0, "poles": int(len(poles)), "skipped": False, "resumed_scans_found": 0}
-    with disk.writing("the twin (spl synth)", out):
-        _write_sessions(out, sessions, routes, world, twin, seed, workers, progress, parallel, summary)
 
-    summary["bytes_on_disk"] = int(
-        sum(
-            f.stat().st_size for d in sessions for sub in ("velodyne_sync", "labels") for f in (out / d / sub).iterdir()
-        )
+def _written(out: Path, sessions: list[str], poles: pd.DataFrame) -> dict:
+    """What the summary says of a finished twin: its bytes on disk, the poles within 30 m of every
+    session's route and of each, the scan labels' classes."""
+    on_disk = sum(
+        f.stat().st_size for d in sessions for sub in ("velodyne_sync", "labels") for f in (out / d / sub).iterdir()
     )
     both = np.ones(len(poles), bool)
     for date in sessions:
         both &= poles[f"in_{date}"].to_numpy() & (poles[f"dist_{date}"].to_numpy() < 30)
-    summary["poles_within_30m_all_sessions"] = int(both.sum())
-    summary["poles_within_30m"] = {d: int(((poles[f"dist_{d}"] < 30) & poles[f"in_{d}"]).sum()) for d in sessions}
-    summary["classes"] = list(CLASSES)
-    summary["seconds"] = time.perf_counter() - t0
-    _write_json(out / "twin.json", {**identity, "complete": True, "summary": summary})
-    return summary
+    return {
+        "bytes_on_disk": int(on_disk),
+        "poles_within_30m_all_sessions": int(both.sum()),
+        "poles_within_30m": {d: int(((poles[f"dist_{d}"] < 30) & poles[f"in_{d}"]).sum()) for d in sessions},
+        "classes": list(CLASSES),
+    }
