@@ -26,6 +26,6 @@ echo "setup: creating $VENV from environment/requirements-lock.txt"
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
 "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r environment/requirements-lock.txt
 "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
-"$VENV/bin/python" -c "import open3d, torch, spl" >/dev/null
+"$VENV/bin/python" -c "import spl, open3d, torch" >/dev/null  # spl first: SPL_PORTABLE=1 caps NumPy before it loads
 touch "$stamp"
 echo "setup: done ($("$VENV/bin/python" --version), torch $("$VENV/bin/python" -c 'import torch; print(torch.__version__)'))"
