@@ -54,11 +54,11 @@ class DecodeConfig(Section):
 
     def check(self) -> None:
         if self.scan_stride < 1:
-            raise ConfigError(f"decode.scan_stride must be >= 1, got {self.scan_stride}")
+            self.fail("scan_stride", ">= 1")
         if self.max_scans < 0:
-            raise ConfigError(f"decode.max_scans must be >= 0 (0 = all), got {self.max_scans}")
+            self.fail("max_scans", ">= 0 (0 = all)")
         if self.on_bad_scan not in ("skip", "raise"):
-            raise ConfigError(f"decode.on_bad_scan must be 'skip' or 'raise', got '{self.on_bad_scan}'")
+            self.fail("on_bad_scan", "'skip' or 'raise'")
 
 
 @dataclass
@@ -70,7 +70,7 @@ class RobotConfig(Section):
 
     def check(self) -> None:
         if self.min_return_range < 0:
-            raise ConfigError(f"robot.min_return_range must be >= 0, got {self.min_return_range}")
+            self.fail("min_return_range", ">= 0")
 
 
 DETECT_METHODS = ("spl", "polex")
@@ -133,9 +133,9 @@ class DetectConfig(Section):
 
     def check(self) -> None:
         if self.method not in DETECT_METHODS:
-            raise ConfigError(f"detect.method must be one of {', '.join(DETECT_METHODS)}, got {self.method!r}")
+            self.fail("method", f"one of {', '.join(DETECT_METHODS)}")
         if self.extent not in DETECT_EXTENTS:
-            raise ConfigError(f"detect.extent must be one of {', '.join(DETECT_EXTENTS)}, got {self.extent!r}")
+            self.fail("extent", f"one of {', '.join(DETECT_EXTENTS)}")
         polex_positive = ("polex_voxel", "polex_height", "polex_occupied", "polex_min_score", "polex_shift_sigma")
         for name in polex_positive + ("square_m",):
             if getattr(self, name) <= 0:
@@ -143,7 +143,7 @@ class DetectConfig(Section):
         if self.polex_occupied >= 1 or self.polex_min_score >= 1:
             raise ConfigError("detect.polex_occupied and detect.polex_min_score must be below 1")
         if self.polex_max_width < 1:
-            raise ConfigError(f"detect.polex_max_width must be >= 1 voxel, got {self.polex_max_width}")
+            self.fail("polex_max_width", ">= 1 voxel")
         if self.polex_free_length < self.polex_voxel / 2:
             raise ConfigError(
                 f"detect.polex_free_length ({self.polex_free_length}) must be at least half a voxel "
@@ -184,11 +184,11 @@ class DetectConfig(Section):
         if not 0 <= self.max_canopy_sectors <= self.canopy_sectors:
             raise ConfigError(f"detect.max_canopy_sectors must be in 0..detect.canopy_sectors ({self.canopy_sectors})")
         if self.max_crown_cells < 0:
-            raise ConfigError(f"detect.max_crown_cells must be >= 0, got {self.max_crown_cells}")
+            self.fail("max_crown_cells", ">= 0")
         if not 0 < self.canopy_inner < self.canopy_ring:
             raise ConfigError("detect.canopy_inner must be in (0, detect.canopy_ring)")
         if not 0 <= self.max_canopied_share <= 1:
-            raise ConfigError(f"detect.max_canopied_share must be in [0, 1], got {self.max_canopied_share}")
+            self.fail("max_canopied_share", "in [0, 1]")
         if not 0 <= self.score_threshold <= 1:
             raise ConfigError("detect.score_threshold must be in [0, 1]")
 
@@ -212,15 +212,11 @@ class TrackConfig(Section):
     gt_radius: float = 1.0  # twin: a detection's true pole is the nearest one within this (m)
 
     def check(self) -> None:
-        for name in ("gate_base", "max_range", "match_radius", "weight_min_range", "gt_radius"):
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"track.{name} must be > 0, got {getattr(self, name)}")
-        for name in ("gate_per_metre", "merge_distance", "cut_margin"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"track.{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("min_hits", "max_misses", "spl_max_points"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"track.{name} must be >= 1, got {getattr(self, name)}")
+        self.require(
+            ("gate_base", "max_range", "match_radius", "weight_min_range", "gt_radius"), lambda v: v > 0, "> 0"
+        )
+        self.require(("gate_per_metre", "merge_distance", "cut_margin"), lambda v: v >= 0, ">= 0")
+        self.require(("min_hits", "max_misses", "spl_max_points"), lambda v: v >= 1, ">= 1")
 
 
 @dataclass
@@ -241,24 +237,20 @@ class PoleImageConfig(Section):
     count_max: int = 32  # count: this many points in a cell (one per laser) map to 255
 
     def check(self) -> None:
-        for name in ("radius", "z_max"):
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"image.{name} must be > 0, got {getattr(self, name)}")
-        for name in ("rows", "cols"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"image.{name} must be >= 1, got {getattr(self, name)}")
+        self.require(("radius", "z_max"), lambda v: v > 0, "> 0")
+        self.require(("rows", "cols"), lambda v: v >= 1, ">= 1")
         if self.encoding not in ENCODINGS:
-            raise ConfigError(f"image.encoding must be one of {', '.join(ENCODINGS)}, got '{self.encoding}'")
+            self.fail("encoding", f"one of {', '.join(ENCODINGS)}")
         if self.theta_ref not in THETA_REFS:
-            raise ConfigError(f"image.theta_ref must be one of {', '.join(THETA_REFS)}, got '{self.theta_ref}'")
+            self.fail("theta_ref", f"one of {', '.join(THETA_REFS)}")
         if self.ground not in GROUND_MODES:
-            raise ConfigError(f"image.ground must be one of {', '.join(GROUND_MODES)}, got '{self.ground}'")
+            self.fail("ground", f"one of {', '.join(GROUND_MODES)}")
         if not 0 <= self.ground_quantile <= 1:
-            raise ConfigError(f"image.ground_quantile must be in [0, 1], got {self.ground_quantile}")
+            self.fail("ground_quantile", "in [0, 1]")
         if self.below_ground < 0:
-            raise ConfigError(f"image.below_ground must be >= 0, got {self.below_ground}")
+            self.fail("below_ground", ">= 0")
         if self.count_max < 2:
-            raise ConfigError(f"image.count_max must be >= 2, got {self.count_max}")
+            self.fail("count_max", ">= 2")
 
 
 @dataclass
@@ -319,20 +311,22 @@ class TrainConfig(Section):
     def check(self) -> None:
         unknown = [m for m in self.methods if m not in METHODS]
         if unknown or not self.methods:
-            raise ConfigError(f"train.methods must be a non-empty subset of {', '.join(METHODS)}, got {self.methods}")
-        for name in (
-            "seeds",
-            "epochs",
-            "validate_every",
-            "validation_queries",
-            "batch_tracks",
-            "embedding_dim",
-            "eval_batch",
-        ):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"train.{name} must be >= 1, got {getattr(self, name)}")
+            self.fail("methods", f"a non-empty subset of {', '.join(METHODS)}")
+        self.require(
+            (
+                "seeds",
+                "epochs",
+                "validate_every",
+                "validation_queries",
+                "batch_tracks",
+                "embedding_dim",
+                "eval_batch",
+            ),
+            lambda v: v >= 1,
+            ">= 1",
+        )
         if self.patience < 0:
-            raise ConfigError(f"train.patience must be >= 0 (0: no early stopping), got {self.patience}")
+            self.fail("patience", ">= 0 (0: no early stopping)")
         if not (
             0 <= self.validation_share < 1
             and 0 <= self.unseen_share < 1
@@ -345,13 +339,13 @@ class TrainConfig(Section):
         if self.patience and not self.validation_share:
             raise ConfigError("train.patience needs validation tracks (train.validation_share > 0)")
         if self.sl_head not in SL_HEADS:
-            raise ConfigError(f"train.sl_head must be one of {', '.join(SL_HEADS)}, got '{self.sl_head}'")
+            self.fail("sl_head", f"one of {', '.join(SL_HEADS)}")
         if self.sl_scale <= 0:
-            raise ConfigError(f"train.sl_scale must be > 0, got {self.sl_scale}")
+            self.fail("sl_scale", "> 0")
         if self.supcon_views < 2:
-            raise ConfigError(f"train.supcon_views must be >= 2 (a positive per anchor), got {self.supcon_views}")
+            self.fail("supcon_views", ">= 2 (a positive per anchor)")
         if self.batch_tracks < 2:
-            raise ConfigError(f"train.batch_tracks must be >= 2 (contrastive negatives), got {self.batch_tracks}")
+            self.fail("batch_tracks", ">= 2 (contrastive negatives)")
         if self.lr <= 0 or self.temperature <= 0 or self.weight_decay < 0:
             raise ConfigError("train.lr and train.temperature must be > 0, train.weight_decay >= 0")
         if len(self.widths) != 4 or min(self.widths) < 1:
@@ -361,16 +355,16 @@ class TrainConfig(Section):
         if not 0 <= self.augment_dropout < 1 or self.augment_shift_deg < 0:
             raise ConfigError("train.augment_dropout must be in [0, 1) and train.augment_shift_deg >= 0")
         if self.split not in ("track", "region"):
-            raise ConfigError(f"train.split must be track or region, got '{self.split}'")
+            self.fail("split", "track or region")
         if not 0 < self.region_share < 1 or self.region_block_m <= 0 or self.region_buffer_m < 0:
             raise ConfigError(
                 "train.region_share must be in (0, 1), region_block_m > 0 and region_buffer_m >= 0; got "
                 f"{self.region_share}, {self.region_block_m}, {self.region_buffer_m}"
             )
         if self.device not in ("auto", "cpu", "cuda"):
-            raise ConfigError(f"train.device must be auto, cpu or cuda, got '{self.device}'")
+            self.fail("device", "auto, cpu or cuda")
         if self.threads < 0:
-            raise ConfigError(f"train.threads must be >= 0, got {self.threads}")
+            self.fail("threads", ">= 0")
 
 
 @dataclass
@@ -436,15 +430,15 @@ class EvaluateConfig(Section):
                     f"{1 if name == 'point_edges' else 0}, got {edges}"
                 )
         if self.min_queries < 1:
-            raise ConfigError(f"evaluate.min_queries must be >= 1, got {self.min_queries}")
+            self.fail("min_queries", ">= 1")
         if sorted(self.range_edges) != list(self.range_edges) or any(e <= 0 for e in self.range_edges):
-            raise ConfigError(f"evaluate.range_edges must be increasing and > 0, got {self.range_edges}")
+            self.fail("range_edges", "increasing and > 0")
         if not self.ks or min(self.ks) < 1 or self.curve_k < max(self.ks):
-            raise ConfigError(f"evaluate.ks must be >= 1 and <= evaluate.curve_k ({self.curve_k}), got {self.ks}")
+            self.fail("ks", f">= 1 and <= evaluate.curve_k ({self.curve_k})")
         if self.n_seeds < 1 or self.bootstrap < 1 or self.examples < 0:
             raise ConfigError("evaluate.n_seeds and evaluate.bootstrap must be >= 1, evaluate.examples >= 0")
         if not 0 < self.ci < 1:
-            raise ConfigError(f"evaluate.ci must be in (0, 1), got {self.ci}")
+            self.fail("ci", "in (0, 1)")
         sizes = [self.database_size, *self.extra_database_sizes]
         if min(sizes) < 0 or len(set(sizes)) != len(sizes):
             raise ConfigError(
@@ -473,9 +467,7 @@ class SweepConfig(Section):
         d = self.distances_m
         if not d or sorted(d) != list(d) or len(set(d)) != len(d) or d[0] <= 0:
             raise ConfigError(f"sweep.distances_m must be strictly increasing and > 0, got {d}")
-        for name in ("bearings", "candidate_bearings"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"sweep.{name} must be >= 1, got {getattr(self, name)}")
+        self.require(("bearings", "candidate_bearings"), lambda v: v >= 1, ">= 1")
         if self.candidate_bearings < self.bearings:
             raise ConfigError(
                 f"sweep.candidate_bearings ({self.candidate_bearings}) must be >= sweep.bearings ({self.bearings})"
@@ -483,9 +475,9 @@ class SweepConfig(Section):
         if self.clearance_m < 0 or self.max_landmarks < 0:
             raise ConfigError("sweep.clearance_m and sweep.max_landmarks must be >= 0")
         if not 0 < self.effective_share < 1:
-            raise ConfigError(f"sweep.effective_share must be in (0, 1), got {self.effective_share}")
+            self.fail("effective_share", "in (0, 1)")
         if self.neighbourhood_m <= 0:
-            raise ConfigError(f"sweep.neighbourhood_m must be > 0, got {self.neighbourhood_m}")
+            self.fail("neighbourhood_m", "> 0")
 
 
 LOCALIZE_VIEWS = ("all", "spl")
@@ -519,14 +511,10 @@ class LocalizeConfig(Section):
             raise ConfigError(
                 f"localize.stride_m and localize.inlier_m must be > 0, got {self.stride_m}, {self.inlier_m}"
             )
-        for name in ("window", "top_k", "min_inliers", "max_hypotheses"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"localize.{name} must be >= 1, got {getattr(self, name)}")
+        self.require(("window", "top_k", "min_inliers", "max_hypotheses"), lambda v: v >= 1, ">= 1")
         if self.draws < 0:
-            raise ConfigError(f"localize.draws must be >= 0 (0 = every draw of 06), got {self.draws}")
-        for name in ("window_m", "odometry_translation", "odometry_yaw_deg_per_m"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"localize.{name} must be >= 0, got {getattr(self, name)}")
+            self.fail("draws", ">= 0 (0 = every draw of 06)")
+        self.require(("window_m", "odometry_translation", "odometry_yaw_deg_per_m"), lambda v: v >= 0, ">= 0")
         d = self.success_m
         if not d or sorted(d) != list(d) or len(set(d)) != len(d) or d[0] <= 0:
             raise ConfigError(f"localize.success_m must be strictly increasing and > 0, got {d}")
@@ -557,7 +545,7 @@ class ParallelConfig(Section):
 
     def check(self) -> None:
         if self.backend not in BACKENDS:
-            raise ConfigError(f"parallel.backend must be one of {', '.join(BACKENDS)}, got '{self.backend}'")
+            self.fail("backend", f"one of {', '.join(BACKENDS)}")
         if self.scheduler and "://" not in self.scheduler:
             raise ConfigError(
                 f"parallel.scheduler must be a scheduler address such as tcp://host:8786 (or empty), "
