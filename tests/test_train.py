@@ -583,3 +583,22 @@ def test_auto_picks_cuda_when_torch_sees_a_device(monkeypatch):
     assert pick_device("cpu").type == "cpu"
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     assert pick_device("auto").type == "cpu"
+
+
+def test_every_objective_is_one_class_named_as_its_method_and_known_everywhere_a_method_is():
+    from spl.config import METHODS, TrainConfig
+    from spl.descriptors.registry import RESERVED
+    from spl.stages.figures import METHOD_STYLE
+    from spl.stages.train.objectives import OBJECTIVES, TRAINED, build_objective
+
+    assert TRAINED == ("sl", "cl", "supcon")  # the order the methods train in
+    cfg = TrainConfig()
+    for name, cls in OBJECTIVES.items():
+        assert cls.method == name
+        assert name in METHODS  # train.methods accepts it
+        assert name in RESERVED  # no user descriptor may take its name
+        assert name in METHOD_STYLE  # every figure draws it in one colour
+        objective = build_objective(name, cfg, n_classes=7)
+        assert type(objective) is cls and objective.views >= 2
+    with pytest.raises(ValueError, match="no training objective for method 'random'"):
+        build_objective("random", cfg, n_classes=7)

@@ -8,10 +8,8 @@ import pandas as pd
 
 from spl.runs import catalog
 from spl.runs.pipeline import StageContext
-from spl.stages.figures import placeholder, save_figure
+from spl.stages.figures import method_style, placeholder, save_figure
 from spl.stages.train.objectives import TRAINED
-
-COLOURS = {"cl": "tab:blue", "sl": "tab:orange", "supcon": "tab:red", "random": "tab:green", "raw": "tab:gray"}
 
 
 def write(ctx: StageContext) -> None:
@@ -56,13 +54,13 @@ def learning_curves(histories: dict[tuple[str, int], pd.DataFrame], baselines: d
             "-",
             lw=1.2,
             alpha=0.85,
-            color=COLOURS.get(method, "k"),
+            color=method_style(method)[0],
             label=f"{method.upper()} ({n_seeds} seed{'s' if n_seeds > 1 else ''})" if k == 0 else None,
         )
         chosen = h[h["chosen"].astype(bool)]
-        ax.plot(chosen["epoch"], chosen["val_r1"], "*", ms=11, color=COLOURS.get(method, "k"), mec="k")
+        ax.plot(chosen["epoch"], chosen["val_r1"], "*", ms=11, color=method_style(method)[0], mec="k")
     for method, value in baselines.items():
-        ax.axhline(value, ls="--", lw=1, color=COLOURS.get(method, "k"), label=f"{method} (untrained)")
+        ax.axhline(value, ls="--", lw=1, color=method_style(method)[0], label=f"{method} (untrained)")
     if not scored:
         plt.close(fig)
         return placeholder("no validation tracks (train.validation_share = 0): no learning curves")
@@ -82,8 +80,8 @@ def training_curves(histories: dict[tuple[str, int], pd.DataFrame]) -> plt.Figur
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for (method, k), h in histories.items():
         label = method.upper() if k == 0 else None
-        axes[0].plot(h.epoch, h.loss, "-", lw=1, color=COLOURS.get(method, "k"), label=label)
-        axes[1].plot(h.epoch, h.accuracy, "-", lw=1, color=COLOURS.get(method, "k"), label=label)
+        axes[0].plot(h.epoch, h.loss, "-", lw=1, color=method_style(method)[0], label=label)
+        axes[1].plot(h.epoch, h.accuracy, "-", lw=1, color=method_style(method)[0], label=label)
     axes[0].set(xlabel="epoch", ylabel="training loss", title="loss")
     axes[1].set(xlabel="epoch", ylabel="training accuracy", title="accuracy (in-batch for CL)", ylim=(0, 1))
     for ax in axes:
