@@ -94,6 +94,15 @@ def pair_hypotheses(observed: np.ndarray, candidates: np.ndarray, inlier_m: floa
     return np.stack([i[p], a, j[p], b], axis=1).astype(np.int64)
 
 
+def sampled_hypotheses(observed, candidates, inlier_m: float, max_hypotheses: int, rng) -> np.ndarray:
+    """`pair_hypotheses`, and at most `max_hypotheses` of them drawn without replacement from `rng`
+    (kept in their order) where there are more."""
+    pairs = pair_hypotheses(observed, candidates, inlier_m)
+    if len(pairs) > max_hypotheses:
+        pairs = pairs[np.sort(rng.choice(len(pairs), max_hypotheses, replace=False))]
+    return pairs
+
+
 def hypothesis_poses(observed: np.ndarray, candidates: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(yaw (H,), t (H, 2)) of the transforms mapping poles i, j onto candidates a, b: the yaw of
     the segment, the translation through the midpoints (the least-squares fit of the two)."""
@@ -148,9 +157,7 @@ def ransac(
         raise ValueError(f"expected observed (n, 2) and candidates (n, K, 2), got {observed.shape}, {candidates.shape}")
     if len(observed) < 2:
         return NO_FIX
-    pairs = pair_hypotheses(observed, candidates, inlier_m)
-    if len(pairs) > max_hypotheses:
-        pairs = pairs[np.sort(rng.choice(len(pairs), max_hypotheses, replace=False))]
+    pairs = sampled_hypotheses(observed, candidates, inlier_m, max_hypotheses, rng)
     return best_fix(
         observed,
         pairs,
@@ -215,9 +222,7 @@ def map_verified(
     observed, candidates = np.asarray(observed, np.float64), np.asarray(candidates, np.float64)
     if len(observed) < 2:
         return NO_FIX
-    pairs = pair_hypotheses(observed, candidates, inlier_m)
-    if len(pairs) > max_hypotheses:
-        pairs = pairs[np.sort(rng.choice(len(pairs), max_hypotheses, replace=False))]
+    pairs = sampled_hypotheses(observed, candidates, inlier_m, max_hypotheses, rng)
     return best_fix(
         observed,
         pairs,
