@@ -317,10 +317,39 @@ def verdict_sentence(r: RunResults) -> str:
     )
 
 
+def construction_sentence(path: Path) -> str:
+    """What the construction crossing says moves CL - SL (docs/construction_effects.csv), in words:
+    every simple effect with its interval, and whether any interval leaves out zero."""
+    effects_path = path.with_name("construction_effects.csv")
+    if not effects_path.exists():
+        return ""
+    effects = pd.read_csv(effects_path)
+    if effects.empty:
+        return ""
+    names = {"detector": "the detector", "extent": "the local map's extent"}
+    parts = [
+        f"{names.get(r.factor, r.factor)} ({r.contrast}, {r.held}) moves CL − SL by {r.effect:+.2f} "
+        f"[{r.ci_low:+.1f}, {r.ci_high:+.1f}] points"
+        for r in effects.itertuples()
+    ]
+    decisive = effects[(effects["ci_low"] > 0) | (effects["ci_high"] < 0)]
+    if decisive.empty:
+        answer = "no construction choice measured so far moves the verdict beyond its interval"
+    else:
+        answer = "what moves the verdict: " + ", ".join(
+            f"{names.get(f, f)} ({h})" for f, h in zip(decisive["factor"], decisive["held"])
+        )
+    cells = pd.read_csv(path)
+    return (
+        f"- The dataset's construction ({len(cells)} of the 4 cells of detector × extent at paper scale, "
+        f"`{path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}`): " + "; ".join(parts) + f"; {answer}.\n"
+    )
+
+
 def headline_block(results: list[RunResults]) -> str:
     stamps = "; ".join(f"`{r.run_id}`: {r.stamp()}" for r in results)
     return (
-        f"{BEGIN}\n" + "".join(verdict_sentence(r) for r in results) + "\n"
+        f"{BEGIN}\n" + "".join(verdict_sentence(r) for r in results) + construction_sentence(CONSTRUCTION) + "\n"
         "Recall@1 (%) of SPL queries against every common landmark, mean [95 % interval over training seeds, "
         "database draws and queries]; CL − SL paired on the same queries (percentage points; the (5, 10] m "
         "column gives its queries per draw).\n\n"

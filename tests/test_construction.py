@@ -4,6 +4,8 @@ effect their mean; a cell that is missing leaves its effects out."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -61,3 +63,33 @@ def test_without_spread_an_interval_is_its_effect(values):
     effects = construction.effects_from(_table(cells), draws)
     np.testing.assert_allclose(effects["ci_low"], effects["effect"], atol=1e-9)
     np.testing.assert_allclose(effects["ci_high"], effects["effect"], atol=1e-9)
+
+
+def test_the_readme_sentence_gives_every_effect_and_names_only_a_decisive_one(tmp_path):
+    """scripts/results.py's construction sentence: each simple effect with its interval as the
+    effects table holds it; 'moves the verdict' only for an interval that leaves out zero."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "results_script", Path(__file__).parents[1] / "scripts" / "results.py"
+    )
+    results = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(results)
+    cells = tmp_path / "construction_cells.csv"
+    _table(CELLS[:3]).to_csv(cells, index=False)
+    effects = pd.DataFrame(
+        [
+            ("detector", "polex − spl", "extent disc", 2.0, -1.5, 5.25),
+            ("extent", "square − disc", "detector spl", 3.0, 0.5, 6.0),
+        ],
+        columns=["factor", "contrast", "held", "effect", "ci_low", "ci_high"],
+    )
+    effects.to_csv(tmp_path / "construction_effects.csv", index=False)
+    sentence = results.construction_sentence(cells)
+    assert "3 of the 4 cells" in sentence
+    assert "the detector (polex − spl, extent disc) moves CL − SL by +2.00 [-1.5, +5.2] points" in sentence
+    assert "the local map's extent (square − disc, detector spl) moves CL − SL by +3.00 [+0.5, +6.0]" in sentence
+    assert sentence.rstrip().endswith("what moves the verdict: the local map's extent (detector spl).")
+    effects.loc[1, "ci_low"] = -0.5
+    effects.to_csv(tmp_path / "construction_effects.csv", index=False)
+    assert "no construction choice measured so far moves the verdict" in results.construction_sentence(cells)
