@@ -35,6 +35,8 @@ Everything is vectorised over points and candidates; nothing loops over points i
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from scipy import ndimage
 
@@ -94,6 +96,47 @@ def _summed_area(grid: np.ndarray) -> np.ndarray:
     return table
 
 
+class _Cores(NamedTuple):
+    """Step 2: the band's 8-connected components on the core grid, with their bounding boxes."""
+
+    vij: np.ndarray  # (N, 2) each return's cell
+    rows: int
+    cols: int
+    labels: np.ndarray  # (rows, cols) component of each cell, 0: none
+    overhang: np.ndarray  # (rows, cols) cells whose lowest return above the band's floor is canopy_low up
+    r0: np.ndarray
+    r1: np.ndarray
+    c0: np.ndarray
+    c1: np.ndarray
+    band: np.ndarray  # (rows, cols) cells with a return in the band
+
+
+class _Isolation(NamedTuple):
+    """Steps 3-4 per component: kept (narrow, free ring), its ring's occupied cells, its canopy."""
+
+    keep: np.ndarray
+    ring_cells: np.ndarray
+    sectors: np.ndarray
+    crown_cells: np.ndarray
+    canopied: np.ndarray
+    canopy: np.ndarray
+
+
+class _CoreReturns(NamedTuple):
+    """The returns on each kept core (inside its footprint, band to canopy_high) and their spans."""
+
+    cand: np.ndarray  # each such return's kept core, 0..m-1
+    pts: np.ndarray
+    sens: np.ndarray
+    h: np.ndarray
+    banded: np.ndarray
+    n_band: np.ndarray
+    run: np.ndarray  # height span of the band's returns per core
+    top: np.ndarray
+    z_lo: np.ndarray
+    z_hi: np.ndarray
+
+
 def extract_poles(
     points: np.ndarray, sensors: np.ndarray, centre: np.ndarray, p: DetectConfig
 ) -> dict[str, np.ndarray]:
@@ -102,7 +145,7 @@ def extract_poles(
     points: (N, 3) returns in W; sensors: (N, 2) horizontal sensor position of each return's
     scan; centre: (2,) the map's reference sensor position (returns beyond `max_range` of it
     are ignored). Returns a dict of equal-length arrays, one entry per pole, with
-    DETECTION_COLUMNS (z in W; radius in m; score in [0, 1]).
+    DETECTION_COLUMNS (z in W; radius in m; score in [0, 1]). The steps are the module's 1-5.
     """
     dtypes = {"n_points": np.int64, "canopied": bool}
     empty = {k: np.zeros(0, dtype=dtypes.get(k, np.float64)) for k in DETECTION_COLUMNS}
@@ -116,11 +159,26 @@ def extract_poles(
     origin = np.asarray(centre, dtype=np.float64) - extent
     n_ground = int(np.ceil(2 * extent / p.ground_cell)) + 1
     height = heights_above_ground(points, origin, (n_ground, n_ground), p.ground_cell)
+    cores = _band_cores(points, height, origin, extent, p)
+    if cores is None:
+        return empty
+    isolation = _isolation(cores, p)
+    if not isolation.keep.any():
+        return empty
+    on_core = _core_returns(cores, isolation.keep, points, sensors, height, p)
+    ok = (on_core.n_band >= p.min_points) & (on_core.run >= p.min_run) & (on_core.top >= p.min_height)
+    if not ok.any():
+        return empty
+    return _fitted_and_scored(on_core, isolation, ok, centre, p)
 
+
+def _band_cores(points: np.ndarray, height: np.ndarray, origin: np.ndarray, extent: float, p: DetectConfig):
+    """Step 2: the band rasterised on the core grid, its components and the overhanging cells
+    (None: no return in the band or above it, or no component)."""
     in_band = (height >= p.band_low) & (height <= p.band_high)
     above = (height >= p.band_low) & (height <= p.canopy_high)
     if not (in_band | above).any():
-        return empty
+        return None
     n = int(np.ceil(2 * extent / p.voxel)) + 1
     vij, (rows, cols) = grid_cells(points, in_band | above, origin, n, p)
     flat = vij[:, 0] * cols + vij[:, 1]
@@ -133,17 +191,22 @@ def extract_poles(
 
     labels, n_components = ndimage.label(band, structure=np.ones((3, 3), dtype=bool))
     if n_components == 0:
-        return empty
+        return None
     boxes = ndimage.find_objects(labels)
     r0 = np.array([b[0].start for b in boxes])
     r1 = np.array([b[0].stop for b in boxes])
     c0 = np.array([b[1].start for b in boxes])
     c1 = np.array([b[1].stop for b in boxes])
-    width = np.maximum(r1 - r0, c1 - c0) * p.voxel
-    comp_id = np.arange(1, n_components + 1)
+    return _Cores(vij, rows, cols, labels, overhang, r0, r1, c0, c1, band)
 
+
+def _isolation(cores: _Cores, p: DetectConfig) -> _Isolation:
+    """Steps 3-4: narrow cores with a free ring about their box, and each one's canopy evidence."""
+    r0, r1, c0, c1 = cores.r0, cores.r1, cores.c0, cores.c1
+    n_components = len(r0)
+    width = np.maximum(r1 - r0, c1 - c0) * p.voxel
     # Free ring around the core's bounding box (summed-area table: O(1) per candidate).
-    band_sat = _summed_area(band)
+    band_sat = _summed_area(cores.band)
     gap, ring = int(round(p.ring_gap / p.voxel)), int(round(p.free_ring / p.voxel))
     inner = _box_sums(band_sat, r0 - gap, c0 - gap, r1 + gap, c1 + gap)
     outer = _box_sums(band_sat, r0 - gap - ring, c0 - gap - ring, r1 + gap + ring, c1 + gap + ring)
@@ -154,7 +217,7 @@ def extract_poles(
     sectors = np.zeros(n_components, dtype=np.int64)
     crown_cells = np.zeros(n_components, dtype=np.int64)
     sectors[keep], crown_cells[keep] = canopy_sectors(
-        overhang,
+        cores.overhang,
         (r0[keep] + r1[keep] - 1) / 2,
         (c0[keep] + c1[keep] - 1) / 2,
         p.canopy_inner / p.voxel,
@@ -167,12 +230,19 @@ def extract_poles(
     canopy = np.minimum(
         np.maximum(sectors / max(p.max_canopy_sectors, 1), crown_cells / max(p.max_crown_cells, 1)), 1.0
     )
-    if not keep.any():
-        return empty
+    return _Isolation(keep, ring_cells, sectors, crown_cells, canopied, canopy)
 
-    # Returns on each kept core: inside its footprint, from the band up to canopy_high.
+
+def _core_returns(
+    cores: _Cores, keep: np.ndarray, points: np.ndarray, sensors: np.ndarray, height: np.ndarray, p: DetectConfig
+) -> _CoreReturns:
+    """Returns on each kept core: inside its footprint, from the band up to canopy_high; their
+    counts and height spans per core."""
+    vij, rows, cols = cores.vij, cores.rows, cores.cols
+    n_components = len(cores.r0)
+    comp_id = np.arange(1, n_components + 1)
     on_grid = (vij[:, 0] >= 0) & (vij[:, 0] < rows) & (vij[:, 1] >= 0) & (vij[:, 1] < cols)
-    point_label = np.where(on_grid, labels[np.clip(vij[:, 0], 0, rows - 1), np.clip(vij[:, 1], 0, cols - 1)], 0)
+    point_label = np.where(on_grid, cores.labels[np.clip(vij[:, 0], 0, rows - 1), np.clip(vij[:, 1], 0, cols - 1)], 0)
     remap = np.zeros(n_components + 1, dtype=np.int64)
     remap[comp_id[keep]] = np.arange(1, keep.sum() + 1)
     cand = remap[point_label]
@@ -191,11 +261,17 @@ def extract_poles(
     z_hi = np.full(m, -np.inf)
     np.minimum.at(z_lo, cand, pts[:, 2])
     np.maximum.at(z_hi, cand, pts[:, 2])
-    run = h_hi - h_lo
-    ok = (n_band >= p.min_points) & (run >= p.min_run) & (top >= p.min_height)
-    if not ok.any():
-        return empty
+    return _CoreReturns(cand, pts, sens, h, banded, n_band, h_hi - h_lo, top, z_lo, z_hi)
 
+
+def _fitted_and_scored(
+    on_core: _CoreReturns, isolation: _Isolation, ok: np.ndarray, centre: np.ndarray, p: DetectConfig
+) -> dict[str, np.ndarray]:
+    """Step 5 for the cores that passed (`ok`), each one's score, and those inside `max_range`
+    that score at least `score_threshold`."""
+    cand, pts, sens, h, banded = on_core.cand, on_core.pts, on_core.sens, on_core.h, on_core.banded
+    keep = isolation.keep
+    m = len(on_core.n_band)
     # Centre and radius from the lower band: attachments (sign plates, boxes) hang higher and
     # would widen the cross-section. A core with too few low returns uses its whole band.
     low = h <= p.fit_high
@@ -206,30 +282,30 @@ def extract_poles(
     k = idx[cand[sel]]
     cx, cy, radius = fit_centre_radius(pts[sel, :2], sens[sel], k, int(ok.sum()), p.radius_min, p.radius_max)
     inside = np.hypot(cx - centre[0], cy - centre[1]) <= p.max_range
-    run_ok, ring_ok = run[ok], ring_cells[keep][ok]
-    canopy_ok = canopy[keep][ok]
+    run_ok, ring_ok = on_core.run[ok], isolation.ring_cells[keep][ok]
+    canopy_ok = isolation.canopy[keep][ok]
     # Score in [0, 1]: a tall run of returns with a clean ring and no canopy scores 1.
     score = (
         np.clip(run_ok / (p.band_high - p.band_low), 0, 1)
-        * np.clip(n_band[ok] / 10.0, 0.3, 1.0)
+        * np.clip(on_core.n_band[ok] / 10.0, 0.3, 1.0)
         * (1.0 - 0.5 * ring_ok / max(p.max_ring_cells, 1))
         * (1.0 - 0.5 * canopy_ok)
     )
     out = {
         "x": cx,
         "y": cy,
-        "z_min": z_lo[ok],
-        "z_max": z_hi[ok],
+        "z_min": on_core.z_lo[ok],
+        "z_max": on_core.z_hi[ok],
         "radius": radius,
         "n_points": np.bincount(cand[ok[cand]], minlength=m)[ok].astype(np.int64),
         "score": score,
         # Diagnostics (not part of detections.parquet): the evidence behind each pole.
-        "canopied": canopied[keep][ok],
+        "canopied": isolation.canopied[keep][ok],
         "run": run_ok,
-        "top": top[ok],
+        "top": on_core.top[ok],
         "ring_cells": ring_ok,
-        "canopy_sectors": sectors[keep][ok],
-        "crown_cells": crown_cells[keep][ok],
+        "canopy_sectors": isolation.sectors[keep][ok],
+        "crown_cells": isolation.crown_cells[keep][ok],
     }
     final = inside & (score >= p.score_threshold)
     return {key: value[final] for key, value in out.items()}
