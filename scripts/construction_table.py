@@ -60,10 +60,12 @@ def figure(cells, effects, path: Path) -> None:
 
 
 def main(out: Path, run_dirs: list[Path], previous: Path | None = None) -> None:
+    # isort: off
+    from spl.app import construction  # spl before NumPy: SPL_PORTABLE=1 caps NumPy as it loads
     import numpy as np
     import pandas as pd
 
-    from spl.app import construction
+    # isort: on
     from spl.runs.artifacts import Run
     from spl.runs.atomic import write_csv
 
