@@ -6,8 +6,8 @@ Each worker imports torch (as 05's training workers do: the libraries' mappings 
 the kernel walks), holds `--megabytes` resident and makes and frees 8 MB arrays in a loop, as a
 training step makes its activations. The stage's process watches the tree with `PeakMemory` as
 the pipeline does (PSS read when a process came or went or grew by `MARGIN`, or every `REFRESH` seconds) against the
-baseline measured in the same run: PSS read at every tick (`refresh=0`, the sampler before issue
-#26's last round). Printed: the sampler's CPU seconds (this process: its thread is the only thing
+baseline measured in the same run: PSS read at every tick (`refresh=0`, the sampler before it read
+only when the process tree changed). Printed: the sampler's CPU seconds (this process: its thread is the only thing
 that runs here while the workers work), the PSS reads per tick, the peak each saw, and the ratio.
 """
 

@@ -9,7 +9,7 @@ Each is scored against the twin's truth (`poles_gt.csv`) with one matcher (1:1 w
 `spl.stages.detect.scoring.score_local_maps`) inside its own extent, and the square settings also
 inside the same square, so that their rows compare like with like. Prints seconds per local map,
 the ratio to the spl extractor's, precision and recall, and Polex's time by step (profiled apart).
-The original Polex code took 1.29 s per local map on one core of this kind of machine (issue #27).
+The original Polex code took 1.29 s per local map on one core of this kind of machine.
 """
 
 from __future__ import annotations
@@ -90,7 +90,7 @@ def main() -> None:
     shares = step_shares(lambda: [detect_local_map(t) for t in polex_tasks], POLEX_STEPS)
     shares[POLEX_STEPS[-1][0]] -= shares[POLEX_STEPS[-2][0]]
     print_shares(shares, "polex, share of its time (profiled):")
-    print("target (issue #27): polex <= 0.25 s per local map; the original code 1.29 s")
+    print("target: polex <= 0.25 s per local map; the original code 1.29 s")
 
 
 def _offsets(found: pd.DataFrame, refs: pd.DataFrame):

@@ -1,4 +1,4 @@
-# The paper's own pipeline (issue #27): its SPL dataset was built with Polex (Schaefer et al.,
+# The paper's own pipeline: its SPL dataset was built with Polex (Schaefer et al.,
 # ECMR 2019) in 30 x 30 m local maps, so here 02 detects with `polex` in that square (turned with
 # the robot) and 03 observes a pole only where such a map could have reported it. A session map
 # keeps poles seen in >= 3 local maps, as Polex's NCLT configuration does. Training keeps the

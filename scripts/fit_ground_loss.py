@@ -3,7 +3,7 @@
     .venv/bin/python scripts/fit_ground_loss.py OUT.csv [--profile seasons] [--scans 24]
 
 The real NCLT scan of 2012-01-15 (spl/data/nclt_sample) loses whole stretches of ground in its
-lowest lasers; a smooth return probability cannot (issue #29). For every (share, patch size) of a
+lowest lasers; a smooth return probability cannot. For every (share, patch size) of a
 grid, the profile's twin session of that date is meshed with that lost ground and `--scans` evenly
 spaced scans of its route are cast exactly as `spl synth` casts them (same caster, same random
 streams); the fit is the grid point whose median scan is nearest the real scan in the lowest

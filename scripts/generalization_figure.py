@@ -1,4 +1,4 @@
-"""Issue #28's figure and tables: CL - SL Recall@1, paired, for every landmark subset of several runs
+"""The generalization figure and tables: CL - SL Recall@1, paired, for every landmark subset of several runs
 (seen and unseen tracks, a held-out area, an unseen session), each run's 06 tables as they are.
 
     .venv/bin/python scripts/generalization_figure.py OUT.png RUN_DIR[:LABEL] ...

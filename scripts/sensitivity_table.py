@@ -1,4 +1,4 @@
-"""Issue #29's sensitivity table: the study's verdict on each twin variant (spl/app/sensitivity.py).
+"""The sensitivity table: the study's verdict on each twin variant (spl/app/sensitivity.py).
 
     .venv/bin/python scripts/sensitivity_table.py OUT.csv RUN_DIR[:LABEL[:SEEDS]] ...
 

@@ -1,4 +1,4 @@
-"""Bare branches (issue #29 item 2): a leafless tree with branches returns above its trunk, one
+"""Bare branches: a leafless tree with branches returns above its trunk, one
 without returns nothing there; branches draw from their own stream, so nothing else moves."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The fidelity scorecard (issue #29): every twin session against the real NCLT scan."""
+"""The fidelity scorecard: every twin session against the real NCLT scan."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Lost ground (issue #29 item 1): patches of ground that return nothing, as the real scan's lowest
+"""Lost ground: patches of ground that return nothing, as the real scan's lowest
 lasers lose whole stretches; the scorecard's stretches of azimuth that measure it."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""`train.split: region` (issue #28): whole stretches of the route held out as a new area, a buffer
+"""`train.split: region`: whole stretches of the route held out as a new area, a buffer
 around them, and no trained or validation image that could share ground with a held-out pole's."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""`train.session` (issue #28): the encoders train on one session's tracks, the database is drawn
+"""`train.session`: the encoders train on one session's tracks, the database is drawn
 from another and queries come from a third, so no database landmark is a training class."""
 
 from __future__ import annotations

@@ -271,7 +271,7 @@ class TrainConfig(Section):
     unseen_share: float = 0.15  # ... and held out for nothing at all (the test's unseen landmarks)
     validation_queries: int = 5  # queries per validation track (its sparsest views from other scans)
     # track: tracks drawn at random (interleaved); region: whole stretches of the route held out
-    # as a new area (never trained or validated on), a buffer around them unused (issue #28)
+    # as a new area (never trained or validated on), a buffer around them unused
     split: str = "track"
     region_share: float = 0.3  # region: share of the eligible tracks in the held-out area (at least)
     region_block_m: float = 100.0  # region: the route is cut into stretches this long, held out whole
@@ -280,7 +280,7 @@ class TrainConfig(Section):
     region_buffer_m: float = 0.0
     # the session whose tracks the encoders train and validate on: "" = the database session
     # (data.train_session); another of data.sessions makes it an unseen session for the test (no
-    # database landmark is a training class; issue #28), and that session is queried by nothing
+    # database landmark is a training class), and that session is queried by nothing
     session: str = ""
     sl_head: str = "cosine"  # SL's classifier: cosine (scaled, NormFace) | learnable (scale learnt) | linear
     sl_scale: float = 14.285714285714286  # cosine / learnable (initial) logit scale s = 1 / 0.07

@@ -81,8 +81,8 @@ class TwinConfig(Section):
     #: pedestrians per 100 m of path, per session (drawn anew each session)
     pedestrian_density: list[float] = field(default_factory=lambda: [3.0])
     #: share of the ground that returns nothing, per session (drawn anew each session): wet, dark or
-    #: specular patches, where the real scan's lowest lasers lose whole stretches of ground
-    #: (issue #29); 0 = none. 0.25 with 1 m patches is what `scripts/fit_ground_loss.py` fits to the real
+    #: specular patches, where the real scan's lowest lasers lose whole stretches of ground;
+    #: 0 = none. 0.25 with 1 m patches is what `scripts/fit_ground_loss.py` fits to the real
     #: scan (docs/fit_ground_loss.csv); configs/twin-before-ground-loss.yaml is the twin without it
     ground_loss_share: list[float] = field(default_factory=lambda: [0.25])
     #: size of those patches: the smoothing (m, a Gaussian's sigma) of the white noise thresholded into them
@@ -102,7 +102,7 @@ class TwinConfig(Section):
     #: trees per 100 m of path
     tree_density: float = 20.0
     #: primary branches per tree (each with two secondary ones), thin bark cylinders from the trunk
-    #: top up into the crown, in every session: what a bare tree returns; 0 = none (issue #29)
+    #: top up into the crown, in every session: what a bare tree returns; 0 = none
     branches_per_tree: int = 0
     #: bushes per 100 m of path
     bush_density: float = 20.0
@@ -305,8 +305,8 @@ _PROFILES = {
     "paper": dict(path_start=0, path_length=0, scan_stride=20, max_scans=0),
 }
 #: seasons: the paper's extent on four real NCLT dates, 2012-01-15, 2012-05-26, 2012-08-04 and
-#: 2012-11-16, in that order. January drives NCLT's recorded route of 2012-01-15 (7.52 km, issue
-#: #27), the others the shared path. Winter has bare trees (no crown clumps) and dormant, smaller
+#: 2012-11-16, in that order. January drives NCLT's recorded route of 2012-01-15 (7.52 km),
+#: the others the shared path. Winter has bare trees (no crown clumps) and dormant, smaller
 #: bushes; May and August are the paper profile's two days; November keeps a third of the
 #: crowns. Each day drives its own offset and reversed part, and poles change between days.
 SEASON_DATES = ["2012-01-15", "2012-05-26", "2012-08-04", "2012-11-16"]

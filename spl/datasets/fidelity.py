@@ -1,5 +1,5 @@
 """The fidelity scorecard: every statistic of a scan the project can compare with real NCLT data,
-for each twin session against the real scan shipped in spl/data/nclt_sample (issue #29).
+for each twin session against the real scan shipped in spl/data/nclt_sample.
 
 A twin session enters by `n_scans` evenly spaced scans (its median and quartiles over them); the
 real side is the one real scan, so a ratio says how far the twin's typical scan is from that scan,

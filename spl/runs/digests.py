@@ -80,7 +80,7 @@ def folder_digest(folder: str | Path, base: str | Path | None = None, exclude: t
 
 def twin_digests(root: str | Path, sessions) -> dict[str, str]:
     """`twin/<session>` -> that session's folder digest (paths relative to the twin's root, as in
-    #25's reference values), and the twin's ground truth files."""
+    the reference values), and the twin's ground truth files."""
     root = Path(root)
     out = {f"twin/{s}": folder_digest(root / s, base=root) for s in sessions}
     if (root / "ground_truth").is_dir():

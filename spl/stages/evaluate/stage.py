@@ -184,7 +184,7 @@ def _breakdown(ctx: StageContext, ranks: pd.DataFrame, methods: list[str], sets:
     """recall_sets.csv (every query set, headline database, all landmarks), recall_grid.csv (range x
     point band) and, with CL and SL, recall_grid_paired.csv; with the `all` query set,
     recall_all_queries.csv and recall_all_queries_paired.csv (CL - SL): every landmark subset with
-    any observation as the query, for subsets whose SPL queries are too few (issue #28)."""
+    any observation as the query, for subsets whose SPL queries are too few."""
     config, ev = ctx.config, ctx.config.evaluate
     main = ranks[ranks["database"] == ev.database_size]
     tests = config.test_sessions

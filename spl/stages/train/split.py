@@ -6,7 +6,7 @@
 - `unseen`: held out and used for nothing at all, so the test protocol can report landmarks
   no encoder ever saw (and that no model selection looked at) apart from the seen ones;
 - `too_few_views`: tracks with fewer than `train.min_track_observations` distinct scans;
-- with `train.split: region` (issue #28), first `new_area`: the tracks of whole stretches of the
+- with `train.split: region`, first `new_area`: the tracks of whole stretches of the
   route (`region_block_m` of travel each, drawn at random until `region_share` of the eligible
   tracks are in them), never trained or validated on; and `buffer`: the tracks any of whose
   observations lies nearer than `region_buffer_m` to a held-out track's, used for nothing, so that
