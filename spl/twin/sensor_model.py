@@ -51,6 +51,34 @@ from spl.twin.meshes import CLASS_ID, REFLECTIVITY
 #: Body-frame box of the rear fixture (m): x, y, z ranges (z down: -1.45..-1.0 is 1.0..1.45 m up).
 REAR_FIXTURE_BOX = np.array([[-2.2, -2.0], [0.2, 0.5], [-1.45, -1.0]])
 ROBOT_OBJECT_ID = 99_999
+OCCLUDER_OBJECT_ID = 99_998  # an `Occluders` box's returns
+
+
+@dataclass(frozen=True)
+class Occluders:
+    """Upright boxes in W that are not in the scene's mesh, cast as if they were: a ray that meets
+    one before the scene returns from it (the range sweep's occluders, spl/stages/sweep/occluders.py).
+
+    Each row of `boxes`: centre x, y, base z, yaw (of its length axis), length, width, height."""
+
+    boxes: np.ndarray  # (k, 7)
+    cls: np.ndarray  # (k,) class id (CLASS_ID) of its returns
+    reflectivity: np.ndarray  # (k,)
+
+    def hits(self, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(entry distance, |cos| of incidence, box index) of each ray's nearest box (inf, 0, -1: none)."""
+        t = np.full(len(dirs), np.inf)
+        cos = np.zeros(len(dirs))
+        which = np.full(len(dirs), -1, np.int64)
+        for i, (x, y, z0, yaw, length, width, height) in enumerate(self.boxes):
+            c, s = np.cos(yaw), np.sin(yaw)
+            to_box = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # W -> the box's axes
+            box = np.array([[-length / 2, length / 2], [-width / 2, width / 2], [z0, z0 + height]])
+            local = to_box @ (np.asarray(origin, np.float64) - [x, y, 0.0])
+            t_i, cos_i = _ray_box(local, dirs.astype(np.float64) @ to_box.T, box)
+            nearer = t_i < t
+            t, cos, which = np.where(nearer, t_i, t), np.where(nearer, cos_i, cos), np.where(nearer, i, which)
+        return t, cos, which
 
 
 @dataclass
@@ -172,14 +200,21 @@ class Caster:
             active = passing(active)
 
     def scan(
-        self, xyz_w: np.ndarray, rpy_w: np.ndarray, rng: np.random.Generator, rays: np.ndarray | None = None
+        self,
+        xyz_w: np.ndarray,
+        rpy_w: np.ndarray,
+        rng: np.random.Generator,
+        rays: np.ndarray | None = None,
+        occluders: Occluders | None = None,
     ) -> dict[str, np.ndarray]:
         """One scan at a body pose in W: body-frame points, intensity, laser, object id, class, and
         the index of the ray each return came from.
 
         `rays` (indices into the pattern, increasing) casts only those rays; every ray's outcome
         is drawn independently, so a subset is distributed as the same rays of a whole scan
-        (the range sweep casts only the rays that can reach near its pole).
+        (the range sweep casts only the rays that can reach near its pole). `occluders` are cast
+        as if they were in the scene; they draw nothing, so every ray they do not block returns
+        exactly what it returns without them.
         """
         cfg = self.cfg
         pat = self.pattern if rays is None else self.pattern.subset(rays)
@@ -199,6 +234,13 @@ class Caster:
         refl = self.reflectivity[prim]
         obj = self.tri_object[prim].astype(np.uint32)
         cls = self.tri_class[prim]
+        if occluders is not None and len(occluders.boxes):
+            t_box, cos_box, box = occluders.hits(origin, dirs_w)
+            nearer = t_box < t
+            t, cos = np.where(nearer, t_box, t), np.where(nearer, cos_box, cos)
+            refl = np.where(nearer, occluders.reflectivity[box], refl)
+            obj = np.where(nearer, OCCLUDER_OBJECT_ID, obj).astype(np.uint32)
+            cls = np.where(nearer, occluders.cls[box], cls).astype(np.uint8)
         # The robot's own fixture is in front of whatever the scene offers behind it.
         fix = pat.fixture_t < t
         if fix.any():
