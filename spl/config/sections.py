@@ -462,6 +462,13 @@ class SweepConfig(Section):
     neighbourhood_m: float = (
         4.0  # rays cast: those that can reach within this of the pole (see spl/stages/sweep/render.py)
     )
+    # occluded copies (spl/stages/sweep/occluders.py): the first `occluder_bearings` bearings of each
+    # landmark and distance are cast again once per share, with panels in the scene that leave the
+    # pole about that share of its returns; [] = none
+    occluder_kept_shares: list[float] = field(default_factory=lambda: [0.3, 0.1, 0.03, 0.01])
+    occluder_bearings: int = 1
+    occluder_gap_m: float = 3.5  # the panels' plane in front of the pole (beyond image.radius); >= 1 m from the sensor
+    point_edges: list[int] = field(default_factory=lambda: [5, 10, 30])  # bands 1-5, 6-10, 11-30, > 30 points
 
     def check(self) -> None:
         d = self.distances_m
@@ -478,6 +485,14 @@ class SweepConfig(Section):
             self.fail("effective_share", "in (0, 1)")
         if self.neighbourhood_m <= 0:
             self.fail("neighbourhood_m", "> 0")
+        self.require(("occluder_kept_shares",), lambda v: all(0 < x < 1 for x in v), "shares in (0, 1)")
+        self.require(
+            ("occluder_bearings",), lambda v: 0 <= v <= self.bearings, f"in [0, sweep.bearings = {self.bearings}]"
+        )
+        self.require(("occluder_gap_m",), lambda v: v > 0, "> 0")
+        e = self.point_edges
+        if not e or sorted(e) != list(e) or len(set(e)) != len(e) or e[0] < 1:
+            self.fail("point_edges", "strictly increasing and >= 1")
 
 
 LOCALIZE_VIEWS = ("all", "spl")

@@ -193,8 +193,9 @@ def sweep_images(run: Run) -> np.ndarray:
 
 
 def sweep_tables(run: Run) -> dict[str, pd.DataFrame]:
-    """07_range_sweep's tables by name (recall_by_distance, points_by_distance, effective_range and,
-    with CL and SL, paired_by_distance); an empty frame for a table with no rows (no sweep)."""
+    """07_range_sweep's tables by name (recall_by_distance, points_by_distance, effective_range,
+    occluded_placement, recall_by_points and, with CL and SL, paired_by_distance and
+    paired_by_points); an empty frame for a table with no rows (no sweep)."""
 
     def read(name: str) -> pd.DataFrame:
         try:
@@ -202,9 +203,8 @@ def sweep_tables(run: Run) -> dict[str, pd.DataFrame]:
         except pd.errors.EmptyDataError:
             return pd.DataFrame()
 
-    names = ["recall_by_distance", "points_by_distance", "effective_range"]
-    if run.path(RANGE_SWEEP, "paired_by_distance.csv").exists():
-        names.append("paired_by_distance")
+    names = ["recall_by_distance", "points_by_distance", "effective_range", "occluded_placement", "recall_by_points"]
+    names += [n for n in ("paired_by_distance", "paired_by_points") if run.path(RANGE_SWEEP, f"{n}.csv").exists()]
     return {name: read(name) for name in names}
 
 

@@ -240,8 +240,16 @@ RANGE_SWEEP = Stage(
         "recall_by_distance.csv",
         "points_by_distance.csv",
         "effective_range.csv",
+        "occluded.parquet",
+        "occluded_images.npy",
+        "occluded_ranks.parquet",
+        "occluded_placement.csv",
+        "recall_by_points.csv",
     ),
-    extra={"paired_by_distance.csv": "both CL and SL were evaluated"},
+    extra={
+        "paired_by_distance.csv": "both CL and SL were evaluated",
+        "paired_by_points.csv": "both CL and SL were evaluated",
+    },
     figures=(
         Figure(
             "recall_by_distance.png",
@@ -251,6 +259,12 @@ RANGE_SWEEP = Stage(
         ),
         Figure("points_by_distance.png", "Range sweep: points per observation against distance", requires="twin"),
         Figure("sweep_gallery.png", "Range sweep: one landmark's Pole-Images from every distance", requires="twin"),
+        Figure(
+            "paired_by_points.png",
+            "Range sweep: CL - SL Recall@1 per distance and points on the pole (occluders make near poles sparse)",
+            key=True,
+            requires="file:paired_by_points.csv",
+        ),
     ),
     seeded=True,
 )

@@ -214,7 +214,8 @@ class Caster:
         is drawn independently, so a subset is distributed as the same rays of a whole scan
         (the range sweep casts only the rays that can reach near its pole). `occluders` are cast
         as if they were in the scene; they draw nothing, so every ray they do not block returns
-        exactly what it returns without them.
+        the same point as without them (only the intensity noise, drawn last over the returns
+        kept, shifts with their number).
         """
         cfg = self.cfg
         pat = self.pattern if rays is None else self.pattern.subset(rays)

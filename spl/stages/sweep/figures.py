@@ -27,6 +27,9 @@ def write(ctx: StageContext) -> None:
     save_figure(points_by_distance(points), ctx.figure("points_by_distance.png"))
     images = np.load(run_dir / "images.npy", mmap_mode="r")
     save_figure(gallery(observations, images, ctx.config.image.radius), ctx.figure("sweep_gallery.png"))
+    if (run_dir / "paired_by_points.csv").is_file():
+        paired = pd.read_csv(run_dir / "paired_by_points.csv")
+        save_figure(paired_by_points(paired), ctx.figure("paired_by_points.png"))
 
 
 def recall_by_distance(recall: pd.DataFrame, effective: pd.DataFrame, ks=(1, 5)) -> plt.Figure:
@@ -120,6 +123,47 @@ def gallery(observations: pd.DataFrame, images: np.ndarray, radius: float) -> pl
             )
     fig.suptitle(
         f"Landmark {landmark} from every distance of the sweep (true centre; theta across, r down)", fontsize=9
+    )
+    fig.tight_layout()
+    return fig
+
+
+def paired_by_points(paired: pd.DataFrame, k: int = 1) -> plt.Figure:
+    """CL - SL Recall@K per sweep distance (rows) and points on the pole (columns), one panel per
+    variant: each cell its difference, interval and queries per draw; too few cells left grey."""
+    frame = paired[paired["scale"] == "distance"]
+    variants = [v for v in ("true", "detected") if v in set(frame["variant"])]
+    bands = list(dict.fromkeys(frame["band"]))
+    distances = sorted(set(frame["distance"]))
+    fig, axes = plt.subplots(1, len(variants), figsize=(5.6 * len(variants), 0.55 * len(distances) + 1.8))
+    limit = 30.0
+    for ax, variant in zip(np.atleast_1d(axes), variants):
+        mine = frame[frame["variant"] == variant].set_index(["distance", "band"])
+        grid = np.full((len(distances), len(bands)), np.nan)
+        for i, d in enumerate(distances):
+            for j, b in enumerate(bands):
+                row = mine.loc[(d, b)] if (d, b) in mine.index else None
+                if row is None or bool(row["too_few"]):
+                    label = "too few" if row is not None and row["n_query"] > 0 else ""
+                    ax.text(j, i, label, ha="center", va="center", fontsize=6, color="0.45")
+                    continue
+                grid[i, j] = row[f"diff_R@{k}"]
+                text = (
+                    f"{row[f'diff_R@{k}']:+.1f}\n[{row[f'diff_R@{k}_ci_low']:+.0f}, {row[f'diff_R@{k}_ci_high']:+.0f}]"
+                    f"\n{row['n_query']:.0f} q"
+                )
+                ax.text(j, i, text, ha="center", va="center", fontsize=5.5)
+        ax.imshow(np.ma.masked_invalid(grid), cmap="RdBu", vmin=-limit, vmax=limit, aspect="auto")
+        ax.set_facecolor("0.92")
+        ax.set_xticks(range(len(bands)), [f"{b} pts" for b in bands], fontsize=7)
+        ax.set_yticks(range(len(distances)), [f"{d:g} m" for d in distances], fontsize=7)
+        ax.set_xlabel("points on the pole (the cast's, clear or behind occluders)")
+        ax.set_title(f"{VARIANT_STYLE[variant][1]}", fontsize=9)
+    a, b = paired["method_a"].iloc[0], paired["method_b"].iloc[0]
+    fig.suptitle(
+        f"{a.upper()} - {b.upper()} Recall@{k} (percentage points; blue: {a.upper()} better), "
+        "95 % interval, queries per draw",
+        fontsize=9,
     )
     fig.tight_layout()
     return fig

@@ -108,8 +108,9 @@ def _around(order: np.ndarray, sorted_azimuth: np.ndarray, centre: float, width:
     return np.sort(np.concatenate(found))  # the spans never overlap: together under a whole turn
 
 
-def cast(caster, pose: np.ndarray, pole_xy: np.ndarray, neighbourhood: float, rng: np.random.Generator):
-    """(float32 body-frame points on NCLT's grid, rays cast, the caster's raw result) of one position."""
+def cast(caster, pose: np.ndarray, pole_xy: np.ndarray, neighbourhood: float, rng: np.random.Generator, occluders=None):
+    """(float32 body-frame points on NCLT's grid, rays cast, the caster's raw result) of one position,
+    with `occluders` (`Caster.scan`'s) in the scene if given."""
     rotation = frames.body_to_world_matrix(pose[:3], pose[3:])[:3, :3]
     apex = rotation @ sensor.SENSOR_ORIGIN_BODY + pose[:3]
     towards = frames.transform(np.array([[pole_xy[0] - apex[0], pole_xy[1] - apex[1], 0.0]]), rotation.T)[0]
@@ -117,11 +118,20 @@ def cast(caster, pose: np.ndarray, pole_xy: np.ndarray, neighbourhood: float, rn
     pattern = caster.pattern  # its azimuths and column step are computed once per caster
     pole_azimuth = float(np.arctan2(towards[1], towards[0]))
     rays = sector_rays(pattern.azimuth, pole_azimuth, distance, neighbourhood, pattern.azimuth_step, pattern.by_azimuth)
-    result = caster.scan(pose[:3], pose[3:], rng, rays=rays)
+    result = caster.scan(pose[:3], pose[3:], rng, rays=rays, occluders=occluders)
     if not len(result["xyz"]):  # nothing came back (all beyond range or lost): an empty scan, not an error
         return np.zeros((0, 3), np.float32), len(rays), result
     xyz = decode_scan(encode_scan(result["xyz"], result["intensity"], result["laser"])).xyz
     return xyz, len(rays), result
+
+
+def pole_returns(body: np.ndarray, pose: np.ndarray, target: SweepTarget, config: Config) -> np.ndarray:
+    """Which of a scan's returns the true variant cuts (03_track's cylinder about the true centre)."""
+    rotation = frames.body_to_world_matrix(pose[:3], pose[3:])[:3, :3]
+    world = frames.transform(body.astype(np.float64), rotation, pose[:3])
+    inside = np.hypot(world[:, 0] - target.x, world[:, 1] - target.y) <= target.cut_radius
+    inside &= (world[:, 2] >= target.z_min) & (world[:, 2] <= target.z_max)
+    return inside & ~frames.robot_returns(body.astype(np.float64), config.robot.min_return_range)
 
 
 def detect_centre(body: np.ndarray, pose: np.ndarray, target: SweepTarget, config: Config) -> np.ndarray | None:

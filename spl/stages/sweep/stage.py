@@ -44,8 +44,8 @@ from spl.poles.landmarks import track_in_session
 from spl.runs import catalog
 from spl.runs.atomic import NpyRowWriter, atomic_path, write_csv, write_parquet
 from spl.runs.pipeline import StageContext, StageOutput
-from spl.stages.sweep import casting, summary
-from spl.stages.sweep.casting import OBS_COLUMNS
+from spl.stages.sweep import casting, points_grid, summary
+from spl.stages.sweep.casting import OBS_COLUMNS, OCCLUDED_COLUMNS
 from spl.stages.sweep.positions import SWEEP_STREAM, Probe, Surroundings, place_sensors
 from spl.stages.sweep.render import VARIANTS
 from spl.stages.sweep.retrieval import RANK_COLUMNS, sweep_ranks
@@ -69,17 +69,20 @@ def compute(ctx: StageContext) -> StageOutput:
     rays_per_scan = caster.pattern.laser.size
     del world, routes, env  # the workers cast from the scene alone
     t1 = time.perf_counter()
-    observations = _observe_all(ctx, caster, scene, positions, targets)
+    observations, copies = _observe_all(ctx, caster, scene, positions, targets)
     del caster, scene
     t2 = time.perf_counter()
     ranks = sweep_ranks(ctx.run, config, observations, ctx.output("images.npy"))
+    copy_ranks = sweep_ranks(ctx.run, config, copies, ctx.output("occluded_images.npy"))
     _tabulate(ctx, observations, ranks, out)
+    _tabulate_points(ctx, observations, ranks, copies, copy_ranks, out)
     out.counts = {
         "eligible_landmarks": eligible,
         "landmarks": int(len(targets)),
         "positions": int(len(positions)),
         "unplaced_positions": int(unplaced),
         "observations": int(len(observations)),
+        "occluded_copies": int(len(copies)),
         "detected_share": float(observations["detected"].mean()) if len(observations) else 0.0,
         "rays_cast_share": float(observations["rays"].sum() / max(len(observations), 1) / rays_per_scan),
         "seconds_world_and_placement": round(t1 - t0, 1),
@@ -187,8 +190,9 @@ def _track_ground(ctx: StageContext, track_ids: np.ndarray) -> np.ndarray:
 
 def _observe_all(
     ctx: StageContext, caster, scene: dict, positions: pd.DataFrame, targets: pd.DataFrame
-) -> pd.DataFrame:
-    """Cast and observe every position (both variants), images streamed into images.npy in order.
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Cast and observe every position (both variants) and its occluded copies, images streamed
+    into images.npy and occluded_images.npy in order; (observations, occluded copies).
 
     With `workers` > 1 and enough positions to pay for the workers' start (casting.POOL_MIN_POSITIONS),
     spawned workers cast (spl/stages/sweep/casting.py), each loading the scene once from a temporary file
@@ -197,10 +201,11 @@ def _observe_all(
     from tqdm.auto import tqdm
 
     config = ctx.config
-    chunks = casting.chunks(positions, targets)
-    n = len(positions) * len(VARIANTS)
-    rows = []
-    shape = (n, config.image.rows, config.image.cols)
+    again = casting.occluded_positions(positions, config)
+    chunks = casting.chunks(positions, targets, occluded=again)
+    rows, occluded_rows = [], []
+    image_shape = (config.image.rows, config.image.cols)
+    n_copies = int(again.sum()) * len(config.sweep.occluder_kept_shares) * len(VARIANTS)
     bar = tqdm(total=len(positions), desc="sweep", unit="scan", disable=not progress_enabled(ctx.progress))
     workers = config.workers if len(positions) >= casting.POOL_MIN_POSITIONS else 1
     with contextlib.ExitStack() as stack:
@@ -215,22 +220,34 @@ def _observe_all(
         else:
             setup, setup_args = casting.use_caster, (caster, config)
         tmp = stack.enter_context(atomic_path(ctx.output("images.npy")))
-        images = stack.enter_context(NpyRowWriter(tmp, shape, np.uint8))
+        images = stack.enter_context(NpyRowWriter(tmp, (len(positions) * len(VARIANTS), *image_shape), np.uint8))
+        tmp = stack.enter_context(atomic_path(ctx.output("occluded_images.npy")))
+        occluded = stack.enter_context(NpyRowWriter(tmp, (n_copies, *image_shape), np.uint8))
         done = parallel.imap_spawned(
             casting.observe_chunk, chunks, workers=workers, initializer=setup, initargs=setup_args
         )
-        for first, chunk_images, chunk_rows in done:
-            images.write(np.arange(2 * first, 2 * first + len(chunk_images)), chunk_images)
-            rows += chunk_rows
-            bar.update(len(chunk_rows) // len(VARIANTS))
+        for part in done:
+            images.write(np.arange(2 * part.first, 2 * part.first + len(part.images)), part.images)
+            first = 2 * part.first_occluded
+            occluded.write(np.arange(first, first + len(part.occluded_images)), part.occluded_images)
+            rows += part.rows
+            occluded_rows += part.occluded_rows
+            bar.update(len(part.rows) // len(VARIANTS))
     bar.close()
-    return pd.DataFrame(rows, columns=OBS_COLUMNS) if rows else _empty_observations()
+    observations = pd.DataFrame(rows, columns=OBS_COLUMNS) if rows else _empty_observations()
+    copies = pd.DataFrame(occluded_rows, columns=OCCLUDED_COLUMNS) if occluded_rows else _empty_occluded()
+    return observations, copies
 
 
 def _empty_observations() -> pd.DataFrame:
     frame = pd.DataFrame({c: pd.Series(dtype="float64") for c in OBS_COLUMNS})
     ints = ("obs_id", "landmark_id", "pole_id", "distance_index", "bearing_index", "n_points", "occupied_cells", "rays")
     return frame.astype({**{c: "int64" for c in ints}, "variant": "object", "is_spl": "bool", "detected": "bool"})
+
+
+def _empty_occluded() -> pd.DataFrame:
+    extra = {"kept_share_asked": "float64", "clear_points": "int64", "kept_share": "float64"}
+    return _empty_observations().assign(**{c: pd.Series(dtype=t) for c, t in extra.items()})
 
 
 # --------------------------------------------------------------------------- tables
@@ -243,7 +260,14 @@ def _write_nothing_swept(ctx: StageContext) -> None:
     with atomic_path(ctx.output("images.npy")) as tmp, open(tmp, "wb") as fh:
         np.save(fh, np.zeros((0, image.rows, image.cols), np.uint8))  # a file object: np.save would append ".npy"
     write_parquet(ctx.output("ranks.parquet"), pd.DataFrame({c: pd.Series(dtype="float64") for c in RANK_COLUMNS}))
-    for name in ("recall_by_distance.csv", "points_by_distance.csv", "effective_range.csv"):
+    with atomic_path(ctx.output("occluded_images.npy")) as tmp, open(tmp, "wb") as fh:
+        np.save(fh, np.zeros((0, image.rows, image.cols), np.uint8))
+    write_parquet(ctx.output("occluded.parquet"), _empty_occluded())
+    write_parquet(
+        ctx.output("occluded_ranks.parquet"), pd.DataFrame({c: pd.Series(dtype="float64") for c in RANK_COLUMNS})
+    )
+    names = ("recall_by_distance.csv", "points_by_distance.csv", "effective_range.csv")
+    for name in (*names, "occluded_placement.csv", "recall_by_points.csv"):
         write_csv(ctx.output(name), pd.DataFrame())
 
 
@@ -264,6 +288,31 @@ def _tabulate(ctx: StageContext, observations: pd.DataFrame, ranks: pd.DataFrame
         paired = summary.paired_by_distance(ranks, *HEADLINE_PAIR, sw.distances_m, [1, 5], **stats)
         write_csv(ctx.output("paired_by_distance.csv"), paired)
         out.outputs.append("paired_by_distance.csv")
+
+
+def _tabulate_points(
+    ctx: StageContext, observations, ranks, copies: pd.DataFrame, copy_ranks: pd.DataFrame, out: StageOutput
+) -> None:
+    """occluded.parquet, occluded_ranks.parquet, occluded_placement.csv and the distance x points
+    tables over the clear observations and the occluded copies together (spl/stages/sweep/points_grid.py)."""
+    config, ev, sw = ctx.config, ctx.config.evaluate, ctx.config.sweep
+    write_parquet(ctx.output("occluded.parquet"), copies)
+    write_parquet(ctx.output("occluded_ranks.parquet"), copy_ranks)
+    write_csv(ctx.output("occluded_placement.csv"), points_grid.placement(copies))
+    both = pd.concat(
+        [
+            points_grid.cells(ranks, observations, sw.distances_m, ev.range_edges, sw.point_edges),
+            points_grid.cells(copy_ranks, copies, sw.distances_m, ev.range_edges, sw.point_edges),
+        ],
+        ignore_index=True,
+    )
+    grid = (sw.distances_m, ev.range_edges, sw.point_edges)
+    stats = dict(n_resamples=ev.bootstrap, level=ev.ci, seed=config.seed, min_queries=ev.min_queries)
+    write_csv(ctx.output("recall_by_points.csv"), points_grid.recall_by_points(both, *grid, [1, 5], **stats))
+    if set(HEADLINE_PAIR) <= set(both["method"]):
+        paired = points_grid.paired_by_points(both, *HEADLINE_PAIR, *grid, [1, 5], **stats)
+        write_csv(ctx.output("paired_by_points.csv"), paired)
+        out.outputs.append("paired_by_points.csv")
 
 
 def points_by_distance(observations: pd.DataFrame, spl_max_points: int) -> pd.DataFrame:

@@ -94,3 +94,36 @@ def points_style(points: pd.DataFrame) -> pd.DataFrame:
             "clear sight %": (100 * points["clear_share"]).round(1),
         }
     )
+
+
+def points_grid_style(
+    paired: pd.DataFrame, variant: str = "true", scale: str = "range bin", k: int = 1
+) -> pd.DataFrame:
+    """CL - SL Recall@K per range bin (or sweep distance) down and points on the pole across:
+    'diff [95% CI] (queries per draw)', 'too few (n)' below `evaluate.min_queries`."""
+    mine = paired[(paired["variant"] == variant) & (paired["scale"] == scale)]
+    where = "range_bin" if scale == "range bin" else "distance"
+    rows = []
+    for place, g in mine.groupby(where, sort=False):
+        row = {"range (m)" if scale == "range bin" else "distance (m)": place if scale == "range bin" else f"{place:g}"}
+        for _, r in g.iterrows():  # not itertuples: "diff_R@1" is no attribute name
+            diff = _interval(r[f"diff_R@{k}"], r[f"diff_R@{k}_ci_low"], r[f"diff_R@{k}_ci_high"], signed=True)
+            row[f"{r['band']} pts"] = (
+                f"too few ({r['n_query']:.0f})" if r["too_few"] else f"{diff} ({r['n_query']:.0f})"
+            )
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def placement_style(placement: pd.DataFrame) -> pd.DataFrame:
+    """The occluders' placement: per asked share (rows) and distance (columns), the median share
+    kept with its quartiles."""
+    rows = []
+    for share, g in placement.groupby("kept_share_asked", sort=True):
+        row = {"asked": f"{share:g}", "copies": int(g["copies"].sum())}
+        for r in g.itertuples(index=False):
+            row[f"{r.distance:g} m"] = (
+                f"{r.kept_share_median:.3f} [{r.kept_share_q1:.3f}, {r.kept_share_q3:.3f}], {r.points_median:.0f} pts"
+            )
+        rows.append(row)
+    return pd.DataFrame(rows)
