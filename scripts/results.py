@@ -32,6 +32,8 @@ RESULTS = ROOT / "docs" / "results.md"
 README = ROOT / "README.md"
 SENSITIVITY = ROOT / "docs" / "sensitivity.csv"
 CONSTRUCTION = ROOT / "docs" / "construction_cells.csv"
+#: The paper's claim: CL ahead on sparse poles 5-10 m away; the sweep's cells that test it.
+SPARSE_RANGE, SPARSE_BANDS = "(5, 10]", ("1-5", "6-10")
 BEGIN, END = "<!-- results:headline (scripts/results.py --write) -->", "<!-- /results:headline -->"
 
 #: What a snapshot keeps of a run, relative to its folder (a file the run lacks is left out).
@@ -41,6 +43,8 @@ KEPT = (
     "06_range_analysis/recall_overall.csv",
     "06_range_analysis/recall_by_range.csv",
     "06_range_analysis/recall_paired.csv",
+    "07_range_sweep/paired_by_points.csv",
+    "07_range_sweep/occluded_placement.csv",
     "08_localize/localize_summary.csv",
     "08_localize/localize_paired.csv",
     "08_localize/localize_breakdown.csv",
@@ -83,6 +87,8 @@ class RunResults:
         self.localize = (
             catalog.localize_tables(self.run) if (self.dir / "08_localize" / "localize_summary.csv").exists() else None
         )
+        sweep = self.dir / "07_range_sweep" / "paired_by_points.csv"
+        self.sparse = pd.read_csv(sweep) if sweep.exists() else None  # 07's CL - SL by range x points
         self.upstream: str | None = None  # the run whose 01-07 this one's 08 read, where only 08 is its own
         self.localized_in: str | None = None  # the run whose 08 stands in for this one's (see `load`)
 
@@ -190,6 +196,65 @@ class RunResults:
         text = f"{r['diff_R@1']:+.2f} [{r['diff_R@1_ci_low']:+.1f}, {r['diff_R@1_ci_high']:+.1f}]"
         return text + (f" ({r['n_query']:.1f})" if with_count else "")
 
+    def sparse_cell(self, variant: str, band: str, range_bin: str = SPARSE_RANGE) -> str:
+        """07's CL - SL Recall@1 in one range bin and band of points on the pole, with its queries per draw."""
+        if self.sparse is None:
+            return "not run"
+        rows = self.sparse[
+            (self.sparse["scale"] == "range bin")
+            & (self.sparse["range_bin"] == range_bin)
+            & (self.sparse["variant"] == variant)
+            & (self.sparse["band"] == band)
+        ]
+        if rows.empty:
+            return "not swept"
+        r = rows.iloc[0]
+        if bool(r["too_few"]):
+            return f"too few ({r['n_query']:.0f} queries per draw)"
+        return (
+            f"{r['diff_R@1']:+.2f} [{r['diff_R@1_ci_low']:+.1f}, {r['diff_R@1_ci_high']:+.1f}] "
+            f"({r['n_query']:.0f} queries per draw)"
+        )
+
+    def sparse_sentence(self) -> str:
+        """The paper's claim put to 07: CL - SL on poles with few points in (5, 10] m, made sparse by occluders."""
+        if self.sparse is None:
+            return ""
+        cells = {
+            (variant, band): self.sparse_cell(variant, band)
+            for variant in ("true", "detected")
+            for band in SPARSE_BANDS
+        }
+        true = ", ".join(f"{band} points {cells[('true', band)]}" for band in SPARSE_BANDS)
+        detected = ", ".join(f"{band} points {cells[('detected', band)]}" for band in SPARSE_BANDS)
+        return (
+            f"  On its range sweep's poles made sparse by occluders in {SPARSE_RANGE} m, CL − SL Recall@1 is, "
+            f"at the true centre: {true}; at the detected centre: {detected}.\n"
+        )
+
+    def sweep_section(self) -> list[str]:
+        if self.sparse is None:
+            return []
+        from spl.stages.sweep.tables import placement_style, points_grid_style
+
+        parts = [
+            "### Sparse at every distance: the range sweep behind occluders (07)\n",
+            "The same landmarks from chosen distances, and the first bearing of each cast again behind a wall and a "
+            "corner placed to leave the pole about each share of its returns (points: what the cast gave). "
+            "CL − SL Recall@1, paired, percentage points [95 % interval] (queries per draw), clear and occluded "
+            "observations together, by range bin and points on the pole.\n",
+        ]
+        for variant, name in (("true", "true centre"), ("detected", "detected centre (the run's detector)")):
+            parts += [f"{name}:\n", markdown(points_grid_style(self.sparse, variant))]
+        placement = self.dir / "07_range_sweep" / "occluded_placement.csv"
+        if placement.exists():
+            parts += [
+                "Share of the pole's returns the occluders left, median [quartiles], and the points left, per share "
+                "asked and distance:\n",
+                markdown(placement_style(pd.read_csv(placement))),
+            ]
+        return parts
+
     def section(self) -> str:
         from spl.config import HEADLINE_PAIR
         from spl.stages.evaluate.tables import paired_style, paper_style, versus_style
@@ -219,6 +284,7 @@ class RunResults:
             "Our rows and the paper's (real NCLT, 359 landmarks; different data, for reference only).\n",
             markdown(paper_style(by_range[by_range["method"].isin(["sl", "cl"])], min_queries=self.few)),
         ]
+        parts += self.sweep_section()
         parts += self._localization()
         parts += [
             "### Stage times\n",
@@ -313,7 +379,7 @@ def verdict_sentence(r: RunResults) -> str:
     return (
         f"- With {r.construction()} (`{r.run_id}`): {verdict}, CL − SL {row['CL − SL, all']} Recall@1 points "
         f"over {row['SPL queries per draw']} SPL queries per draw against {row['landmarks']} landmarks; "
-        f"{near_text}.\n"
+        f"{near_text}.\n" + r.sparse_sentence()
     )
 
 

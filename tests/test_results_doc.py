@@ -59,3 +59,52 @@ def test_every_snapshot_is_a_paper_profile_run_of_committed_code(loaded):
         assert not run.manifest["git"].get("dirty"), f"{run.run_id} was computed with uncommitted changes"
         assert run.manifest["platform"]["mode"] in ("portable", "native")
         assert json.loads((run.dir / "manifest.json").read_text())["stages"]
+
+
+def test_the_sparse_sentence_reads_the_sweeps_cells(results):
+    """07's cells as the verdict states them: a number with its queries, or too few, per band."""
+    import pandas as pd
+
+    base = dict(scale="range bin", range_bin="(5, 10]", distance=float("nan"), method_a="cl", method_b="sl")
+    rows = [
+        {
+            **base,
+            "variant": "true",
+            "band": "1-5",
+            "diff_R@1": 4.321,
+            "diff_R@1_ci_low": -1.04,
+            "diff_R@1_ci_high": 9.96,
+            "n_query": 812.0,
+            "too_few": False,
+        },
+        {
+            **base,
+            "variant": "true",
+            "band": "6-10",
+            "diff_R@1": 0.0,
+            "diff_R@1_ci_low": 0.0,
+            "diff_R@1_ci_high": 0.0,
+            "n_query": 12.0,
+            "too_few": True,
+        },
+        {
+            **base,
+            "variant": "true",
+            "band": "1-5",
+            "range_bin": "> 10",
+            "diff_R@1": -50.0,
+            "diff_R@1_ci_low": -60.0,
+            "diff_R@1_ci_high": -40.0,
+            "n_query": 900.0,
+            "too_few": False,
+        },
+    ]
+    run = results.RunResults.__new__(results.RunResults)
+    run.sparse = pd.DataFrame(rows)
+    assert run.sparse_cell("true", "1-5") == "+4.32 [-1.0, +10.0] (812 queries per draw)"
+    assert run.sparse_cell("true", "6-10") == "too few (12 queries per draw)"
+    assert run.sparse_cell("detected", "1-5") == "not swept"
+    sentence = run.sparse_sentence()
+    assert "1-5 points +4.32 [-1.0, +10.0] (812 queries per draw), 6-10 points too few" in sentence
+    run.sparse = None
+    assert run.sparse_sentence() == "" and run.sparse_cell("true", "1-5") == "not run"
