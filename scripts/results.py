@@ -32,6 +32,7 @@ RESULTS = ROOT / "docs" / "results.md"
 README = ROOT / "README.md"
 SENSITIVITY = ROOT / "docs" / "sensitivity.csv"
 CONSTRUCTION = ROOT / "docs" / "construction_cells.csv"
+WINDOW = ROOT / "docs" / "localize_window.csv"
 #: The paper's claim: CL ahead on sparse poles 5-10 m away; the sweep's cells that test it.
 SPARSE_RANGE, SPARSE_BANDS = "(5, 10]", ("1-5", "6-10")
 BEGIN, END = "<!-- results:headline (scripts/results.py --write) -->", "<!-- /results:headline -->"
@@ -444,7 +445,53 @@ def document(results: list[RunResults], studies: bool = True, localized: list[Ru
     sections = [r.section() for r in results] + [r.localization_section() for r in localized]
     if not studies:
         return "\n".join(parts + sections)
-    return "\n".join(parts + construction_section(CONSTRUCTION) + sections + sensitivity_section(SENSITIVITY))
+    return "\n".join(
+        parts
+        + construction_section(CONSTRUCTION)
+        + sections
+        + window_section(WINDOW)
+        + sensitivity_section(SENSITIVITY)
+    )
+
+
+def _percent(row: pd.Series, name: str) -> str:
+    return f"{row[name]:.1f} [{row[name + '_ci_low']:.1f}, {row[name + '_ci_high']:.1f}]"
+
+
+def window_section(path: Path) -> list[str]:
+    """Localization against the window of travel (docs/localize_window.csv, scripts/window_table.py)."""
+    if not path.exists():
+        return []
+    frame = pd.read_csv(path)
+    middle = (
+        "success_1m" if "success_1m" in frame.columns else next(c for c in frame.columns if c.startswith("success_"))
+    )
+    rows = []
+    for _, d in frame.iterrows():
+        rows.append(
+            {
+                "view": d["view"],
+                "window (m)": f"{d['window_m']:g}",
+                "method": d["method"],
+                f"{middle.removeprefix('success_')} fix, %": _percent(d, middle),
+                "wrong fix, %": _percent(d, "wrong_fix"),
+                "no fix, %": f"{d['no_fix']:.1f}",
+                "median hypotheses": f"{d['median_hypotheses']:.0f}",
+                "m to first fix (median, p90)": (
+                    f"{d['median_m_to_first_fix']:.1f}, {d['p90_m_to_first_fix']:.1f}"
+                    if pd.notna(d.get("median_m_to_first_fix"))
+                    else "–"
+                ),
+            }
+        )
+    return [
+        "## Localization against the window of travel\n",
+        f"`{path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}`, written by `scripts/window_table.py` from "
+        "one 08 per `localize.window_m` on the same run's 01–07 (`spl ablate --vary localize.window_m=… --through "
+        "08_localize`): the poles seen over the last window of travel, placed by odometry with its stated noise, "
+        "localized together. Success within 1 m and 5°, wrong fix and no fix, % of places [95 % interval].\n",
+        markdown(pd.DataFrame(rows)),
+    ]
 
 
 def construction_section(path: Path) -> list[str]:

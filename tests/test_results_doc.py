@@ -108,3 +108,48 @@ def test_the_sparse_sentence_reads_the_sweeps_cells(results):
     assert "1-5 points +4.32 [-1.0, +10.0] (812 queries per draw), 6-10 points too few" in sentence
     run.sparse = None
     assert run.sparse_sentence() == "" and run.sparse_cell("true", "1-5") == "not run"
+
+
+def test_the_window_table_keeps_one_sessions_rows_and_the_section_reads_them(results, tmp_path):
+    import pandas as pd
+
+    spec = importlib.util.spec_from_file_location("spl_window_script", ROOT / "scripts" / "window_table.py")
+    window = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(window)
+    stats = {
+        "success_1m": 80.0,
+        "success_1m_ci_low": 75.0,
+        "success_1m_ci_high": 85.0,
+        "no_fix": 15.0,
+        "no_fix_ci_low": 10.0,
+        "no_fix_ci_high": 20.0,
+        "wrong_fix": 5.0,
+        "wrong_fix_ci_low": 2.0,
+        "wrong_fix_ci_high": 8.0,
+        "median_hypotheses": 41.0,
+        "places": 302,
+    }
+    summary = pd.DataFrame(
+        [
+            {"session": "s1", "view": "all", "method": "sl+map", **stats},
+            {"session": "s1", "view": "all", "method": "raw", **stats},  # not a method the table keeps
+            {"session": "s2", "view": "all", "method": "sl+map", **stats},  # another session
+        ]
+    )
+    first = pd.DataFrame(
+        [
+            {
+                "session": "s1",
+                "view": "all",
+                "method": "sl+map",
+                "median_m_to_first_fix": 0.0,
+                "p90_m_to_first_fix": 42.4,
+                "never_fixed": 0.0,
+            }
+        ]
+    )
+    rows = window.window_rows(summary, first, 20.0, "s1")
+    assert len(rows) == 1 and rows.iloc[0]["window_m"] == 20.0 and rows.iloc[0]["p90_m_to_first_fix"] == 42.4
+    rows.to_csv(tmp_path / "window.csv", index=False)
+    text = "\n".join(results.window_section(tmp_path / "window.csv"))
+    assert "| all | 20 | sl+map | 80.0 [75.0, 85.0] | 5.0 [2.0, 8.0] | 15.0 | 41 | 0.0, 42.4 |" in text
