@@ -66,19 +66,40 @@ class Occluders:
     reflectivity: np.ndarray  # (k,)
 
     def hits(self, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(entry distance, |cos| of incidence, box index) of each ray's nearest box (inf, 0, -1: none)."""
+        """(entry distance, |cos| of incidence, box index) of each ray's nearest box (inf, 0, -1: none).
+
+        An upright box can only be met by a ray whose azimuth lies within its footprint's, as seen
+        from the origin; the slab test runs on those rays alone (a sweep scan's tens of thousands
+        of rays, a box a few degrees wide)."""
+        origin = np.asarray(origin, np.float64)
+        dirs = np.asarray(dirs, np.float64)
         t = np.full(len(dirs), np.inf)
         cos = np.zeros(len(dirs))
         which = np.full(len(dirs), -1, np.int64)
+        azimuth = np.arctan2(dirs[:, 1], dirs[:, 0])
         for i, (x, y, z0, yaw, length, width, height) in enumerate(self.boxes):
             c, s = np.cos(yaw), np.sin(yaw)
             to_box = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # W -> the box's axes
             box = np.array([[-length / 2, length / 2], [-width / 2, width / 2], [z0, z0 + height]])
-            local = to_box @ (np.asarray(origin, np.float64) - [x, y, 0.0])
-            t_i, cos_i = _ray_box(local, dirs.astype(np.float64) @ to_box.T, box)
-            nearer = t_i < t
-            t, cos, which = np.where(nearer, t_i, t), np.where(nearer, cos_i, cos), np.where(nearer, i, which)
+            local = to_box @ (origin - [x, y, 0.0])
+            rays = self._within_footprint(azimuth, local, to_box, box, origin, x, y)
+            t_i, cos_i = _ray_box(local, dirs[rays] @ to_box.T, box)
+            nearer = t_i < t[rays]
+            hit = rays[nearer]
+            t[hit], cos[hit], which[hit] = t_i[nearer], cos_i[nearer], i
         return t, cos, which
+
+    @staticmethod
+    def _within_footprint(azimuth, local, to_box, box, origin, x, y) -> np.ndarray:
+        """The rays whose azimuth lies within the box's footprint's (every ray from inside it)."""
+        if abs(local[0]) <= box[0, 1] and abs(local[1]) <= box[1, 1]:
+            return np.arange(len(azimuth))
+        corners = np.array([[u, v, 0.0] for u in box[0] for v in box[1]]) @ to_box  # box axes -> W
+        centre = np.arctan2(y - origin[1], x - origin[0])
+        corner_azimuth = np.arctan2(corners[:, 1] + y - origin[1], corners[:, 0] + x - origin[0])
+        spread = np.remainder(corner_azimuth - centre + np.pi, 2 * np.pi) - np.pi  # < pi wide: the origin is outside
+        offset = np.remainder(azimuth - centre + np.pi, 2 * np.pi) - np.pi
+        return np.flatnonzero((offset >= spread.min() - 1e-9) & (offset <= spread.max() + 1e-9))
 
 
 @dataclass
