@@ -588,6 +588,8 @@ def test_the_results_script_prints_the_runs_own_numbers(study, tmp_path):
     }
     for name in ("summary", "paired", "wrong_fix", "first_fix"):
         tables[f"localize_{name}"] = pd.read_csv(cfg.run_dir / "08_localize" / f"localize_{name}.csv")
+    for name in ("paired_by_points", "occluded_placement"):
+        tables[f"sweep_{name}"] = pd.read_csv(cfg.run_dir / "07_range_sweep" / f"{name}.csv")
     allowed = set().union(*(_printed_forms(t.to_numpy().ravel()) for t in tables.values()))
     allowed |= _printed_forms(PAPER.select_dtypes("number").to_numpy().ravel()) | {f"{100 / 359:.2f}"}
     recorded = json.loads((cfg.run_dir / "manifest.json").read_text())["stages"].values()
