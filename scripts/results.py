@@ -45,6 +45,7 @@ KEPT = (
     "06_range_analysis/recall_by_range.csv",
     "06_range_analysis/recall_paired.csv",
     "07_range_sweep/paired_by_points.csv",
+    "07_range_sweep/recall_by_points.csv",
     "07_range_sweep/occluded_placement.csv",
     "08_localize/localize_summary.csv",
     "08_localize/localize_paired.csv",
@@ -90,6 +91,8 @@ class RunResults:
         )
         sweep = self.dir / "07_range_sweep" / "paired_by_points.csv"
         self.sparse = pd.read_csv(sweep) if sweep.exists() else None  # 07's CL - SL by range x points
+        recall = sweep.with_name("recall_by_points.csv")
+        self.sparse_recall = pd.read_csv(recall) if recall.exists() else None
         self.upstream: str | None = None  # the run whose 01-07 this one's 08 read, where only 08 is its own
         self.localized_in: str | None = None  # the run whose 08 stands in for this one's (see `load`)
 
@@ -214,8 +217,24 @@ class RunResults:
             return f"too few ({r['n_query']:.0f} queries per draw)"
         return (
             f"{r['diff_R@1']:+.2f} [{r['diff_R@1_ci_low']:+.1f}, {r['diff_R@1_ci_high']:+.1f}] "
-            f"({r['n_query']:.0f} queries per draw)"
+            f"({self._sparse_recalls(variant, band, range_bin)}{r['n_query']:.0f} queries per draw)"
         )
+
+    def _sparse_recalls(self, variant: str, band: str, range_bin: str) -> str:
+        """'SL 12.0 %, CL 9.2 %; ' for one of 07's cells, from recall_by_points.csv ('' without it)."""
+        from spl.config import HEADLINE_PAIR
+
+        if getattr(self, "sparse_recall", None) is None:
+            return ""
+        table = self.sparse_recall
+        rows = table[
+            (table["scale"] == "range bin")
+            & (table["range_bin"] == range_bin)
+            & (table["variant"] == variant)
+            & (table["band"] == band)
+        ].set_index("method")
+        found = [m for m in reversed(HEADLINE_PAIR) if m in rows.index]
+        return ", ".join(f"{m.upper()} {rows.loc[m, 'R@1']:.1f} %" for m in found) + "; " if found else ""
 
     def sparse_sentence(self) -> str:
         """The paper's claim put to 07: CL - SL on poles with few points in (5, 10] m, made sparse by occluders."""

@@ -101,7 +101,12 @@ def test_the_sparse_sentence_reads_the_sweeps_cells(results):
     ]
     run = results.RunResults.__new__(results.RunResults)
     run.sparse = pd.DataFrame(rows)
+    run.sparse_recall = None
     assert run.sparse_cell("true", "1-5") == "+4.32 [-1.0, +10.0] (812 queries per draw)"
+    cell = {"scale": "range bin", "range_bin": "(5, 10]", "variant": "true", "band": "1-5"}
+    run.sparse_recall = pd.DataFrame([{**cell, "method": "cl", "R@1": 9.234}, {**cell, "method": "sl", "R@1": 12.01}])
+    assert run.sparse_cell("true", "1-5") == "+4.32 [-1.0, +10.0] (SL 12.0 %, CL 9.2 %; 812 queries per draw)"
+    run.sparse_recall = None
     assert run.sparse_cell("true", "6-10") == "too few (12 queries per draw)"
     assert run.sparse_cell("detected", "1-5") == "not swept"
     sentence = run.sparse_sentence()
