@@ -24,7 +24,11 @@ import shutil
 import sys
 from pathlib import Path
 
+# isort: off
+import spl  # noqa: F401  (first: SPL_PORTABLE=1 caps NumPy as it loads)
 import pandas as pd
+
+# isort: on
 
 ROOT = Path(__file__).resolve().parents[1]
 SNAPSHOTS = ROOT / "docs" / "runs"
@@ -47,6 +51,7 @@ KEPT = (
     "07_range_sweep/paired_by_points.csv",
     "07_range_sweep/recall_by_points.csv",
     "07_range_sweep/occluded_placement.csv",
+    "07_range_sweep/figures/paired_by_points.png",
     "08_localize/localize_summary.csv",
     "08_localize/localize_paired.csv",
     "08_localize/localize_breakdown.csv",
@@ -236,20 +241,44 @@ class RunResults:
         found = [m for m in reversed(HEADLINE_PAIR) if m in rows.index]
         return ", ".join(f"{m.upper()} {rows.loc[m, 'R@1']:.1f} %" for m in found) + "; " if found else ""
 
+    def sparse_answer(self, variant: str = "true") -> str:
+        """What 07's sparse (5, 10] m cells of one variant support, all bands together."""
+        rows = self.sparse[
+            (self.sparse["scale"] == "range bin")
+            & (self.sparse["range_bin"] == SPARSE_RANGE)
+            & (self.sparse["variant"] == variant)
+            & self.sparse["band"].isin(SPARSE_BANDS)
+        ]
+        if len(rows) < len(SPARSE_BANDS) or rows["too_few"].astype(bool).any():
+            return "too few queries to say"
+        recall = getattr(self, "sparse_recall", None)
+        if recall is not None:
+            cells = recall[
+                (recall["scale"] == "range bin")
+                & (recall["range_bin"] == SPARSE_RANGE)
+                & (recall["variant"] == variant)
+                & recall["band"].isin(SPARSE_BANDS)
+                & recall["method"].isin(["cl", "sl"])
+            ]
+            if len(cells) and (cells["R@1"] < 1.0).all():
+                return "not testable: both identify under 1 % of them (the run's detector finds almost none)"
+        if (rows["diff_R@1_ci_high"] < 0).all():
+            return "no, SL is ahead"
+        if (rows["diff_R@1_ci_low"] > 0).all():
+            return "yes, CL is ahead"
+        return "no difference shown"
+
     def sparse_sentence(self) -> str:
         """The paper's claim put to 07: CL - SL on poles with few points in (5, 10] m, made sparse by occluders."""
         if self.sparse is None:
             return ""
-        cells = {
-            (variant, band): self.sparse_cell(variant, band)
-            for variant in ("true", "detected")
-            for band in SPARSE_BANDS
-        }
-        true = ", ".join(f"{band} points {cells[('true', band)]}" for band in SPARSE_BANDS)
-        detected = ", ".join(f"{band} points {cells[('detected', band)]}" for band in SPARSE_BANDS)
+        bands = " and ".join(f"{b}" for b in SPARSE_BANDS)
+        true = ", ".join(f"{band} points {self.sparse_cell('true', band)}" for band in SPARSE_BANDS)
+        detected = ", ".join(f"{band} points {self.sparse_cell('detected', band)}" for band in SPARSE_BANDS)
         return (
-            f"  On its range sweep's poles made sparse by occluders in {SPARSE_RANGE} m, CL − SL Recall@1 is, "
-            f"at the true centre: {true}; at the detected centre: {detected}.\n"
+            f"  Is CL better than SL on sparse poles at 5–10 m? On its range sweep, where occluders leave poles in "
+            f"{SPARSE_RANGE} m {bands} points: {self.sparse_answer('true')} at the true centre (CL − SL Recall@1 "
+            f"{true}); at the detected centre, {self.sparse_answer('detected')} ({detected}).\n"
         )
 
     def sweep_section(self) -> list[str]:
@@ -266,6 +295,9 @@ class RunResults:
         ]
         for variant, name in (("true", "true centre"), ("detected", "detected centre (the run's detector)")):
             parts += [f"{name}:\n", markdown(points_grid_style(self.sparse, variant))]
+        figure = self.dir / "07_range_sweep" / "figures" / "paired_by_points.png"
+        if figure.exists() and figure.is_relative_to(RESULTS.parent):
+            parts.append(f"![CL − SL per distance and points on the pole]({figure.relative_to(RESULTS.parent)})\n")
         placement = self.dir / "07_range_sweep" / "occluded_placement.csv"
         if placement.exists():
             parts += [

@@ -111,6 +111,16 @@ def test_the_sparse_sentence_reads_the_sweeps_cells(results):
     assert run.sparse_cell("detected", "1-5") == "not swept"
     sentence = run.sparse_sentence()
     assert "1-5 points +4.32 [-1.0, +10.0] (812 queries per draw), 6-10 points too few" in sentence
+    assert run.sparse_answer("true") == "too few queries to say"
+    run.sparse.loc[1, ["diff_R@1", "diff_R@1_ci_low", "diff_R@1_ci_high", "too_few"]] = [3.0, 1.0, 5.0, False]
+    assert run.sparse_answer("true") == "no difference shown"  # the 1-5 interval holds zero
+    run.sparse.loc[0, "diff_R@1_ci_low"] = 0.5
+    assert run.sparse_answer("true") == "yes, CL is ahead"
+    run.sparse.loc[[0, 1], ["diff_R@1_ci_low", "diff_R@1_ci_high"]] = [[-3.0, -1.0], [-4.0, -0.5]]
+    assert run.sparse_answer("true") == "no, SL is ahead"
+    missed = [{**cell, "band": b, "method": m, "R@1": 0.05} for b in ("1-5", "6-10") for m in ("cl", "sl")]
+    run.sparse_recall = pd.DataFrame(missed)
+    assert run.sparse_answer("true").startswith("not testable")
     run.sparse = None
     assert run.sparse_sentence() == "" and run.sparse_cell("true", "1-5") == "not run"
 

@@ -184,9 +184,23 @@ sweep:
   max_landmarks: 0
   effective_share: 0.5
   neighbourhood_m: 4.0
+  occluder_kept_shares:
+  - 0.3
+  - 0.1
+  - 0.03
+  - 0.01
+  occluder_bearings: 1
+  occluder_gap_m: 3.5
+  point_edges:
+  - 5
+  - 10
+  - 30
 localize:
   stride_m: 20.0
   window: 1
+  window_m: 0.0
+  odometry_translation: 0.02
+  odometry_yaw_deg_per_m: 0.1
   top_k: 5
   inlier_m: 1.0
   min_inliers: 3
@@ -197,6 +211,8 @@ localize:
   - 2.0
   draws: 0
   geometry: true
+  map_verified: true
+  two_pole: true
   views:
   - all
   - spl
