@@ -275,8 +275,10 @@ class RunResults:
         bands = " and ".join(f"{b}" for b in SPARSE_BANDS)
         true = ", ".join(f"{band} points {self.sparse_cell('true', band)}" for band in SPARSE_BANDS)
         detected = ", ".join(f"{band} points {self.sparse_cell('detected', band)}" for band in SPARSE_BANDS)
+        sample = self.config.sweep.max_landmarks if hasattr(self, "config") else 0
+        sweep = f"range sweep (a seeded sample of {sample} landmarks)" if sample else "range sweep"
         return (
-            f"  Is CL better than SL on sparse poles at 5–10 m? On its range sweep, where occluders leave poles in "
+            f"  Is CL better than SL on sparse poles at 5–10 m? On its {sweep}, where occluders leave poles in "
             f"{SPARSE_RANGE} m {bands} points: {self.sparse_answer('true')} at the true centre (CL − SL Recall@1 "
             f"{true}); at the detected centre, {self.sparse_answer('detected')} ({detected}).\n"
         )
