@@ -181,9 +181,20 @@ sweep:
   bearings: 4
   candidate_bearings: 72
   clearance_m: 1.0
-  max_landmarks: 0
+  max_landmarks: 80
   effective_share: 0.5
   neighbourhood_m: 4.0
+  occluder_kept_shares:
+  - 0.3
+  - 0.1
+  - 0.03
+  - 0.01
+  occluder_bearings: 1
+  occluder_gap_m: 3.5
+  point_edges:
+  - 5
+  - 10
+  - 30
 localize:
   stride_m: 20.0
   window: 1
