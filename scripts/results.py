@@ -209,12 +209,7 @@ class RunResults:
         """07's CL - SL Recall@1 in one range bin and band of points on the pole, with its queries per draw."""
         if self.sparse is None:
             return "not run"
-        rows = self.sparse[
-            (self.sparse["scale"] == "range bin")
-            & (self.sparse["range_bin"] == range_bin)
-            & (self.sparse["variant"] == variant)
-            & (self.sparse["band"] == band)
-        ]
+        rows = _range_cells(self.sparse, variant, [band], range_bin)
         if rows.empty:
             return "not swept"
         r = rows.iloc[0]
@@ -229,37 +224,22 @@ class RunResults:
         """'SL 12.0 %, CL 9.2 %; ' for one of 07's cells, from recall_by_points.csv ('' without it)."""
         from spl.config import HEADLINE_PAIR
 
-        if getattr(self, "sparse_recall", None) is None:
+        if self.sparse_recall is None:
             return ""
-        table = self.sparse_recall
-        rows = table[
-            (table["scale"] == "range bin")
-            & (table["range_bin"] == range_bin)
-            & (table["variant"] == variant)
-            & (table["band"] == band)
-        ].set_index("method")
+        rows = _range_cells(self.sparse_recall, variant, [band], range_bin).set_index("method")
         found = [m for m in reversed(HEADLINE_PAIR) if m in rows.index]
         return ", ".join(f"{m.upper()} {rows.loc[m, 'R@1']:.1f} %" for m in found) + "; " if found else ""
 
     def sparse_answer(self, variant: str = "true") -> str:
         """What 07's sparse (5, 10] m cells of one variant support, all bands together."""
-        rows = self.sparse[
-            (self.sparse["scale"] == "range bin")
-            & (self.sparse["range_bin"] == SPARSE_RANGE)
-            & (self.sparse["variant"] == variant)
-            & self.sparse["band"].isin(SPARSE_BANDS)
-        ]
+        from spl.config import HEADLINE_PAIR
+
+        rows = _range_cells(self.sparse, variant, SPARSE_BANDS)
         if len(rows) < len(SPARSE_BANDS) or rows["too_few"].astype(bool).any():
             return "too few queries to say"
-        recall = getattr(self, "sparse_recall", None)
-        if recall is not None:
-            cells = recall[
-                (recall["scale"] == "range bin")
-                & (recall["range_bin"] == SPARSE_RANGE)
-                & (recall["variant"] == variant)
-                & recall["band"].isin(SPARSE_BANDS)
-                & recall["method"].isin(["cl", "sl"])
-            ]
+        if self.sparse_recall is not None:
+            cells = _range_cells(self.sparse_recall, variant, SPARSE_BANDS)
+            cells = cells[cells["method"].isin(HEADLINE_PAIR)]
             if len(cells) and (cells["R@1"] < 1.0).all():
                 return "not testable: both identify under 1 % of them (the run's detector finds almost none)"
         if (rows["diff_R@1_ci_high"] < 0).all():
@@ -275,7 +255,7 @@ class RunResults:
         bands = " and ".join(f"{b}" for b in SPARSE_BANDS)
         true = ", ".join(f"{band} points {self.sparse_cell('true', band)}" for band in SPARSE_BANDS)
         detected = ", ".join(f"{band} points {self.sparse_cell('detected', band)}" for band in SPARSE_BANDS)
-        sample = self.config.sweep.max_landmarks if hasattr(self, "config") else 0
+        sample = self.config.sweep.max_landmarks
         sweep = f"range sweep (a seeded sample of {sample} landmarks)" if sample else "range sweep"
         return (
             f"  Is CL better than SL on sparse poles at 5–10 m? On its {sweep}, where occluders leave poles in "
@@ -410,6 +390,16 @@ class RunResults:
                 }
             )
         return pd.DataFrame(rows)
+
+
+def _range_cells(table: pd.DataFrame, variant: str, bands, range_bin: str = SPARSE_RANGE) -> pd.DataFrame:
+    """07's rows (paired_by_points or recall_by_points) of one range bin, variant and bands."""
+    return table[
+        (table["scale"] == "range bin")
+        & (table["range_bin"] == range_bin)
+        & (table["variant"] == variant)
+        & table["band"].isin(list(bands))
+    ]
 
 
 def verdict_table(results: list[RunResults]) -> str:

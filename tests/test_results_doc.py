@@ -99,7 +99,10 @@ def test_the_sparse_sentence_reads_the_sweeps_cells(results):
             "too_few": False,
         },
     ]
+    from spl.config import load_config
+
     run = results.RunResults.__new__(results.RunResults)
+    run.config = load_config("paper")
     run.sparse = pd.DataFrame(rows)
     run.sparse_recall = None
     assert run.sparse_cell("true", "1-5") == "+4.32 [-1.0, +10.0] (812 queries per draw)"
