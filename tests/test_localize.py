@@ -12,7 +12,7 @@ from spl.config import LocalizeConfig, load_config
 from spl.errors import ConfigError
 from spl.stages.localize import constellation, summary
 from spl.stages.localize.constellation import Constellation
-from spl.stages.localize.places import Odometry, observed_poles, odometry_poses, places
+from spl.stages.localize.places import Odometry, observed_poles, odometry_poses, places, view_of
 from spl.stages.localize.pose import (
     DISTINCT_DEG,
     DISTINCT_M,
@@ -482,6 +482,31 @@ def _turning_route():
     yaw = np.arange(5) * 0.2
     xy = np.cumsum(np.stack([2 * np.cos(yaw), 2 * np.sin(yaw)], axis=1), axis=0)
     return pd.DataFrame({"session": "s", "utime": np.arange(5), "x": xy[:, 0], "y": xy[:, 1], "yaw": yaw})
+
+
+def test_a_views_poles_keep_their_rows_in_the_whole_observation_table():
+    # A view keeps some observations; their `row` must still index the whole table (its images and
+    # embeddings), not the view's own positions, or every pole is described by another's image.
+    scans = pd.DataFrame({"session": "s", "utime": [0, 1], "x": [0.0, 1.0], "y": 0.0, "yaw": 0.0})
+    obs = pd.DataFrame(
+        {
+            "obs_id": [10, 11, 12, 13, 14],
+            "session": "s",
+            "utime": [0, 1, 1, 1, 1],
+            "track_id": [1, 2, 3, 4, 5],
+            "landmark_id": -1,
+            "x": [5.0, 6.0, 7.0, 8.0, 9.0],
+            "y": 1.0,
+            "range": 5.0,
+            "is_spl": [False, False, True, False, True],
+        }
+    )
+    where = pd.DataFrame({"place": [0], "session": "s", "utime": [1], "x": [1.0], "y": [0.0], "yaw": [0.0]})
+    spl = observed_poles(where, scans, view_of(obs, obs["is_spl"].to_numpy()), window=1)
+    assert spl["obs_id"].tolist() == [12, 14] and spl["row"].tolist() == [2, 4]
+    np.testing.assert_array_equal(obs["obs_id"].to_numpy()[spl["row"]], spl["obs_id"])
+    every = observed_poles(where, scans, obs, window=1)
+    assert every["row"].tolist() == [1, 2, 3, 4]
 
 
 def test_a_window_in_metres_holds_the_scans_of_that_travel_and_perfect_odometry_is_the_true_frame():

@@ -74,8 +74,14 @@ def observed_poles(
 ) -> pd.DataFrame:
     """Every place's observed poles: its observations' columns plus `place`, `row` (the observation's
     row: its image and embedding) and `rx`, `ry` (the pole in the place's robot frame, through the
-    noisy odometry for an earlier scan's)."""
-    obs = observations.reset_index(drop=True).assign(row=lambda f: np.arange(len(f), dtype=np.int64))
+    noisy odometry for an earlier scan's).
+
+    `row` is the observation's position in `observations`, or, where the frame already carries a
+    `row` column (a view: some of the observations, `view_of`), that column: a filtered frame's own
+    positions would name other observations' images."""
+    obs = observations.reset_index(drop=True)
+    if "row" not in obs:
+        obs = obs.assign(row=np.arange(len(obs), dtype=np.int64))
     blocks = []
     for session_index, (session, mine) in enumerate(places_frame.groupby("session", sort=False)):
         route = scans[scans["session"] == session].sort_values("utime", kind="stable")
@@ -99,6 +105,13 @@ def observed_poles(
     if not blocks:
         return obs.iloc[:0].assign(place=pd.Series(dtype="int64"), rx=pd.Series(dtype=float), ry=pd.Series(dtype=float))
     return pd.concat(blocks, ignore_index=True).sort_values(["session", "place", "obs_id"], kind="stable")
+
+
+def view_of(observations: pd.DataFrame, keep: np.ndarray) -> pd.DataFrame:
+    """The observations a view keeps (`keep`, a mask over them), each with its `row` in the whole
+    table, for `observed_poles`."""
+    rows = np.arange(len(observations), dtype=np.int64)
+    return observations.reset_index(drop=True).assign(row=rows)[np.asarray(keep, bool)]
 
 
 def odometry_poses(poses: np.ndarray, odometry: Odometry, rng: np.random.Generator) -> np.ndarray:

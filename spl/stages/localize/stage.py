@@ -32,7 +32,7 @@ from spl.runs import catalog
 from spl.runs.atomic import write_csv, write_parquet
 from spl.runs.pipeline import StageContext, StageOutput
 from spl.stages.localize import constellation, summary
-from spl.stages.localize.places import Odometry, observed_poles, places
+from spl.stages.localize.places import Odometry, observed_poles, places, view_of
 from spl.stages.localize.pose import map_verified, ransac, top_pair_fix, wrap
 
 RANSAC_STREAM = 11  # a place's hypothesis subset: default_rng([seed, RANSAC_STREAM, draw, place index])
@@ -56,7 +56,7 @@ def compute(ctx: StageContext) -> StageOutput:
     seen = pd.concat(
         [
             observed_poles(
-                where, scans, observations[_in_view(observations, view)], lc.window, lc.window_m, odometry
+                where, scans, view_of(observations, _in_view(observations, view)), lc.window, lc.window_m, odometry
             ).assign(view=view)
             for view in lc.views
         ],
