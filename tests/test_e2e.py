@@ -432,6 +432,7 @@ def test_localization_in_one_process_writes_the_pooled_runs_bytes(study, tmp_pat
         "localize_confidence.csv",
         "localize_wrong_fix.csv",
         "localize_first_fix.csv",
+        "localize_versus_geometry.csv",
     ):
         assert (tmp_path / name).read_bytes() == (first / name).read_bytes(), name
     summary = [

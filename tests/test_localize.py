@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -304,6 +306,45 @@ def test_summary_paired_and_breakdown_tables():
     assert poles["places_per_draw"].sum() == 60  # every place in exactly one bin
     few = poles[poles["places_per_draw"] < 6]
     assert few["too_few"].all() and few["success_1m"].isna().all()
+
+
+def test_a_descriptor_against_geometry_per_bin_by_hand():
+    # 40 places, 2 draws: places 0-19 have 4 poles (geometry fails every other one, the descriptor
+    # never), places 20-39 have 12 (geometry always succeeds, the descriptor on places 20-29 only).
+    rows = []
+    for method, seeds in (("sl+map", [0, 1]), ("geometry", [-1])):
+        for s, draw, place in itertools.product(seeds, (0, 1), range(40)):
+            few = place < 20
+            if method == "geometry":
+                hit = place % 2 == 0 if few else True
+            else:
+                hit = few or place < 30
+            rows.append(
+                dict(
+                    method=method, train_seed=s, seed=draw, session="t", view="all", place=place,
+                    n_poles=4 if few else 12, spl_share=0.0, median_range=np.nan if place == 39 else 12.0,
+                    regularity=0.1, found=True, error_m=0.1 if hit else 50.0, yaw_error_deg=0.0,
+                )
+            )  # fmt: skip
+    frame = summary.outcome_columns(pd.DataFrame(rows), [1.0])
+    table = summary.versus_geometry_table(frame, ["sl+map", "geometry"], 1.0, 400, 0.95, 0, min_places=15)
+    assert set(table["method"]) == {"sl+map"} and set(table["by"]) == set(summary.AMBIGUITY)
+    poles = table[table["by"] == "observed_poles"].set_index("bin_low")
+    four, twelve = poles.loc[4.0], poles.loc[10.0]
+    assert four["places_per_draw"] == 20 and twelve["places_per_draw"] == 20
+    assert four["diff"] == pytest.approx(50.0) and four["method_success"] == 100 and four["geometry_success"] == 50
+    assert twelve["diff"] == pytest.approx(-50.0) and twelve["geometry_success"] == 100
+    # McNemar's discordant counts over 2 training seeds x 2 draws: 10 places each way
+    assert (four["mcnemar_b"], four["mcnemar_c"]) == (40, 0) and (twelve["mcnemar_b"], twelve["mcnemar_c"]) == (0, 40)
+    assert four["verdict"] == "sl+map ahead" and twelve["verdict"] == "geometry ahead"
+    assert four["ci_low"] > 0 and twelve["ci_high"] < 0
+    empty = poles.drop(index=[4.0, 10.0])
+    assert (empty["places_per_draw"] == 0).all() and empty["too_few"].all() and empty["diff"].isna().all()
+    assert (empty["verdict"] == "too few").all()
+    ranges = table[table["by"] == "median_range_m"]
+    assert ranges["places_per_draw"].sum() == 39  # a place without a range is in no bin
+    same = summary.versus_geometry_table(frame.assign(method="geometry"), ["geometry"], 1.0, 400, 0.95, 0, 15)
+    assert same.empty  # geometry is never compared with itself
 
 
 def test_localize_configuration_is_checked():

@@ -214,7 +214,8 @@ def localize_places(run: Run) -> pd.DataFrame:
 
 
 def localize_tables(run: Run) -> dict[str, pd.DataFrame]:
-    """08_localize's tables by name: summary, breakdown, paired (empty frames where a table has no rows)."""
+    """08_localize's tables by name: summary, breakdown, paired, wrong_fix, versus_geometry (empty
+    frames where a table has no rows)."""
 
     def read(name: str) -> pd.DataFrame:
         try:
@@ -226,4 +227,6 @@ def localize_tables(run: Run) -> dict[str, pd.DataFrame]:
     # the confidence trade-off, absent from runs made before 08 wrote it
     held = run.path(LOCALIZE, "localize_wrong_fix.csv").exists()
     tables["wrong_fix"] = read("wrong_fix") if held else pd.DataFrame()
+    held = run.path(LOCALIZE, "localize_versus_geometry.csv").exists()  # likewise
+    tables["versus_geometry"] = read("versus_geometry") if held else pd.DataFrame()
     return tables

@@ -285,6 +285,7 @@ LOCALIZE = Stage(
         "localize_confidence.csv",
         "localize_wrong_fix.csv",
         "localize_first_fix.csv",
+        "localize_versus_geometry.csv",
     ),
     figures=(
         Figure(
@@ -298,6 +299,10 @@ LOCALIZE = Stage(
         Figure(
             "localize_confidence.png",
             "Localization: success against wrong fixes as a fix is accepted only above a confidence margin",
+        ),
+        Figure(
+            "localize_vs_geometry.png",
+            "Localization: each descriptor less pole geometry alone, by what makes geometry ambiguous",
         ),
     ),
     seeded=True,

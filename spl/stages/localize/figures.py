@@ -11,7 +11,7 @@ import pandas as pd
 from spl.runs.pipeline import StageContext
 from spl.stages.figures import method_style, placeholder, save_figure
 from spl.stages.localize import summary
-from spl.stages.localize.tables import VIEW_NAMES
+from spl.stages.localize.tables import VERSUS_SHOWN, VIEW_NAMES
 
 
 def _style(method: str) -> tuple[str, str]:
@@ -42,6 +42,7 @@ def write(ctx: StageContext) -> None:
         "localize_paired.png",
         "fix_errors.png",
         "localize_confidence.png",
+        "localize_vs_geometry.png",
     )
     if places.empty:
         for name in names:
@@ -63,6 +64,9 @@ def write(ctx: StageContext) -> None:
     curve = _read(run_dir / "localize_confidence.csv")
     curve = curve[curve["session"] == session] if len(curve) else curve
     save_figure(confidence_curves(curve, views, middle), ctx.figure("localize_confidence.png"))
+    versus = _read(run_dir / "localize_versus_geometry.csv")
+    versus = versus[versus["session"] == session] if len(versus) else versus
+    save_figure(versus_geometry(versus, views, middle), ctx.figure("localize_vs_geometry.png"))
 
 
 def _read(path) -> pd.DataFrame:
@@ -207,4 +211,50 @@ def confidence_curves(curve: pd.DataFrame, views: list[str], threshold: float) -
             ax.legend(fontsize=7)
     fig.suptitle("Accepting a fix only above a confidence margin: success against wrong fixes")
     fig.tight_layout()
+    return fig
+
+
+def versus_geometry(versus: pd.DataFrame, views: list[str], threshold: float) -> plt.Figure:
+    """Each shown descriptor's success less geometry's on the same places, per bin of what makes
+    geometry ambiguous (summary.AMBIGUITY), one row of panels per view, with the paired intervals;
+    bins with too few places are left out. Above 0: the descriptor helps there."""
+    bys = list(summary.AMBIGUITY)
+    fig, axes = plt.subplots(len(views), len(bys), figsize=(4.6 * len(bys), 3.4 * len(views)), squeeze=False)
+    offsets = dict(zip(VERSUS_SHOWN, (-0.1, 0.1)))
+    for (v, view), (b, by) in itertools.product(enumerate(views), enumerate(bys)):
+        ax = axes[v][b]
+        rows = versus[(versus["view"] == view) & (versus["by"] == by)] if len(versus) else versus
+        labels = [_bin_label(lo, hi, by) for lo, hi in zip(*breakdown_bins(by))]
+        drawn = False
+        for method in VERSUS_SHOWN:
+            g = rows[(rows["method"] == method) & ~rows["too_few"].astype(bool)] if len(rows) else rows
+            if g.empty:
+                continue
+            x = np.searchsorted(breakdown_bins(by)[0], g["bin_low"].to_numpy(np.float64)) + offsets[method]
+            y = g["diff"].to_numpy(np.float64)
+            err = np.vstack([y - g["ci_low"], g["ci_high"] - y])
+            colour, label = _style(method)
+            ax.errorbar(x, y, yerr=err, fmt="o", ms=3, capsize=2, color=colour, label=label)
+            drawn = True
+        if not drawn:
+            ax.text(0.5, 0.5, "too few places in every bin", transform=ax.transAxes, ha="center", color="gray")
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_xticks(np.arange(len(labels)), labels, rotation=30 if by == "spl_share" else 0)
+        ax.set_xlabel(LABELS[by])
+        ax.set_ylabel("descriptor - geometry, % points")
+        ax.grid(alpha=0.3)
+        ax.set_title(VIEW_NAMES.get(view, view), fontsize=9)
+    legend = {}  # a panel with too few places draws nothing: gather the entries from all of them
+    for ax in axes.ravel():
+        for handle, name in zip(*ax.get_legend_handles_labels(), strict=True):
+            legend.setdefault(name, handle)
+    if legend:
+        fig.legend(
+            legend.values(), legend, loc="upper center", ncol=len(legend), fontsize=8, bbox_to_anchor=(0.5, 0.965)
+        )
+    fig.suptitle(
+        f"Where a descriptor beats pole geometry: success within {threshold:g} m, same places, 95 % intervals",
+        fontsize=10,
+    )
+    fig.tight_layout(rect=(0, 0, 1, 0.93 if len(views) == 1 else 0.95))
     return fig

@@ -9,7 +9,9 @@ landmark pairs at the observed separations and consensus from the whole map
 (spl/stages/localize/constellation.py). Landmarks sit where 03_track put their training-session tracks.
 Writes `places.parquet` (one row per method, training seed, draw and place: the poles observed,
 how many the method retrieved, the fix and its errors), `localize_summary.csv`,
-`localize_breakdown.csv`, `localize_paired.csv` (spl/stages/localize/summary.py).
+`localize_breakdown.csv`, `localize_paired.csv`, the confidence trade-off, the distance to a first
+fix and `localize_versus_geometry.csv` (each method against geometry where geometry is ambiguous;
+spl/stages/localize/summary.py).
 """
 
 from __future__ import annotations
@@ -118,6 +120,8 @@ def compute(ctx: StageContext) -> StageOutput:
         ctx.output("localize_paired.csv"), summary.paired_table(result, _pairs(methods), list(lc.success_m), **stats)
     )
     write_csv(ctx.output("localize_first_fix.csv"), summary.first_fix_table(result, where, methods, middle))
+    versus = summary.versus_geometry_table(result, methods, middle, min_places=ev.min_queries, **stats)
+    write_csv(ctx.output("localize_versus_geometry.csv"), versus)
     curve, budgets = summary.tradeoff_table(result, methods, middle)
     write_csv(ctx.output("localize_confidence.csv"), curve)
     write_csv(ctx.output("localize_wrong_fix.csv"), budgets)

@@ -157,8 +157,7 @@ def breakdown_table(
                 continue  # the geometry baseline retrieves nothing
             if field not in g.columns:
                 continue  # places of a run made before 08 recorded it
-            values = g[field].to_numpy(np.float64)
-            bins = np.where(np.isfinite(values), np.searchsorted(edges, values, side="right") - 1, -1)
+            bins = _bin_of(g[field], edges)
             for b in range(len(edges) - 1):
                 low, high = edges[b], edges[b + 1]
                 mine = g[bins == b]
@@ -202,6 +201,84 @@ def paired_table(
             row.update(paired.mcnemar_per_run(np.where(held, ca, np.nan), np.where(held, cb, np.nan)))
             rows.append(row)
     return pd.DataFrame(rows)
+
+
+#: What makes a place ambiguous to pole geometry alone (BREAKDOWNS that are the place's own, the
+#: same for every method): where `versus_geometry_table` compares a descriptor with geometry.
+AMBIGUITY = ("observed_poles", "regularity", "spl_share", "median_range_m")
+
+
+def versus_geometry_table(
+    places: pd.DataFrame,
+    methods: list[str],
+    threshold: float,
+    n_resamples: int,
+    level: float,
+    seed: int,
+    min_places: int,
+) -> pd.DataFrame:
+    """Where a descriptor beats geometry: each method's success at `threshold` less the geometry
+    baseline's on the same places, per session, view, AMBIGUITY breakdown and bin, with the paired
+    bootstrap interval, both successes and McNemar's discordant counts summed over (seed, draw)s.
+    A bin with fewer than `min_places` places shows too few; `verdict` says which is ahead where
+    the interval excludes 0."""
+    rows, column = [], success_column(threshold)
+    for (session, view), mine in places.groupby(["session", "view"], sort=False):
+        geometry = mine[mine["method"] == GEOMETRY]
+        if geometry.empty:
+            continue
+        for method in methods:
+            ours = mine[mine["method"] == method]
+            if method == GEOMETRY or ours.empty:
+                continue
+            for name in AMBIGUITY:
+                field, edges = BREAKDOWNS[name]
+                if field not in mine.columns:
+                    continue  # places of a run made before 08 recorded it
+                bin_a, bin_b = (_bin_of(g[field], edges) for g in (ours, geometry))
+                for b in range(len(edges) - 1):
+                    row = {"session": session, "view": view, "method": method, "by": name}
+                    row.update(bin_low=edges[b], bin_high=edges[b + 1])
+                    sa, sb = ours[bin_a == b], geometry[bin_b == b]
+                    ca, cb = _paired_cubes(sa, sb, column) if len(sa) and len(sb) else (np.zeros((0, 0, 0)),) * 2
+                    held = np.isfinite(ca) & np.isfinite(cb)
+                    n = int(held[0, 0].sum()) if held.size else 0
+                    row.update(places_per_draw=n, too_few=bool(n < min_places))
+                    stats = dict.fromkeys(("diff", "ci_low", "ci_high", "method_success", "geometry_success"))
+                    verdict, b_count, c_count = "too few", 0, 0
+                    if n >= min_places:
+                        ca, cb = np.where(held, ca, np.nan), np.where(held, cb, np.nan)
+                        stats.update(paired.paired_difference(ca, cb, n_resamples, level, seed=seed))
+                        stats.update(
+                            method_success=float(np.nanmean(ca)) * 100, geometry_success=float(np.nanmean(cb)) * 100
+                        )
+                        b_count = int(((ca == 1) & (cb == 0)).sum())
+                        c_count = int(((ca == 0) & (cb == 1)).sum())
+                        verdict = _ahead(stats["ci_low"], stats["ci_high"], method)
+                    row.update(stats)
+                    row.update(mcnemar_b=b_count, mcnemar_c=c_count, verdict=verdict)
+                    rows.append(row)
+    return pd.DataFrame(rows, columns=VERSUS_GEOMETRY_COLUMNS)
+
+
+VERSUS_GEOMETRY_COLUMNS = [
+    "session", "view", "method", "by", "bin_low", "bin_high", "places_per_draw", "too_few",
+    "diff", "ci_low", "ci_high", "method_success", "geometry_success", "mcnemar_b", "mcnemar_c", "verdict",
+]  # fmt: skip
+
+
+def _bin_of(values: pd.Series, edges) -> np.ndarray:
+    """Each row's bin [edge, next edge) of `edges`; -1 where the value is NaN (no pole, no range)."""
+    v = values.to_numpy(np.float64)
+    return np.where(np.isfinite(v), np.searchsorted(edges, v, side="right") - 1, -1)
+
+
+def _ahead(low: float, high: float, method: str) -> str:
+    if low > 0:
+        return f"{method} ahead"
+    if high < 0:
+        return "geometry ahead"
+    return "no difference shown"
 
 
 def _paired_cubes(a: pd.DataFrame, b: pd.DataFrame, column: str) -> tuple[np.ndarray, np.ndarray]:

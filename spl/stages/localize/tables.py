@@ -107,3 +107,85 @@ def wrong_fix_style(budgets: pd.DataFrame, session: str | None = None) -> pd.Dat
             )
         rows.append(out)
     return pd.DataFrame(rows)
+
+
+#: The descriptors a reader sees against geometry: SL and CL verified against the map, as geometry is.
+VERSUS_SHOWN = ("sl+map", "cl+map")
+
+BY_NAMES = {
+    "observed_poles": "poles in view",
+    "regularity": "regularity",
+    "spl_share": "SPL share",
+    "median_range_m": "median range (m)",
+}
+
+
+def bin_label(by: str, low: float, high: float) -> str:
+    """A breakdown bin [low, high) as a reader reads it: poles are counts, the rest intervals."""
+    if by == "observed_poles":
+        if not np.isfinite(high):
+            return f">= {low:g}"
+        return f"{low:g}" if high - low == 1 else f"{low:g}-{high - 1:g}"
+    if not np.isfinite(high):
+        return f">= {low:g}"
+    return f"[{low:g}, {min(high, 1.0) if by in ('spl_share', 'regularity') else high:g})"
+
+
+def versus_geometry_style(versus: pd.DataFrame, session: str | None = None, methods=VERSUS_SHOWN) -> pd.DataFrame:
+    """Per view, shown method, ambiguity breakdown and bin with enough places: the places per draw,
+    both successes and the descriptor's lead over geometry (% points, 95 % interval) with McNemar's
+    discordant counts and the verdict."""
+    if versus.empty:
+        return versus
+    session = session or versus["session"].iloc[0]
+    mine = versus[(versus["session"] == session) & versus["method"].isin(methods) & ~versus["too_few"].astype(bool)]
+    rows = []
+    for _, row in mine.iterrows():
+        rows.append(
+            {
+                "view": row["view"],
+                "method": row["method"],
+                "by": BY_NAMES.get(row["by"], row["by"]),
+                "bin": bin_label(row["by"], row["bin_low"], row["bin_high"]),
+                "places per draw": int(row["places_per_draw"]),
+                "method, %": f"{row['method_success']:.1f}",
+                "geometry, %": f"{row['geometry_success']:.1f}",
+                "method - geometry": f"{row['diff']:+.1f} [{row['ci_low']:+.1f}, {row['ci_high']:+.1f}]",
+                "McNemar b / c": f"{int(row['mcnemar_b'])} / {int(row['mcnemar_c'])}",
+                "verdict": row["verdict"],
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def where_descriptors_help(versus: pd.DataFrame, methods=VERSUS_SHOWN) -> list[str]:
+    """One sentence per test session and view: the bins where a shown descriptor, verified against
+    the map, fixes the robot more often than geometry alone (the interval above 0), those where
+    geometry is ahead, or that neither is shown anywhere."""
+    sentences = []
+    if versus.empty:
+        return sentences
+    shown = versus[versus["method"].isin(methods) & ~versus["too_few"].astype(bool)]
+    for (session, view), g in shown.groupby(["session", "view"], sort=False):
+        where = f"{session}, {VIEW_NAMES.get(view, view)}"
+
+        def cells(rows):
+            return "; ".join(
+                f"{r['method']} at {BY_NAMES.get(r['by'], r['by'])} {bin_label(r['by'], r['bin_low'], r['bin_high'])} "
+                f"{r['diff']:+.1f} [{r['ci_low']:+.1f}, {r['ci_high']:+.1f}]"
+                for _, r in rows.iterrows()
+            )
+
+        ahead = g[g["ci_low"] > 0]
+        behind = g[g["ci_high"] < 0]
+        told = f"{len(g)} cells of {', '.join(dict.fromkeys(BY_NAMES.get(b, b) for b in g['by']))}"
+        if len(ahead):
+            text = f"{where}: a descriptor beats geometry in {len(ahead)} of {told}: {cells(ahead)}"
+        else:
+            text = f"{where}: a descriptor beats geometry in none of {told}"
+        text += f"; geometry is ahead in {len(behind)}"
+        if len(behind):
+            more = ", …" if len(behind) > 3 else ""
+            text += f" ({cells(behind.head(3))}{more})"
+        sentences.append(text + ".")
+    return sentences
