@@ -57,6 +57,8 @@ KEPT = (
     "08_localize/localize_breakdown.csv",
     "08_localize/localize_wrong_fix.csv",
     "08_localize/localize_first_fix.csv",
+    "08_localize/localize_versus_geometry.csv",
+    "08_localize/figures/localize_vs_geometry.png",
 )
 
 
@@ -263,6 +265,71 @@ class RunResults:
             f"{true}); at the detected centre, {self.sparse_answer('detected')} ({detected}).\n"
         )
 
+    def localization_sentence(self) -> str:
+        """Does a pole descriptor help a robot localize, and where (08): SL and CL verified against the
+        map less geometry alone on the same places, per view, and the ambiguity cells where one leads."""
+        if self.localize is None or self.localize["paired"].empty or self.localized_in:
+            return ""
+        from spl.stages.localize import summary
+        from spl.stages.localize.tables import VERSUS_SHOWN, VIEW_NAMES, bin_label
+
+        session, lc = self.config.test_sessions[0], self.config.localize
+        middle = sorted(lc.success_m)[len(lc.success_m) // 2]
+        column = f"diff_{summary.success_column(middle)}"
+        paired = self.localize["paired"]
+        paired = paired[(paired["session"] == session) & (paired["method_b"] == summary.GEOMETRY)]
+        views = []
+        for view in lc.views:
+            rows = paired[(paired["view"] == view) & paired["method_a"].isin(VERSUS_SHOWN)]
+            cells = [
+                f"{r['method_a']} {r[column]:+.1f} [{r[column + '_ci_low']:+.1f}, {r[column + '_ci_high']:+.1f}]"
+                for _, r in rows.iterrows()
+            ]
+            if cells:
+                views.append(f"{VIEW_NAMES.get(view, view)}, " + ", ".join(cells) + self._at_budget(view))
+        versus = self.localize.get("versus_geometry", pd.DataFrame())
+        where = ""
+        if not versus.empty:
+            shown = versus[
+                (versus["session"] == session) & versus["method"].isin(VERSUS_SHOWN) & ~versus["too_few"].astype(bool)
+            ]
+            ahead = shown[shown["ci_low"] > 0]
+            behind = shown[shown["ci_high"] < 0]
+            listed = "; ".join(
+                f"{r.method}, {VIEW_NAMES.get(r.view, r.view)}, {r.by.replace('_', ' ')} "
+                f"{bin_label(r.by, r.bin_low, r.bin_high)}: {r.diff:+.1f} [{r.ci_low:+.1f}, {r.ci_high:+.1f}]"
+                for r in ahead.itertuples()
+            )
+            where = (
+                f"; of {len(shown)} cells of poles in view, regularity, SPL share and range with enough places, a "
+                f"descriptor leads geometry in {len(ahead)}"
+                + (f" ({listed})" if listed else "")
+                + f" and trails it in {len(behind)}"
+            )
+        window = f", poles of the last {lc.window_m:g} m" if lc.window_m else ", one scan's poles"
+        return (
+            f"  Does a pole descriptor help a robot localize? Fixed within {middle:g} m, verified against the map, "
+            f"less pole geometry alone on the same places ({len(lc.views)} views{window}), percentage points: "
+            + "; ".join(views)
+            + where
+            + ".\n"
+        )
+
+    def _at_budget(self, view: str, budget: float = 1.0) -> str:
+        """The success each shown method and geometry keep when only fixes above the margin that holds
+        wrong fixes to `budget` % are accepted (08's wrong_fix table, pooled, no interval)."""
+        from spl.stages.localize import summary
+        from spl.stages.localize.tables import VERSUS_SHOWN
+
+        table = self.localize["wrong_fix"]
+        if table.empty:
+            return ""
+        table = table[(table["session"] == self.config.test_sessions[0]) & (table["view"] == view)]
+        table = table.set_index("method")[f"success_at_wrong_{budget:g}pct"]
+        shown = [m for m in (*VERSUS_SHOWN, summary.GEOMETRY) if m in table.index]
+        cells = ", ".join(f"{m} {'never' if pd.isna(table[m]) else f'{table[m]:.1f} %'}" for m in shown)
+        return f" (accepting only fixes with wrong fixes held to {budget:g} %, pooled: {cells})"
+
     def sweep_section(self) -> list[str]:
         if self.sparse is None:
             return []
@@ -367,6 +434,21 @@ class RunResults:
                     "McNemar's test at the middle distance.\n",
                     markdown(paired_style(self.localize["paired"], thresholds, self.config.test_sessions[0])),
                 ]
+            versus = self.localize.get("versus_geometry", pd.DataFrame())
+            if not versus.empty:
+                from spl.stages.localize.tables import versus_geometry_style, where_descriptors_help
+
+                session = self.config.test_sessions[0]
+                parts += [
+                    "Where a descriptor beats pole geometry alone: SL and CL verified against the map less geometry, "
+                    "on the same places, per bin of what makes geometry ambiguous (bins with too few places left "
+                    "out; success within the middle distance).\n",
+                    "".join(f"- {s}\n" for s in where_descriptors_help(versus[versus["session"] == session])),
+                    markdown(versus_geometry_style(versus, session)),
+                ]
+                figure = self.dir / "08_localize" / "figures" / "localize_vs_geometry.png"
+                if figure.exists() and figure.is_relative_to(RESULTS.parent):
+                    parts.append(f"![descriptor less geometry]({figure.relative_to(RESULTS.parent)})\n")
             first = self.dir / "08_localize" / "localize_first_fix.csv"
             if first.exists():
                 table = pd.read_csv(first)
@@ -423,7 +505,7 @@ def verdict_sentence(r: RunResults) -> str:
     return (
         f"- With {r.construction()} (`{r.run_id}`): {verdict}, CL − SL {row['CL − SL, all']} Recall@1 points "
         f"over {row['SPL queries per draw']} SPL queries per draw against {row['landmarks']} landmarks; "
-        f"{near_text}.\n" + r.sparse_sentence()
+        f"{near_text}.\n" + r.sparse_sentence() + r.localization_sentence()
     )
 
 

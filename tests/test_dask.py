@@ -47,11 +47,84 @@ def _config(root: Path, tmp: Path, name: str, **parallel):
     )
 
 
-def _run(root: Path, tmp: Path, name: str, **parallel) -> Path:
+def _run(root: Path, tmp: Path, name: str, through=PER_SCAN, **parallel) -> Path:
     run = Run.create(_config(root, tmp, name, **parallel))
-    for stage in PER_SCAN:
+    for stage in through:
         run_stage(stage, run, progress=False, figures=False)
     return run.dir
+
+
+#: 05-08 on the cluster: one task per training job, sweep chunk and localization task.
+WHOLE = (*PER_SCAN, stages.TRAIN, stages.EVALUATE, stages.RANGE_SWEEP, stages.LOCALIZE)
+LATER_OUTPUTS = (
+    ("05_train", "sl/seed0/embeddings.npy"),
+    ("05_train", "cl/seed0/embeddings.npy"),
+    ("05_train", "random/seed0/embeddings.npy"),
+    ("06_range_analysis", "recall_by_range.csv"),
+    ("07_range_sweep", "images.npy"),
+    ("07_range_sweep", "occluded_images.npy"),
+    ("07_range_sweep", "ranks.parquet"),
+    ("07_range_sweep", "occluded_ranks.parquet"),
+    ("08_localize", "places.parquet"),
+    ("08_localize", "localize_paired.csv"),
+)
+
+
+@pytest.fixture(scope="module")
+def whole_local(small_twin, tmp_path_factory) -> Path:
+    """The quick study 01-08 on the small twin, on the local pool of 2 workers."""
+    return _run(small_twin, tmp_path_factory.mktemp("whole"), "local", through=WHOLE)
+
+
+def test_training_the_sweep_and_localization_on_dask_write_what_the_local_pool_writes(
+    small_twin, whole_local, tmp_path
+):
+    dask = _run(small_twin, tmp_path, "dask", through=WHOLE, backend="dask")
+    for stage, name in LATER_OUTPUTS:
+        assert (whole_local / stage / name).exists(), f"{stage}/{name}: the test compares nothing"
+        assert digest(dask / stage / name) == digest(whole_local / stage / name), f"{stage}/{name}"
+
+
+def test_a_worker_killed_during_training_changes_nothing(small_twin, whole_local, tmp_path):
+    from spl.compute import dask_backend
+
+    cfg = _config(small_twin, tmp_path, "killed_in_05", backend="dask")
+    run = Run.create(cfg)
+    for stage in PER_SCAN:
+        run_stage(stage, run, progress=False, figures=False)
+    client = dask_backend.client(cfg.parallel, cfg.workers)
+    killed = threading.Event()
+
+    def kill_a_training_worker() -> None:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            busy = {a: t for a, t in client.processing().items() if any("set_up_and_run" in k for k in t)}
+            if busy:
+                victim = next(iter(busy))
+                time.sleep(1.0)  # into its epochs, past the set-up
+                pid = client.run(os.getpid, workers=[victim])[victim]
+                os.kill(pid, signal.SIGKILL)
+                killed.set()
+                return
+            time.sleep(0.01)
+
+    killer = threading.Thread(target=kill_a_training_worker, daemon=True)
+    killer.start()
+    run_stage(stages.TRAIN, run, progress=False, figures=False)
+    killer.join(timeout=5)
+    assert killed.is_set(), "no training worker was busy to kill: the test did not test anything"
+    for name in ("sl/seed0/embeddings.npy", "cl/seed0/embeddings.npy"):
+        assert digest(run.dir / "05_train" / name) == digest(whole_local / "05_train" / name), name
+
+
+def test_a_worker_runs_a_maps_set_up_once_before_its_tasks(monkeypatch):
+    from spl.compute import dask_backend
+
+    calls = []
+    monkeypatch.setattr(dask_backend, "_SET_UP", set())
+    out = [dask_backend._set_up_and_run(abs, item, "map-1", calls.append, ("scene",)) for item in (-1, -2)]
+    out += [dask_backend._set_up_and_run(abs, -3, "map-2", calls.append, ("other",))]
+    assert out == [1, 2, 3] and calls == ["scene", "other"]
 
 
 def test_dask_writes_what_the_local_pool_writes(small_twin, tmp_path):
@@ -118,6 +191,12 @@ def test_bad_parallel_settings_name_the_key():
         load_config("quick", overrides={"parallel.backend": "ray"}).validate()
     with pytest.raises(ConfigError, match="parallel.scheduler must be a scheduler address"):
         load_config("quick", overrides={"parallel.scheduler": "localhost"}).validate()
+    for bad in ("GPU", "GPU=none", "=1", "GPU=0"):
+        with pytest.raises(ConfigError, match="parallel.train_resources must be NAME=AMOUNT"):
+            load_config("quick", overrides={"parallel.train_resources": bad}).validate()
+    ok = load_config("quick", overrides={"parallel.train_resources": "GPU=1, MEMORY=2e9"}).parallel
+    assert ok.resources_of_training() == {"GPU": 1.0, "MEMORY": 2e9}
+    assert load_config("quick").parallel.resources_of_training() == {}
 
 
 def test_the_local_backend_never_imports_dask(tmp_path):

@@ -66,15 +66,6 @@ def test_imap_sets_the_workers_up_and_forked_workers_inherit_what_cannot_be_pick
             assert not _HELD and all(threads and set(threads) == {1} for _, threads in out)
 
 
-def test_imap_refuses_an_initializer_on_dask():
-    from spl.config import ParallelConfig
-
-    with pytest.raises(ValueError, match="initializer needs the local backend"):
-        list(
-            parallel.imap(abs, [1], workers=2, backend=ParallelConfig(backend="dask"), initializer=_hold, initargs=(1,))
-        )
-
-
 def test_the_twins_spawned_casters_run_one_blas_thread(tmp_path):
     scene = tmp_path / "scene.npz"
     np.savez(

@@ -112,3 +112,62 @@ def check_reachable(backend: ParallelConfig, workers: int, folders: list[str]) -
                 "needs the session folders under the same path (a shared filesystem or identical copies)"
                 + (f"; {len(missing) - 1} more workers too" if len(missing) > 1 else "")
             )
+
+
+#: The set-ups a worker process has run (`_set_up_and_run`), by the key of the map that asked for them.
+_SET_UP: set[str] = set()
+
+
+def _set_up_and_run(fn: Callable, item, key: str, initializer: Callable, initargs: tuple):
+    """fn(item) on a worker, after `initializer(*initargs)` once per worker and map (`key`): what a
+    local pool's initializer does once per process."""
+    if key not in _SET_UP:
+        initializer(*initargs)
+        _SET_UP.add(key)
+    return fn(item)
+
+
+def imap_set_up(
+    fn: Callable,
+    items: Iterable,
+    backend: ParallelConfig,
+    workers: int,
+    initializer: Callable,
+    initargs: tuple,
+    resources: dict[str, float] | None = None,
+) -> Iterator:
+    """fn(item) in item order, one task per item, each worker set up by `initializer(*initargs)`
+    before its first task of this map: the arguments are sent to every worker once (scattered),
+    not with every task. At most `max_in_flight` tasks in flight (0: 4 per worker); `resources`
+    (e.g. {"GPU": 1}) are what each task needs of a worker (`dask worker --resources GPU=1`). A
+    task whose worker dies is rerun elsewhere (`allowed_failures`): set-up and task run there again."""
+    import uuid
+
+    made = client(backend, workers)
+    n_workers = max(len(made.scheduler_info().get("workers", {})), 1)
+    limit = backend.max_in_flight or 4 * n_workers
+    key = uuid.uuid4().hex
+    [shared] = made.scatter([initargs], broadcast=True, hash=False)
+    pending: deque = deque()
+    iterator = iter(items)
+    try:
+        while True:
+            item = next(iterator, _END)
+            if item is not _END:
+                task = made.submit(
+                    _set_up_and_run, fn, item, key, initializer, shared, pure=False, resources=resources or None
+                )
+                pending.append(task)
+            if pending and (len(pending) >= limit or item is _END):
+                oldest = pending.popleft()
+                yield oldest.result()
+                oldest.release()
+            if item is _END and not pending:
+                return
+    finally:
+        for task in pending:  # after a failure or an early stop: the rest are not wanted
+            task.cancel()
+        shared.release()
+
+
+_END = object()

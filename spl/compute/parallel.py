@@ -94,16 +94,21 @@ def imap(
     """Yield fn(item) for every item, in order, on `workers` processes (or the Dask cluster).
 
     `initializer(*initargs)` sets up each local worker once (and this process, with one worker):
-    forked, the workers inherit `initargs` without pickling them. Not with Dask. It must not
-    raise: `multiprocessing.Pool` replaces a worker whose initializer failed, over and over."""
+    forked, the workers inherit `initargs` without pickling them; on Dask they are sent to every
+    worker once, and the items go one task each. It must not raise: `multiprocessing.Pool`
+    replaces a worker whose initializer failed, over and over."""
     bar = tqdm(total=total, desc=desc, disable=not progress_enabled(progress), unit="scan")
     try:
         if backend is not None and backend.backend == "dask":
-            if initializer is not None:
-                raise ValueError("parallel.imap: an initializer needs the local backend, not Dask")
             from spl.compute import dask_backend
 
-            for result in dask_backend.imap(fn, items, backend, workers, chunksize):
+            if initializer is not None:
+                results = dask_backend.imap_set_up(
+                    fn, items, backend, workers, _start_dask_worker, (initializer, initargs)
+                )
+            else:
+                results = dask_backend.imap(fn, items, backend, workers, chunksize)
+            for result in results:
                 yield result
                 bar.update()
             return
@@ -131,6 +136,11 @@ def _start_worker(initializer: Callable[..., None] | None, initargs: tuple) -> N
     one_thread_per_worker()
     if initializer is not None:
         initializer(*initargs)
+
+
+def _start_dask_worker(initializer: Callable[..., None], initargs: tuple) -> None:
+    one_thread_per_worker()  # the nanny's environment did this at start; the limit is per process
+    initializer(*initargs)
 
 
 def check_reachable(backend: ParallelConfig | None, workers: int, folders: Sequence[str | os.PathLike]) -> None:
@@ -176,6 +186,8 @@ def imap_spawned(
     initargs: tuple = (),
     env: dict[str, str] | None = None,
     keep_freed_memory: bool = False,
+    backend: ParallelConfig | None = None,
+    resources: dict[str, float] | None = None,
 ) -> Iterator[R]:
     """Yield fn(item) for every item, in order, from `workers` fresh (spawned) processes, each
     set up once by `initializer(*initargs)` (load a scene, fix thread counts); streaming.
@@ -185,7 +197,16 @@ def imap_spawned(
     (they inherit it) and restored after. `keep_freed_memory`: the workers keep freed blocks for
     the next arrays of their size (spl/compute/heap.py; `fn` gives them back with `heap.release_freed_memory`
     where a worker must not hold them between items). One worker or one item runs in this process,
-    whose heap is left as it is: it goes on to other work."""
+    whose heap is left as it is: it goes on to other work.
+
+    With `backend` Dask, one task per item on the cluster, each worker set up once per map
+    (`dask_backend.imap_set_up`; `resources`: what a task needs of a worker, e.g. {"GPU": 1}). `env`
+    is then the workers' own (the nanny's, set when they started) and freed memory is left to them."""
+    if backend is not None and backend.backend == "dask":
+        from spl.compute import dask_backend
+
+        yield from dask_backend.imap_set_up(fn, items, backend, workers, initializer, initargs, resources)
+        return
     if workers <= 1 or len(items) <= 1:
         initializer(*initargs)
         for item in items:

@@ -557,6 +557,17 @@ class ParallelConfig(Section):
     max_in_flight: int = 0  # dask: tasks submitted ahead of the one being written; 0 = 4 per worker
     allowed_failures: int = 3  # dask: a task whose worker died is retried on others this many times
     connect_timeout_s: float = 10.0  # dask: how long to wait for the scheduler at `scheduler`
+    # dask: what one 05 training job needs of a worker, e.g. "GPU=1": only workers started with
+    # `dask worker --resources GPU=1` take training; "" = any worker
+    train_resources: str = ""
+
+    def resources_of_training(self) -> dict[str, float]:
+        """`train_resources` as Dask's resources ({"GPU": 1.0}; empty: none asked)."""
+        out = {}
+        for part in filter(None, (p.strip() for p in self.train_resources.split(","))):
+            name, _, amount = part.partition("=")
+            out[name.strip()] = float(amount)
+        return out
 
     def check(self) -> None:
         if self.backend not in BACKENDS:
@@ -566,6 +577,17 @@ class ParallelConfig(Section):
                 f"parallel.scheduler must be a scheduler address such as tcp://host:8786 (or empty), "
                 f"got '{self.scheduler}'"
             )
+        for part in filter(None, (p.strip() for p in self.train_resources.split(","))):
+            name, equals, amount = part.partition("=")
+            try:
+                ok = bool(name.strip()) and bool(equals) and float(amount) > 0
+            except ValueError:
+                ok = False
+            if not ok:
+                raise ConfigError(
+                    f"parallel.train_resources must be NAME=AMOUNT pairs separated by commas (e.g. GPU=1), "
+                    f"got '{self.train_resources}'"
+                )
         if self.max_in_flight < 0 or self.allowed_failures < 0 or self.connect_timeout_s <= 0:
             raise ConfigError(
                 "parallel.max_in_flight and parallel.allowed_failures must be >= 0, parallel.connect_timeout_s > 0"

@@ -94,7 +94,14 @@ def compute(ctx: StageContext) -> StageOutput:
     workers = config.workers if "fork" in multiprocessing.get_all_start_methods() else 1
     try:
         results = parallel.imap(
-            _localize_task, tasks, workers=workers, chunksize=1, progress=False, initializer=_share, initargs=(inputs,)
+            _localize_task,
+            tasks,
+            workers=workers,
+            chunksize=1,
+            progress=False,
+            initializer=_share,
+            initargs=(inputs,),
+            backend=config.parallel,
         )
         done = list(results)
     finally:

@@ -80,6 +80,7 @@ def sweep_ranks(run: Run, config: Config, observations: pd.DataFrame, images_pat
         # after draw; each task gives back what it freed, so a worker holds its draws' images and one
         # task's arrays at most
         keep_freed_memory=True,
+        backend=config.parallel,
     )
     try:
         frames = in_draw_order(tasks, list(out))

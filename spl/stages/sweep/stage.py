@@ -224,7 +224,12 @@ def _observe_all(
         tmp = stack.enter_context(atomic_path(ctx.output("occluded_images.npy")))
         occluded = stack.enter_context(NpyRowWriter(tmp, (n_copies, *image_shape), np.uint8))
         done = parallel.imap_spawned(
-            casting.observe_chunk, chunks, workers=workers, initializer=setup, initargs=setup_args
+            casting.observe_chunk,
+            chunks,
+            workers=workers,
+            initializer=setup,
+            initargs=setup_args,
+            backend=config.parallel if workers > 1 else None,  # on Dask the workers read the scene by path
         )
         for part in done:
             images.write(np.arange(2 * part.first, 2 * part.first + len(part.images)), part.images)

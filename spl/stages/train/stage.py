@@ -98,6 +98,7 @@ def compute(ctx: StageContext) -> StageOutput:
             f"observations in session {config.encoder_session}; {jobs[0].method} needs at least 2"
         )
     workers = 1 if pick_device(cfg.device).type == "cuda" else config.workers  # one GPU: one job at a time
+    # on Dask: one task per method and seed, on the workers that have `parallel.train_resources`
     seconds = parallel.imap_spawned(
         train_and_embed,
         jobs,
@@ -110,6 +111,8 @@ def compute(ctx: StageContext) -> StageOutput:
         # job at once, six epochs of the paper run, 33.5 s against 30.3 s, 5.1 s in the kernel against
         # 1.8 s, the same weights and ~650 MB peak each); each job gives them back at its end
         keep_freed_memory=True,
+        backend=config.parallel,
+        resources=config.parallel.resources_of_training(),
     )
     for job, elapsed in zip(jobs, seconds):
         out.counts[f"{job.method}_seed{job.k}_seconds"] = round(elapsed, 2)
