@@ -1,17 +1,20 @@
-"""Dask's overhead: 02_detect and 04_pole_image on the quick profile, local pool against Dask, same run.
+"""Dask's overhead: the quick profile's stages on the local pool against Dask, same run.
 
     python benchmarks/bench_dask.py [--root data/twin/quick] [--workers 2] [--repeat 2]
+                                    [--stages detect,image,train,sweep,localize]
 
-Runs the two stages end to end (`run_stage`, figures left out) in fresh run folders under a
-temporary directory, first with `parallel.backend: local` (`workers` processes), then with
-`dask` (a LocalCluster of `workers` processes, started before timing: a run starts it once),
-and prints scans (local maps / images) per second for each and the ratio of Dask's time to the
-local pool's. The best of `--repeat` runs counts (the machine's other load only adds time).
+Runs the study once per backend in fresh run folders under a temporary directory, first with
+`parallel.backend: local` (`workers` processes), then with `dask` (a LocalCluster of `workers`
+processes, started before timing: a run starts it once), then times each asked stage's compute
+again (figures left out) and prints its seconds for each backend and the ratio of Dask's time to
+the local pool's (scans or images per second for 02 and 04). The best of `--repeat` runs counts
+(the machine's other load only adds time).
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -25,6 +28,9 @@ from spl.runs.pipeline import StageContext, run_stage
 
 def _time_stage(stage, run: Run) -> float:
     module = __import__(stage.module, fromlist=["compute"])
+    if stage is stages.TRAIN:  # its jobs resume from a finished encoder's checkpoint: train them again
+        for folder in (run.dir / stage.name).glob("*/seed*"):
+            shutil.rmtree(folder)
     start = time.perf_counter()
     module.compute(StageContext(stage, run, force=True, progress=False))
     return time.perf_counter() - start
@@ -35,7 +41,10 @@ def main() -> None:
     parser.add_argument("--root", default="data/twin/quick", help="NCLT-layout root (default: the quick twin)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--stages", default="detect,image,train,sweep,localize", help="verbs of the timed stages")
     args = parser.parse_args()
+    timed = [stages.BY_VERB[verb] for verb in args.stages.split(",")]
+    last = max(stages.STAGES.index(s) for s in timed)
     with tempfile.TemporaryDirectory() as tmp:
         seconds: dict[str, dict[str, float]] = {}
         work: dict[str, int] = {}
@@ -51,22 +60,20 @@ def main() -> None:
                 },
             )
             run = Run.create(cfg)
-            for stage in (stages.DECODE, stages.DETECT, stages.TRACK):
-                run_stage(stage, run, progress=False)  # inputs of the timed stages (and the cluster's start)
-            seconds[backend] = {
-                stage.name: min(_time_stage(stage, run) for _ in range(args.repeat))
-                for stage in (stages.DETECT, stages.POLE_IMAGE)
-            }
+            for stage in stages.STAGES[: last + 1]:  # inputs of the timed stages (and the cluster's start)
+                run_stage(stage, run, progress=False, figures=False)
+            seconds[backend] = {stage.name: min(_time_stage(stage, run) for _ in range(args.repeat)) for stage in timed}
             work[stages.DETECT.name] = len(catalog.scans(run))  # every scan is read once, in its local map
             work[stages.POLE_IMAGE.name] = int(sum(c.get("images", 0) for c in _counts(run, stages.POLE_IMAGE)))
     print(f"quick profile, {args.workers} workers, best of {args.repeat}")
-    for name in (stages.DETECT.name, stages.POLE_IMAGE.name):
+    for name in (stage.name for stage in timed):
         local, dask = seconds["local"][name], seconds["dask"][name]
-        unit = "scans" if name == stages.DETECT.name else "images"
-        print(
-            f"{name:14s} local {local:6.2f} s ({work[name] / local:7.0f} {unit}/s)   "
-            f"dask {dask:6.2f} s ({work[name] / dask:7.0f} {unit}/s)   dask / local = {dask / local:.2f}x"
+        unit = {stages.DETECT.name: "scans", stages.POLE_IMAGE.name: "images"}.get(name)
+        rates = (
+            (f" ({work[name] / local:7.0f} {unit}/s)", f" ({work[name] / dask:7.0f} {unit}/s)") if unit else ("", "")
         )
+        ratio = f"dask / local = {dask / local:.2f}x"
+        print(f"{name:18s} local {local:7.2f} s{rates[0]}   dask {dask:7.2f} s{rates[1]}   {ratio}")
 
 
 def _counts(run: Run, stage) -> list[dict]:

@@ -595,6 +595,7 @@ def window_section(path: Path) -> list[str]:
     for _, d in frame.iterrows():
         rows.append(
             {
+                "construction": d.get("construction", ""),
                 "view": d["view"],
                 "window (m)": f"{d['window_m']:g}",
                 "method": d["method"],

@@ -2,9 +2,10 @@
 
     .venv/bin/python scripts/window_table.py OUT.csv RUN_DIR [RUN_DIR ...]
 
-Each RUN_DIR is one run of the same study with another `localize.window_m` (e.g. the variants of
-`spl ablate --profile paper --vary localize.window_m=0,10,20,50 --through 08_localize`, whose 01-07
-are the base run's). One row per window, view and method (the map-verified descriptors, the
+Each RUN_DIR is one run with some `localize.window_m` (e.g. the variants of `spl ablate --profile
+paper --vary localize.window_m=0,10,20,50 --through 08_localize`, whose 01-07 are the base run's);
+runs of several constructions (detector and local map) are told apart by a `construction` column.
+One row per construction, window, view and method (the map-verified descriptors, the
 candidates-only ones and geometry alone): success within each of `localize.success_m`, no fix and
 wrong fix with their intervals (08's localize_summary.csv, the test session), and from
 localize_first_fix.csv the median and 90th percentile of the route distance to the first correct fix.
@@ -25,7 +26,9 @@ import pandas as pd
 METHODS = ("sl+map", "cl+map", "geometry", "sl", "cl")
 
 
-def window_rows(summary: pd.DataFrame, first_fix: pd.DataFrame | None, window: float, session: str) -> pd.DataFrame:
+def window_rows(
+    summary: pd.DataFrame, first_fix: pd.DataFrame | None, window: float, session: str, construction: str = ""
+) -> pd.DataFrame:
     """One window's rows: `summary` and `first_fix` are 08's tables, kept for `session` and METHODS."""
     mine = summary[(summary["session"] == session) & summary["method"].isin(METHODS)]
     keep = ["view", "method", "places"] + [
@@ -39,7 +42,9 @@ def window_rows(summary: pd.DataFrame, first_fix: pd.DataFrame | None, window: f
             ["view", "method", "median_m_to_first_fix", "p90_m_to_first_fix", "never_fixed"]
         ]
         out = out.merge(fix, on=["view", "method"], how="left")
-    return out[["window_m", *[c for c in out.columns if c != "window_m"]]]
+    out = out.assign(construction=construction)
+    first = ["construction", "window_m"]
+    return out[[*first, *[c for c in out.columns if c not in first]]]
 
 
 def main() -> None:
@@ -47,6 +52,7 @@ def main() -> None:
     parser.add_argument("out", type=Path)
     parser.add_argument("runs", nargs="+", type=Path)
     args = parser.parse_args()
+    from spl.app.construction import construction_label
     from spl.runs.artifacts import Run
     from spl.runs.atomic import write_csv
 
@@ -63,9 +69,11 @@ def main() -> None:
                 pd.read_csv(first) if first.exists() else None,
                 run.config.localize.window_m,
                 run.config.test_sessions[0],
+                construction_label(run),
             )
         )
-    table = pd.concat(frames, ignore_index=True).sort_values(["view", "window_m"], kind="stable")
+    order = ["construction", "view", "window_m"]
+    table = pd.concat(frames, ignore_index=True).sort_values(order, kind="stable")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_csv(args.out, table)
     print(table.round(1).to_string(index=False))
