@@ -161,3 +161,22 @@ def test_a_twin_key_writes_a_variant_twin_that_differs_only_in_that_parameter(sm
     with pytest.raises(ConfigError, match="twin parameters vary the twin"):
         real = load_config("quick", overrides={**overrides, "data.source": "nclt"})
         variant_config(real, "twin.range_noise_m", 2 * noise, None, overrides)
+
+
+def test_an_ablation_runs_only_the_stages_its_last_one_needs():
+    from spl import stages
+
+    names = [s.name for s in stages.upstream("08_localize")]
+    assert names == [
+        "01_decode",
+        "02_detect",
+        "03_track",
+        "04_pole_image",
+        "05_train",
+        "06_range_analysis",
+        "08_localize",
+    ]
+    assert [s.name for s in stages.upstream(stages.RANGE_SWEEP)] == [
+        "01_decode", "02_detect", "03_track", "04_pole_image", "05_train", "06_range_analysis", "07_range_sweep"
+    ]  # fmt: skip
+    assert [s.name for s in stages.upstream("decode")] == ["01_decode"]

@@ -83,3 +83,27 @@ def test_a_retired_key_is_ignored_with_a_warning():
         cfg = load_config("quick", overrides={"image.chunk_size": 4096})
     assert not hasattr(cfg.image, "chunk_size")
     assert any("image.chunk_size" in str(w.message) and "retired" in str(w.message) for w in caught)
+
+
+def test_a_killed_command_leaves_no_temporary_file(tmp_path):
+    # `kill` (SIGTERM) unwinds through the files being written, as Ctrl-C does
+    import signal
+    import subprocess
+    import sys
+
+    code = (
+        "import os, signal, time\n"
+        "from spl.app import cli\n"
+        "from spl.runs.atomic import atomic_path\n"
+        "signal.signal(signal.SIGTERM, cli._terminated)\n"
+        f"with atomic_path({str(tmp_path / 'big.npy')!r}) as tmp:\n"
+        "    tmp.write_bytes(b'x' * 1000)\n"
+        "    print('writing', flush=True)\n"
+        "    time.sleep(60)\n"
+    )
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert child.stdout.readline().strip() == "writing"
+    assert [p.name for p in tmp_path.iterdir()] == [f".big.npy.tmp-{child.pid}"]
+    child.send_signal(signal.SIGTERM)
+    assert child.wait(timeout=30) == 128 + signal.SIGTERM
+    assert list(tmp_path.iterdir()) == []

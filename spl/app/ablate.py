@@ -10,7 +10,8 @@ record is copied into the variant's manifest with `linked_from`. The first stage
 and every stage after it are computed in the variant, without figures (what an ablation compares
 is the table; a variant's notebook or `spl <verb> --run-id <variant>` draws them, reusing its
 outputs). Stages run up to `--through` (default 06_range_analysis: 07 is the twin's sweep, long
-on the paper profile).
+on the paper profile), and only those it needs (`stages.upstream`: `--through 08_localize` runs
+01-06 and 08, not 07, which 08 does not read).
 
 Several keys that change together are one ablation: `--vary train.augment_dropout+train.augment_shift_deg=0.1+3,0+0`
 sets both keys per value.
@@ -172,7 +173,7 @@ def run_variant(base: Run, config: Config, value, through: stages.Stage, progres
 
     run = Run.create(config)
     linked, computed = [], []
-    for stage in stages.STAGES[: stages.STAGES.index(through) + 1]:
+    for stage in stages.upstream(through):
         module = importlib.import_module(stage.module)
         base_record = base.recorded(stage)
         same = base_record is not None and base_record.get("cache_key") == cache_key(stage, run, module)
@@ -203,7 +204,7 @@ def ablate(
         raise ConfigError(f"--seeds {seeds}: expected 1 to the base run's train.seeds ({base_config.train.seeds})")
     last = stages.get(through)
     base = Run.create(base_config)
-    for stage in stages.STAGES[: stages.STAGES.index(last) + 1]:
+    for stage in stages.upstream(last):
         run_stage(stage, base, progress=progress)
     variants = []
     for value in values:

@@ -7,6 +7,7 @@ calls the same functions the notebooks call.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -212,11 +213,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # a `kill` (SIGTERM) unwinds like Ctrl-C: every file being written is removed by its `finally`
+    # (spl.runs.atomic) instead of staying behind as a temporary file of gigabytes
+    signal.signal(signal.SIGTERM, _terminated)
     try:
         return args.fn(args)
     except SplError as exc:
         print(f"spl {args.command}: error: {exc}", file=sys.stderr)
         return 2
+
+
+def _terminated(signum, frame) -> None:
+    raise SystemExit(128 + signum)
 
 
 if __name__ == "__main__":

@@ -314,6 +314,18 @@ BY_NAME = {s.name: s for s in STAGES}
 BY_VERB = {s.verb: s for s in STAGES}
 
 
+def upstream(stage: Stage | str) -> tuple[Stage, ...]:
+    """The stages `stage` needs, itself included, in run order: what it reads and, recursively,
+    what those read (08_localize needs 01-06, not 07's sweep)."""
+    wanted, todo = set(), [get(stage)]
+    while todo:
+        current = todo.pop()
+        if current.name not in wanted:
+            wanted.add(current.name)
+            todo += [BY_NAME[name] for name in current.reads]
+    return tuple(s for s in STAGES if s.name in wanted)
+
+
 def get(stage: Stage | str) -> Stage:
     """A stage by its object, name ("02_detect") or verb ("detect")."""
     if isinstance(stage, Stage):

@@ -7,6 +7,7 @@ parallel:
   max_in_flight: 0
   allowed_failures: 3
   connect_timeout_s: 10.0
+  train_resources: ''
 output_root: /work/main/runs
 run_id: ''
 data:

@@ -7,6 +7,7 @@ parallel:
   max_in_flight: 0
   allowed_failures: 3
   connect_timeout_s: 10.0
+  train_resources: ''
 output_root: /work/main/runs
 run_id: paper_pipeline
 data:
@@ -181,7 +182,7 @@ sweep:
   bearings: 4
   candidate_bearings: 72
   clearance_m: 1.0
-  max_landmarks: 80
+  max_landmarks: 0
   effective_share: 0.5
   neighbourhood_m: 4.0
   occluder_kept_shares:
