@@ -538,10 +538,41 @@ def construction_sentence(path: Path) -> str:
     )
 
 
+def window_sentence(path: Path, method: str = "sl+map") -> str:
+    """Where a descriptor helps as the robot drives on (docs/localize_window.csv): `method` less
+    geometry alone per construction, view and window, with the paired intervals, in words."""
+    if not path.exists():
+        return ""
+    frame = pd.read_csv(path)
+    if "vs_geometry" not in frame.columns:
+        return ""
+    from spl.stages.localize.tables import VIEW_NAMES
+
+    frame = frame[frame["method"] == method]
+    parts = []
+    for (construction, view), g in frame.groupby(["construction", "view"], sort=False):
+        cells = ", ".join(
+            f"{r.window_m:g} m {r.vs_geometry:+.1f} [{r.vs_geometry_ci_low:+.1f}, {r.vs_geometry_ci_high:+.1f}]"
+            for r in g.sort_values("window_m").itertuples()
+        )
+        ahead = g[g["vs_geometry_ci_low"] > 0]["window_m"]
+        verdict = f"ahead at {', '.join(f'{w:g}' for w in ahead)} m" if len(ahead) else "never ahead"
+        parts.append(f"{construction}, {VIEW_NAMES.get(view, view)}: {cells} ({verdict})")
+    return (
+        f"- And as the robot drives on, poles of the last 0–50 m put together by odometry "
+        f"(`{path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}`), {method} less geometry alone, "
+        "fixed within 1 m, percentage points: " + "; ".join(parts) + ".\n"
+    )
+
+
 def headline_block(results: list[RunResults]) -> str:
     stamps = "; ".join(f"`{r.run_id}`: {r.stamp()}" for r in results)
     return (
-        f"{BEGIN}\n" + "".join(verdict_sentence(r) for r in results) + construction_sentence(CONSTRUCTION) + "\n"
+        f"{BEGIN}\n"
+        + "".join(verdict_sentence(r) for r in results)
+        + window_sentence(WINDOW)
+        + construction_sentence(CONSTRUCTION)
+        + "\n"
         "Recall@1 (%) of SPL queries against every common landmark, mean [95 % interval over training seeds, "
         "database draws and queries]; CL − SL paired on the same queries (percentage points; the (5, 10] m "
         "column gives its queries per draw).\n\n"
@@ -602,6 +633,11 @@ def window_section(path: Path) -> list[str]:
                 f"{middle.removeprefix('success_')} fix, %": _percent(d, middle),
                 "wrong fix, %": _percent(d, "wrong_fix"),
                 "no fix, %": f"{d['no_fix']:.1f}",
+                "less geometry, points": (
+                    f"{d['vs_geometry']:+.1f} [{d['vs_geometry_ci_low']:+.1f}, {d['vs_geometry_ci_high']:+.1f}]"
+                    if pd.notna(d.get("vs_geometry"))
+                    else "–"
+                ),
                 "median hypotheses": f"{d['median_hypotheses']:.0f}",
                 "m to first fix (median, p90)": (
                     f"{d['median_m_to_first_fix']:.1f}, {d['p90_m_to_first_fix']:.1f}"

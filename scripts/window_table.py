@@ -7,8 +7,10 @@ paper --vary localize.window_m=0,10,20,50 --through 08_localize`, whose 01-07 ar
 runs of several constructions (detector and local map) are told apart by a `construction` column.
 One row per construction, window, view and method (the map-verified descriptors, the
 candidates-only ones and geometry alone): success within each of `localize.success_m`, no fix and
-wrong fix with their intervals (08's localize_summary.csv, the test session), and from
-localize_first_fix.csv the median and 90th percentile of the route distance to the first correct fix.
+wrong fix with their intervals (08's localize_summary.csv, the test session), from
+localize_first_fix.csv the median and 90th percentile of the route distance to the first correct fix,
+and from localize_paired.csv each method's success less geometry's on the same places
+(`vs_geometry_*`, the middle distance, with the paired interval).
 """
 
 from __future__ import annotations
@@ -27,7 +29,12 @@ METHODS = ("sl+map", "cl+map", "geometry", "sl", "cl")
 
 
 def window_rows(
-    summary: pd.DataFrame, first_fix: pd.DataFrame | None, window: float, session: str, construction: str = ""
+    summary: pd.DataFrame,
+    first_fix: pd.DataFrame | None,
+    window: float,
+    session: str,
+    construction: str = "",
+    paired: pd.DataFrame | None = None,
 ) -> pd.DataFrame:
     """One window's rows: `summary` and `first_fix` are 08's tables, kept for `session` and METHODS."""
     mine = summary[(summary["session"] == session) & summary["method"].isin(METHODS)]
@@ -42,6 +49,18 @@ def window_rows(
             ["view", "method", "median_m_to_first_fix", "p90_m_to_first_fix", "never_fixed"]
         ]
         out = out.merge(fix, on=["view", "method"], how="left")
+    base = "diff_success_1m"  # the middle distance, as the summary's success_1m
+    if paired is not None and base in paired.columns:
+        versus = paired[(paired["session"] == session) & (paired["method_b"] == "geometry")].rename(
+            columns={
+                "method_a": "method",
+                base: "vs_geometry",
+                f"{base}_ci_low": "vs_geometry_ci_low",
+                f"{base}_ci_high": "vs_geometry_ci_high",
+            }
+        )
+        keep = ["view", "method", "vs_geometry", "vs_geometry_ci_low", "vs_geometry_ci_high"]
+        out = out.merge(versus[keep], on=["view", "method"], how="left")
     out = out.assign(construction=construction)
     first = ["construction", "window_m"]
     return out[[*first, *[c for c in out.columns if c not in first]]]
@@ -63,6 +82,7 @@ def main() -> None:
         if not (folder / "localize_summary.csv").exists():
             sys.exit(f"{run_dir}: no 08_localize/localize_summary.csv (run `spl localize` on it first)")
         first = folder / "localize_first_fix.csv"
+        paired = folder / "localize_paired.csv"
         frames.append(
             window_rows(
                 pd.read_csv(folder / "localize_summary.csv"),
@@ -70,6 +90,7 @@ def main() -> None:
                 run.config.localize.window_m,
                 run.config.test_sessions[0],
                 construction_label(run),
+                pd.read_csv(paired) if paired.exists() else None,
             )
         )
     order = ["construction", "view", "window_m"]

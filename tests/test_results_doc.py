@@ -166,8 +166,26 @@ def test_the_window_table_keeps_one_sessions_rows_and_the_section_reads_them(res
             }
         ]
     )
-    rows = window.window_rows(summary, first, 20.0, "s1")
+    paired = pd.DataFrame(
+        [
+            {"session": s, "view": "all", "method_a": a, "method_b": b, "diff_success_1m": d}
+            | {"diff_success_1m_ci_low": d - 2.0, "diff_success_1m_ci_high": d + 2.0}
+            for s, a, b, d in (
+                ("s1", "sl+map", "geometry", 3.5),
+                ("s1", "cl", "sl", 9.0),
+                ("s2", "sl+map", "geometry", 7.0),
+            )
+        ]
+    )
+    rows = window.window_rows(summary, first, 20.0, "s1", "polex, 30 m square", paired)
     assert len(rows) == 1 and rows.iloc[0]["window_m"] == 20.0 and rows.iloc[0]["p90_m_to_first_fix"] == 42.4
+    assert rows.iloc[0]["vs_geometry"] == 3.5 and rows.iloc[0]["construction"] == "polex, 30 m square"
     rows.to_csv(tmp_path / "window.csv", index=False)
     text = "\n".join(results.window_section(tmp_path / "window.csv"))
-    assert "| all | 20 | sl+map | 80.0 [75.0, 85.0] | 5.0 [2.0, 8.0] | 15.0 | 41 | 0.0, 42.4 |" in text
+    expected = (
+        "| polex, 30 m square | all | 20 | sl+map | 80.0 [75.0, 85.0] | 5.0 [2.0, 8.0] | 15.0 | +3.5 [+1.5, +5.5] |"
+    )
+    assert expected + " 41 | 0.0, 42.4 |" in text
+    sentence = results.window_sentence(tmp_path / "window.csv")
+    assert "polex, 30 m square, every pole in view: 20 m +3.5 [+1.5, +5.5] (ahead at 20 m)" in sentence
+    assert window.window_rows(summary, first, 0.0, "s1")["construction"].tolist() == [""]  # no pairs: no column

@@ -182,7 +182,7 @@ sweep:
   bearings: 4
   candidate_bearings: 72
   clearance_m: 1.0
-  max_landmarks: 0
+  max_landmarks: 80
   effective_share: 0.5
   neighbourhood_m: 4.0
   occluder_kept_shares:
