@@ -95,7 +95,7 @@ def test_a_killed_command_leaves_no_temporary_file(tmp_path):
         "import os, signal, time\n"
         "from spl.app import cli\n"
         "from spl.runs.atomic import atomic_path\n"
-        "signal.signal(signal.SIGTERM, cli._terminated)\n"
+        "cli.unwind_on_sigterm()\n"
         f"with atomic_path({str(tmp_path / 'big.npy')!r}) as tmp:\n"
         "    tmp.write_bytes(b'x' * 1000)\n"
         "    print('writing', flush=True)\n"
@@ -107,3 +107,22 @@ def test_a_killed_command_leaves_no_temporary_file(tmp_path):
     child.send_signal(signal.SIGTERM)
     assert child.wait(timeout=30) == 128 + signal.SIGTERM
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_forked_pool_under_the_sigterm_handler_still_terminates(tmp_path):
+    # Pool.terminate SIGTERMs its forked workers; under the command's handler they must die at
+    # once, not unwind into the pool's locks (a test once hung there)
+    import subprocess
+    import sys
+
+    code = (
+        "import multiprocessing, time\n"
+        "from spl.app import cli\n"
+        "cli.unwind_on_sigterm()\n"
+        "with multiprocessing.get_context('fork').Pool(2) as pool:\n"
+        "    print(pool.map(abs, [-1, -2]), flush=True)\n"
+        "    time.sleep(0.5)\n"
+        "print('terminated', flush=True)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert out.returncode == 0 and out.stdout.split() == ["[1,", "2]", "terminated"], out.stderr

@@ -7,6 +7,7 @@ calls the same functions the notebooks call.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from pathlib import Path
@@ -213,9 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    # a `kill` (SIGTERM) unwinds like Ctrl-C: every file being written is removed by its `finally`
-    # (spl.runs.atomic) instead of staying behind as a temporary file of gigabytes
-    signal.signal(signal.SIGTERM, _terminated)
+    unwind_on_sigterm()
     try:
         return args.fn(args)
     except SplError as exc:
@@ -223,7 +222,25 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+#: The process whose SIGTERM unwinds (`main`'s own).
+_TERMINATED_IN: list[int] = []
+
+
+def unwind_on_sigterm() -> None:
+    """A `kill` (SIGTERM) of this process unwinds like Ctrl-C: every file being written is removed
+    by its `finally` (spl.runs.atomic) instead of staying behind as a temporary file of gigabytes.
+    Forked children die as by default."""
+    _TERMINATED_IN[:] = [os.getpid()]
+    signal.signal(signal.SIGTERM, _terminated)
+
+
 def _terminated(signum, frame) -> None:
+    if os.getpid() not in _TERMINATED_IN:
+        # a forked child (a pool worker) inherits the handler: it must die as SIGTERM's default
+        # does, or `Pool.terminate` waits on a worker that unwinds into a lock (seen: a hung test)
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+        return
     raise SystemExit(128 + signum)
 
 

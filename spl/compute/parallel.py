@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import signal
 import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import TYPE_CHECKING, TypeVar
@@ -133,6 +134,8 @@ def imap(
 
 
 def _start_worker(initializer: Callable[..., None] | None, initargs: tuple) -> None:
+    # SIGTERM kills a pool worker (`Pool.terminate`), whatever handler the forked parent installed
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     one_thread_per_worker()
     if initializer is not None:
         initializer(*initargs)
