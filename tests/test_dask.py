@@ -54,6 +54,28 @@ def _run(root: Path, tmp: Path, name: str, through=PER_SCAN, **parallel) -> Path
     return run.dir
 
 
+def _kill_a_busy_worker(client, task: str, wait_s: float, after_s: float = 0.0):
+    """(an Event set once done, the thread): SIGKILL the first worker seen processing a task whose
+    key holds `task` ("" any), `after_s` after seeing it, within `wait_s`."""
+    killed = threading.Event()
+
+    def kill() -> None:
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            busy = [a for a, keys in client.processing().items() if any(task in k for k in keys)]
+            if busy:
+                time.sleep(after_s)
+                pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
+                os.kill(pid, signal.SIGKILL)
+                killed.set()
+                return
+            time.sleep(0.01)
+
+    killer = threading.Thread(target=kill, daemon=True)
+    killer.start()
+    return killed, killer
+
+
 #: 05-08 on the cluster: one task per training job, sweep chunk and localization task.
 WHOLE = (*PER_SCAN, stages.TRAIN, stages.EVALUATE, stages.RANGE_SWEEP, stages.LOCALIZE)
 LATER_OUTPUTS = (
@@ -93,23 +115,7 @@ def test_a_worker_killed_during_training_changes_nothing(small_twin, whole_local
     for stage in PER_SCAN:
         run_stage(stage, run, progress=False, figures=False)
     client = dask_backend.client(cfg.parallel, cfg.workers)
-    killed = threading.Event()
-
-    def kill_a_training_worker() -> None:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            busy = {a: t for a, t in client.processing().items() if any("set_up_and_run" in k for k in t)}
-            if busy:
-                victim = next(iter(busy))
-                time.sleep(1.0)  # into its epochs, past the set-up
-                pid = client.run(os.getpid, workers=[victim])[victim]
-                os.kill(pid, signal.SIGKILL)
-                killed.set()
-                return
-            time.sleep(0.01)
-
-    killer = threading.Thread(target=kill_a_training_worker, daemon=True)
-    killer.start()
+    killed, killer = _kill_a_busy_worker(client, task="set_up_and_run", wait_s=120, after_s=1.0)  # into its epochs
     run_stage(stages.TRAIN, run, progress=False, figures=False)
     killer.join(timeout=5)
     assert killed.is_set(), "no training worker was busy to kill: the test did not test anything"
@@ -142,22 +148,7 @@ def test_a_worker_killed_during_detection_changes_nothing(small_twin, tmp_path):
     run = Run.create(cfg)
     run_stage(stages.DECODE, run, progress=False, figures=False)
     client = dask_backend.client(cfg.parallel, cfg.workers)
-    killed = threading.Event()
-
-    def kill_one_worker_once_busy() -> None:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            busy = client.processing()
-            victims = [address for address, tasks in busy.items() if tasks]
-            if victims:
-                pid = client.run(os.getpid, workers=[victims[0]])[victims[0]]
-                os.kill(pid, signal.SIGKILL)
-                killed.set()
-                return
-            time.sleep(0.01)
-
-    killer = threading.Thread(target=kill_one_worker_once_busy, daemon=True)
-    killer.start()
+    killed, killer = _kill_a_busy_worker(client, task="", wait_s=60)
     run_stage(stages.DETECT, run, progress=False, force=True)
     killer.join(timeout=5)
     assert killed.is_set(), "no worker was busy to kill: the test did not test anything"

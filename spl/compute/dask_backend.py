@@ -80,20 +80,37 @@ def _run_chunk(fn: Callable, chunk: list) -> list:
 def imap(fn: Callable, items: Iterable, backend: ParallelConfig, workers: int, chunksize: int) -> Iterator:
     """fn(item) in item order, at most `max_in_flight` chunks of `chunksize` items in flight."""
     made = client(backend, workers)
-    n_workers = max(len(made.scheduler_info().get("workers", {})), 1)
-    limit = backend.max_in_flight or 4 * n_workers
     iterator = iter(items)
+    chunks = iter(lambda: list(islice(iterator, max(chunksize, 1))), [])
+    for results in _in_order(
+        (made.submit(_run_chunk, fn, chunk, pure=False) for chunk in chunks), _limit(made, backend)
+    ):
+        yield from results
+
+
+def _limit(made, backend: ParallelConfig) -> int:
+    """Futures in flight at once: `max_in_flight`, or 4 per worker of the cluster."""
+    return backend.max_in_flight or 4 * max(len(made.scheduler_info().get("workers", {})), 1)
+
+
+def _in_order(futures: Iterator, limit: int) -> Iterator:
+    """The results of `futures` (each submitted as the iterator is advanced) in their order, with at
+    most `limit` submitted and not yet yielded; those left when the caller stops are cancelled."""
     pending: deque = deque()
-    while True:
-        chunk = list(islice(iterator, max(chunksize, 1)))
-        if chunk:
-            pending.append(made.submit(_run_chunk, fn, chunk, pure=False))
-        if pending and (len(pending) >= limit or not chunk):
+    try:
+        for future in futures:
+            pending.append(future)
+            if len(pending) >= limit:
+                oldest = pending.popleft()
+                yield oldest.result()
+                oldest.release()
+        while pending:
             oldest = pending.popleft()
-            yield from oldest.result()
+            yield oldest.result()
             oldest.release()
-        if not chunk and not pending:
-            return
+    finally:
+        for future in pending:  # after a failure or an early stop: the rest are not wanted
+            future.cancel()
 
 
 def _can_list(folder: str) -> tuple[str, bool]:
@@ -144,30 +161,13 @@ def imap_set_up(
     import uuid
 
     made = client(backend, workers)
-    n_workers = max(len(made.scheduler_info().get("workers", {})), 1)
-    limit = backend.max_in_flight or 4 * n_workers
     key = uuid.uuid4().hex
     [shared] = made.scatter([initargs], broadcast=True, hash=False)
-    pending: deque = deque()
-    iterator = iter(items)
+    tasks = (
+        made.submit(_set_up_and_run, fn, item, key, initializer, shared, pure=False, resources=resources or None)
+        for item in items
+    )
     try:
-        while True:
-            item = next(iterator, _END)
-            if item is not _END:
-                task = made.submit(
-                    _set_up_and_run, fn, item, key, initializer, shared, pure=False, resources=resources or None
-                )
-                pending.append(task)
-            if pending and (len(pending) >= limit or item is _END):
-                oldest = pending.popleft()
-                yield oldest.result()
-                oldest.release()
-            if item is _END and not pending:
-                return
+        yield from _in_order(tasks, _limit(made, backend))
     finally:
-        for task in pending:  # after a failure or an early stop: the rest are not wanted
-            task.cancel()
         shared.release()
-
-
-_END = object()
