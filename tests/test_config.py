@@ -14,7 +14,7 @@ def test_profiles_resolve_and_derive_defaults():
     assert str(quick.data_root) == "data/twin/quick"
     assert (quick.train_session, quick.test_sessions) == ("2012-05-26", ["2012-08-04"])
     assert load_config("paper").twin != quick.twin
-    assert set(PROFILES) == {"quick", "paper", "seasons", "nclt"}
+    assert set(PROFILES) == {"quick", "paper", "fullrate", "seasons", "nclt"}
 
 
 def test_nclt_profile_needs_a_root():

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from spl.config import LocalizeConfig, load_config
 from spl.errors import ConfigError
+from spl.poles.observations import session_dataset_scans
 from spl.stages.localize import constellation, summary
 from spl.stages.localize.constellation import Constellation
 from spl.stages.localize.places import Odometry, observed_poles, odometry_poses, places, view_of
@@ -227,6 +228,33 @@ def test_places_are_a_stride_apart_along_the_route():
     assert list(where["utime"]) == [0, 40, 80, 120, 160, 200, 240, 280, 320, 360, 400, 440, 480]
     assert np.all(np.diff(where["route_m"]) >= 10.0) and where["place"].tolist() == list(range(len(where)))
     assert places(scans, "other", 10.0).empty
+
+
+def test_places_on_the_dataset_scans_each_see_their_poles():
+    # 10 Hz, 0.12 m per scan; the dataset is cut from one scan per 2.4 m, as 03 does with the key.
+    n = 400
+    scans = pd.DataFrame({"session": "s", "utime": np.arange(n), "x": np.arange(n) * 0.12, "y": 0.0, "yaw": 0.0})
+    kept = session_dataset_scans(scans, 2.4)
+    obs = pd.DataFrame(
+        {
+            "obs_id": np.arange(len(kept)),
+            "session": "s",
+            "utime": kept["utime"].to_numpy(),
+            "track_id": 1,
+            "landmark_id": 0,
+            "x": 20.0,
+            "y": 5.0,
+            "range": 10.0,
+            "is_spl": True,
+        }
+    )
+    where = places(kept, "s", stride_m=5.0)
+    assert where["utime"].tolist() == [0, 60, 120, 180, 240, 300, 360]  # every third kept scan, 7.2 m apart
+    seen = observed_poles(where, kept, obs, window=1)
+    assert seen["place"].tolist() == where["place"].tolist()  # one pole at every place
+    # Places over every scan: most fall between the dataset's scans and would see nothing.
+    everywhere = places(scans, "s", stride_m=5.0)
+    assert observed_poles(everywhere, scans, obs, window=1)["place"].nunique() < len(everywhere) / 2
 
 
 def test_observed_poles_are_in_the_robot_frame_one_per_track_over_the_window():

@@ -16,7 +16,7 @@ from spl.datasets.nclt import write_scan
 from spl.errors import ConfigError, MissingInputError
 from spl.geometry.frames import FLIP_B_U
 from spl.poles.landmarks import landmark_of_track, match_landmarks, mutual_nearest
-from spl.poles.observations import OBS_COLUMNS, CutTask, cut_scan
+from spl.poles.observations import OBS_COLUMNS, CutTask, cut_scan, dataset_scans, session_dataset_scans
 from spl.runs import catalog
 from spl.runs.artifacts import Run
 from spl.runs.atomic import write_parquet
@@ -342,6 +342,72 @@ def test_a_landmark_matched_in_every_test_session_is_at_the_mean_of_its_tracks()
 def test_invalid_parameters_name_the_parameter(key, value, message):
     with pytest.raises(ConfigError, match=message):
         load_config("quick", overrides={key: value})
+
+
+# --------------------------------------------------------------------------- the dataset's scans
+
+
+def _route(steps: list[float], heading: float = 0.3) -> pd.DataFrame:
+    travelled = np.concatenate([[0.0], np.cumsum(steps)])
+    return pd.DataFrame({"x": np.cos(heading) * travelled, "y": np.sin(heading) * travelled})
+
+
+def _dataset_scans_by_loop(steps: list[float], spacing: float) -> list[bool]:
+    keep, travelled, last = [True], 0.0, 0
+    for step in steps:
+        travelled += step
+        crossed = int(np.floor(travelled / spacing))
+        keep.append(crossed != last)
+        last = crossed
+    return keep
+
+
+def test_dataset_scans_keep_the_first_scan_past_each_multiple_of_the_spacing():
+    scans = _route([1.0, 1.2, 0.0, 0.0, 1.5, 0.4, 3.0])  # travelled 0, 1, 2.2, 2.2, 2.2, 3.7, 4.1, 7.1
+    assert dataset_scans(scans, 2.0).tolist() == [True, False, True, False, False, False, True, True]
+    assert dataset_scans(scans, 0.0).all() and dataset_scans(scans.iloc[:1], 2.0).tolist() == [True]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.one_of(st.just(0.0), st.floats(0.01, 5.0)), min_size=1, max_size=60),
+    st.floats(0.05, 4.0),
+)
+def test_dataset_scans_equal_an_explicit_loop_and_a_stopped_robot_adds_none(steps, spacing):
+    scans = _route(steps)
+    keep = dataset_scans(scans, spacing)
+    # floor on the vectorised cumsum and on the loop's running sum agree but for a sum landing
+    # within rounding of a multiple; those draws say nothing about the rule
+    travelled = np.concatenate([[0.0], np.cumsum(steps)]) / spacing
+    if np.any(np.abs(travelled - np.round(travelled)) < 1e-9):
+        return
+    assert keep.tolist() == _dataset_scans_by_loop(steps, spacing)
+    assert not keep[1:][np.asarray(steps) == 0.0].any()  # no travel, no new view
+    assert keep.sum() == len(np.unique(np.floor(travelled)))  # one scan per multiple crossed
+
+
+def test_session_dataset_scans_thin_each_session_in_time_order():
+    a, b = _route([1.0] * 5), _route([3.0] * 3)
+    scans = pd.concat(
+        [a.assign(session="a", utime=np.arange(6)), b.assign(session="b", utime=np.arange(4))], ignore_index=True
+    )
+    shuffled = scans.iloc[[9, 0, 5, 1, 8, 2, 7, 3, 6, 4]]
+    kept = session_dataset_scans(shuffled, 2.0)
+    assert sorted(zip(kept["session"], kept["utime"])) == [
+        ("a", 0),
+        ("a", 2),
+        ("a", 4),
+        ("b", 0),
+        ("b", 1),
+        ("b", 2),
+        ("b", 3),
+    ]
+    assert session_dataset_scans(shuffled, 0.0) is shuffled
+
+
+def test_view_spacing_must_not_be_negative():
+    with pytest.raises(ConfigError, match="track.view_spacing_m"):
+        load_config("quick", overrides={"track.view_spacing_m": -1.0})
 
 
 # --------------------------------------------------------------------------- the stage on bad input

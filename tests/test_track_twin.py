@@ -13,6 +13,7 @@ from spl import stages
 from spl.config import load_config
 from spl.datasets.nclt import read_scan
 from spl.geometry.frames import body_to_world
+from spl.poles.observations import session_dataset_scans
 from spl.runs import catalog
 from spl.runs.artifacts import Run
 from spl.runs.pipeline import run_stage
@@ -126,6 +127,30 @@ def test_the_stage_is_reused_and_deterministic(tiny_run):
     again = run_stage(stages.TRACK, run, force=True, progress=False)
     assert not again.reused and again.cache_key == result.cache_key
     pd.testing.assert_frame_equal(catalog.observations(run), before)
+
+
+def test_a_view_spacing_cuts_the_same_observations_from_fewer_scans_and_tracks_from_all(tiny_run):
+    cfg, run, result = tiny_run
+    every, tracks = catalog.observations(run), catalog.tracks(run)
+    # ~3.6 m between the tiny twin's scans: a 7.5 m spacing keeps about every second one.
+    thinned = Run.create(
+        load_config("quick", config_file=run.dir / "config.yaml", overrides={"track.view_spacing_m": 7.5})
+    )
+    try:
+        counts = run_stage(stages.TRACK, thinned, progress=False, figures=False).counts
+        kept = session_dataset_scans(catalog.scans(run), 7.5)
+        for date in SESSIONS:
+            mine = kept[kept["session"] == date]
+            assert counts[date]["dataset_scans"] == len(mine) < counts[date]["scans"] * 0.7
+        pd.testing.assert_frame_equal(catalog.tracks(thinned), tracks)  # every scan still tracks
+        cut = catalog.observations(thinned)
+        on_kept = every.merge(kept[["session", "utime"]], on=["session", "utime"])
+        assert 0 < len(cut) < len(every)
+        columns = [c for c in cut.columns if c != "obs_id"]
+        pd.testing.assert_frame_equal(cut[columns], on_kept[columns])
+        assert cut["obs_id"].tolist() == list(range(len(cut)))
+    finally:
+        assert not run_stage(stages.TRACK, Run.create(cfg), progress=False).reused  # the module's run as it was
 
 
 @pytest.mark.e2e

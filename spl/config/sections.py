@@ -208,6 +208,9 @@ class TrackConfig(Section):
     max_range: float = 30.0  # observations: poles within this range of the sensor (m) and inside detect.extent
     cut_margin: float = 0.1  # observation points: within track radius + margin of the centre
     spl_max_points: int = 10  # is_spl = n_points < spl_max_points (the paper's threshold)
+    # Observations are cut from one scan per this much travel (0: every scan); tracking still
+    # uses every scan. At 10 Hz consecutive views are ~0.12 m apart, near-duplicates of each other.
+    view_spacing_m: float = 0.0
     match_radius: float = 1.0  # landmarks: mutual nearest train/test tracks within this (m)
     gt_radius: float = 1.0  # twin: a detection's true pole is the nearest one within this (m)
 
@@ -215,7 +218,7 @@ class TrackConfig(Section):
         self.require(
             ("gate_base", "max_range", "match_radius", "weight_min_range", "gt_radius"), lambda v: v > 0, "> 0"
         )
-        self.require(("gate_per_metre", "merge_distance", "cut_margin"), lambda v: v >= 0, ">= 0")
+        self.require(("gate_per_metre", "merge_distance", "cut_margin", "view_spacing_m"), lambda v: v >= 0, ">= 0")
         self.require(("min_hits", "max_misses", "spl_max_points"), lambda v: v >= 1, ">= 1")
 
 

@@ -28,7 +28,8 @@ from spl.config.sections import (
 from spl.config.twin import SEASON_DATES, TwinConfig, twin_profile
 from spl.errors import ConfigError
 
-PROFILES = ("quick", "paper", "seasons", "nclt")
+PROFILES = ("quick", "paper", "fullrate", "seasons", "nclt")
+FULL_RATE_VIEW_SPACING_M = 2.4  # measured against 1.2, 0.6 and every scan: docs/performance.md
 PAPER_DATABASE_SIZE = 359  # landmarks common to NCLT 2012-05-26 and 2012-08-04 in the source paper
 
 
@@ -168,9 +169,15 @@ def profile_defaults(name: str) -> Config:
         return Config(profile=name, twin=twin_profile(name), train=train, sweep=sweep, localize=localize)
     # The study proper: three training seeds, and tables at the paper's database size too.
     study = dict(train=TrainConfig(seeds=3), evaluate=EvaluateConfig(extra_database_sizes=[PAPER_DATABASE_SIZE]))
-    if name == "nclt":  # real data: every scan, no twin; data.root must be given
-        return Config(profile=name, data=DataConfig(source="nclt"), twin=twin_profile("paper"), **study)
+    # At NCLT's own 10 Hz (real sessions, the fullrate twin) tracking reads every scan and the
+    # dataset one scan per FULL_RATE_VIEW_SPACING_M of travel: the paper twin's spacing (2 s at 1.2 m/s).
+    full_rate = TrackConfig(view_spacing_m=FULL_RATE_VIEW_SPACING_M)
+    if name == "nclt":  # real data: every scan decoded, no twin; data.root must be given
+        data = DataConfig(source="nclt")
+        return Config(profile=name, data=data, twin=twin_profile("paper"), track=full_rate, **study)
     if name == "seasons":  # the database in May, queries from winter, summer and late autumn
         data = DataConfig(sessions=list(SEASON_DATES), train_session="2012-05-26")
         return Config(profile=name, data=data, twin=twin_profile(name), **study)
+    if name == "fullrate":
+        return Config(profile=name, twin=twin_profile(name), track=full_rate, **study)
     return Config(profile=name, twin=twin_profile(name), **study)

@@ -303,6 +303,9 @@ _PROFILES = {
     "quick": dict(path_start=730, path_length=240, scan_stride=4, max_scans=0),
     # paper: the whole 6.47 km path; every 20th scan (2 s, ~2.4 m apart) keeps a session < 2 GB.
     "paper": dict(path_start=0, path_length=0, scan_stride=20, max_scans=0),
+    # fullrate: the first quarter of the path (3,250 of its 12,999 positions, ~1.6 km) at NCLT's
+    # own 10 Hz, every scan written: ~13,500 scans per session, 20x the paper twin's per metre.
+    "fullrate": dict(path_start=0, path_length=3250, scan_stride=1, max_scans=0),
 }
 #: seasons: the paper's extent on four real NCLT dates, 2012-01-15, 2012-05-26, 2012-08-04 and
 #: 2012-11-16, in that order. January drives NCLT's recorded route of 2012-01-15 (7.52 km),
@@ -326,7 +329,7 @@ _PROFILES["seasons"] = dict(
 
 
 def twin_profile(name: str) -> TwinConfig:
-    """The named profile ("quick", "paper" or "seasons") as a validated TwinConfig."""
+    """The named profile ("quick", "paper", "fullrate" or "seasons") as a validated TwinConfig."""
     if name not in _PROFILES:
         raise ConfigError(f"unknown twin profile {name!r}; known profiles: {', '.join(sorted(_PROFILES))}")
     cfg = TwinConfig(**_PROFILES[name])

@@ -37,6 +37,36 @@ OBS_COLUMNS = [
 ]
 
 
+def dataset_scans(scans: pd.DataFrame, spacing_m: float) -> np.ndarray:
+    """Mask over one session's scans (in time order): the scans the dataset is cut from.
+
+    Every scan when `spacing_m` is 0; otherwise the first scan and each scan whose travel along
+    the route (the scans' x, y) has crossed a new multiple of `spacing_m`. With Pole-Images in the
+    world's azimuth a view changes only as the sensor moves about the pole, so travel, not time,
+    says when a view is new: a robot standing still adds none, one at 10 Hz and at 1 Hz the same.
+    """
+    keep = np.ones(len(scans), dtype=bool)
+    if spacing_m <= 0 or len(scans) < 2:
+        return keep
+    xy = scans[["x", "y"]].to_numpy(np.float64)
+    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    step = np.floor(travelled / spacing_m)
+    keep[1:] = step[1:] != step[:-1]
+    return keep
+
+
+def session_dataset_scans(scans: pd.DataFrame, spacing_m: float) -> pd.DataFrame:
+    """The rows of a scans table (any sessions) that `dataset_scans` keeps in each session; the
+    table itself when every scan is kept."""
+    if spacing_m <= 0:
+        return scans
+    keep = np.zeros(len(scans), dtype=bool)
+    for _, rows in scans.groupby("session", sort=False).indices.items():
+        ordered = rows[np.argsort(scans["utime"].to_numpy(np.int64)[rows], kind="stable")]
+        keep[ordered] = dataset_scans(scans.iloc[ordered], spacing_m)
+    return scans[keep]
+
+
 def sensor_positions(scans: pd.DataFrame) -> np.ndarray:
     """(N, 3) sensor apex in W of every scan row."""
     return frames.sensor_positions(

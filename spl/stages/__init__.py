@@ -275,7 +275,7 @@ LOCALIZE = Stage(
     summary="global localization from the poles in view: each method's candidates, RANSAC poses, success rates",
     module="spl.stages.localize.stage",
     figures_module="spl.stages.localize.figures",
-    sections=("localize", "evaluate", "train"),
+    sections=("localize", "evaluate", "train", "track"),
     reads=(DECODE.name, TRACK.name, POLE_IMAGE.name, TRAIN.name, EVALUATE.name),
     writes=(
         "places.parquet",

@@ -29,6 +29,7 @@ from spl.config import HEADLINE_PAIR, Config
 from spl.descriptors import registry
 from spl.descriptors.methods import RowDescriptors, available_methods, descriptor, point_methods, training_seeds
 from spl.descriptors.points import PointDescriptors
+from spl.poles.observations import session_dataset_scans
 from spl.retrieval import protocol
 from spl.runs import catalog
 from spl.runs.atomic import write_csv, write_parquet
@@ -47,7 +48,9 @@ def input_fingerprint(config) -> dict:
 
 def compute(ctx: StageContext) -> StageOutput:
     config, lc = ctx.config, ctx.config.localize
-    scans, observations = catalog.scans(ctx.run), catalog.observations(ctx.run)
+    # Places and their windows lie on the scans 03 cut observations from: another scan has none.
+    scans = session_dataset_scans(catalog.scans(ctx.run), config.track.view_spacing_m)
+    observations = catalog.observations(ctx.run)
     landmarks = catalog.landmarks(ctx.run).set_index("landmark_id")
     database, _ = catalog.draws(ctx.run)
     database = database[database["database"] == config.evaluate.database_size]

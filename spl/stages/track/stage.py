@@ -9,7 +9,9 @@ Reads `01_decode/scans.parquet` and `02_detect/detections.parquet`; writes to `0
 - `landmark_matches.parquet`: landmark_id, session, test_track_id, distance: one row per
   (landmark, test session that matched it).
 - `observations.parquet`: obs_id, session, utime, track_id, landmark_id (-1: not common), x, y,
-  range, bearing, n_points, is_spl; sorted by (session in config order, utime, track_id).
+  range, bearing, n_points, is_spl; sorted by (session in config order, utime, track_id). Tracks
+  are made from every scan; observations are cut from the dataset scans only (`track.view_spacing_m`,
+  `spl.poles.observations.dataset_scans`): every scan by default.
 - `track_detections.parquet`: session, det_id, utime, track_id (-1: in no track) (+ gt_pole_id).
 - `scores.csv` (twin only): purity, completeness, identity switches, fragmentation per session.
 
@@ -31,7 +33,13 @@ from spl.errors import InputFormatError
 from spl.geometry.extent import Extent
 from spl.geometry.local_maps import local_maps
 from spl.poles.landmarks import landmark_of_track, match_landmarks
-from spl.poles.observations import OBS_COLUMNS, empty_observations, extract_observations, sensor_positions
+from spl.poles.observations import (
+    OBS_COLUMNS,
+    dataset_scans,
+    empty_observations,
+    extract_observations,
+    sensor_positions,
+)
 from spl.poles.pole_map import load_pole_map
 from spl.runs.atomic import write_csv, write_parquet
 from spl.runs.fingerprints import file_sha256
@@ -194,8 +202,9 @@ def _observations(
     config, params = ctx.config, ctx.config.track
     frames, skipped = [], {}
     for date, session in zip(config.data.sessions, per_session):
+        cut_from = session["scans"][dataset_scans(session["scans"], params.view_spacing_m)].reset_index(drop=True)
         obs, bad = extract_observations(
-            session["scans"],
+            cut_from,
             tracks[tracks["session"] == date],
             params.max_range,
             params.cut_margin,
@@ -207,7 +216,10 @@ def _observations(
         frames.append(obs)
         skipped[date] = {"unreadable scan file": bad} if bad else {}
         counts[date].update(
-            observations=len(obs), spl_observations=int((obs["n_points"] < params.spl_max_points).sum())
+            observations=len(obs),
+            spl_observations=int((obs["n_points"] < params.spl_max_points).sum()),
+            scans=len(session["scans"]),
+            dataset_scans=len(cut_from),
         )
     observations = _finish_observations(frames, landmark, config.data.sessions, params.spl_max_points)
     return observations, skipped
