@@ -1,7 +1,9 @@
-"""Dask's overhead: the quick profile's stages on the local pool against Dask, same run.
+"""Dask's overhead: a profile's stages on the local pool against Dask, same run.
 
-    python benchmarks/bench_dask.py [--root data/twin/quick] [--workers 2] [--repeat 2]
+    python benchmarks/bench_dask.py [--profile quick] [--root data/twin/<profile>] [--workers 2] [--repeat 2]
                                     [--stages detect,image,train,sweep,localize]
+
+    python benchmarks/bench_dask.py --profile fullrate --stages detect,image --repeat 1   # 10 Hz, ~10 min
 
 Runs the study once per backend in fresh run folders under a temporary directory, first with
 `parallel.backend: local` (`workers` processes), then with `dask` (a LocalCluster of `workers`
@@ -38,7 +40,8 @@ def _time_stage(stage, run: Run) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--root", default="data/twin/quick", help="NCLT-layout root (default: the quick twin)")
+    parser.add_argument("--profile", default="quick", help="the study's profile (default: quick)")
+    parser.add_argument("--root", default=None, help="NCLT-layout root (default: the profile's twin)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--repeat", type=int, default=2)
     parser.add_argument("--stages", default="detect,image,train,sweep,localize", help="verbs of the timed stages")
@@ -50,9 +53,9 @@ def main() -> None:
         work: dict[str, int] = {}
         for backend in ("local", "dask"):
             cfg = load_config(
-                "quick",
+                args.profile,
                 overrides={
-                    "data.root": str(Path(args.root).resolve()),
+                    "data.root": str(Path(args.root or f"data/twin/{args.profile}").resolve()),
                     "output_root": tmp,
                     "run_id": backend,
                     "workers": args.workers,
@@ -65,7 +68,7 @@ def main() -> None:
             seconds[backend] = {stage.name: min(_time_stage(stage, run) for _ in range(args.repeat)) for stage in timed}
             work[stages.DETECT.name] = len(catalog.scans(run))  # every scan is read once, in its local map
             work[stages.POLE_IMAGE.name] = int(sum(c.get("images", 0) for c in _counts(run, stages.POLE_IMAGE)))
-    print(f"quick profile, {args.workers} workers, best of {args.repeat}")
+    print(f"{args.profile} profile, {args.workers} workers, best of {args.repeat}")
     for name in (stage.name for stage in timed):
         local, dask = seconds["local"][name], seconds["dask"][name]
         unit = {stages.DETECT.name: "scans", stages.POLE_IMAGE.name: "images"}.get(name)

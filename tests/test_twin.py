@@ -377,3 +377,33 @@ def test_plots(twin_out):
     fig = compare_with_real(twin_out)
     assert len(fig.axes) >= 4
     plt.close(fig)
+
+
+# --------------------------------------------------------------------------- full rate
+
+
+def test_a_full_rate_twin_holds_the_strided_twins_scans_byte_for_byte(tmp_path):
+    """`scan_stride` only picks which of the 10 Hz route's scans are written: each scan is drawn
+    from its own stream (seed, session, index on that route), so the 10 Hz twin is the strided
+    twin's scans and the ones between them, cast by the same caster in the same world."""
+    strided = dataclasses.replace(twin_profile("quick"), scan_stride=20, max_scans=3)
+    full = dataclasses.replace(strided, scan_stride=1, max_scans=41)
+    synth(strided, tmp_path / "strided", SESSIONS[:1], SEED, workers=1, progress=False)
+    synth(full, tmp_path / "full", SESSIONS[:1], SEED, workers=1, progress=False)
+    folder = Path(SESSIONS[0]) / "velodyne_sync"
+    sparse = sorted(p.name for p in (tmp_path / "strided" / folder).iterdir())
+    dense = sorted(p.name for p in (tmp_path / "full" / folder).iterdir())
+    assert len(sparse) == 3 and len(dense) == 41 and dense[::20] == sparse
+    for name in sparse:
+        for kind, suffix in (("velodyne_sync", ".bin"), ("labels", ".npy")):
+            file = Path(SESSIONS[0]) / kind / name.replace(".bin", suffix)
+            assert filecmp.cmp(tmp_path / "strided" / file, tmp_path / "full" / file, shallow=False), file
+    # 10 Hz: consecutive scans 0.1 s apart
+    assert {int(b[:-4]) - int(a[:-4]) for a, b in zip(dense, dense[1:])} == {100_000}
+
+
+def test_the_fullrate_profile_is_the_paper_twin_at_every_scan_over_a_quarter_of_its_path():
+    paper, fullrate = twin_profile("paper"), twin_profile("fullrate")
+    assert (fullrate.scan_stride, paper.scan_stride) == (1, 20) and fullrate.path_length == 3250
+    same = {k: v for k, v in dataclasses.asdict(paper).items() if k not in ("scan_stride", "path_length")}
+    assert {k: dataclasses.asdict(fullrate)[k] for k in same} == same
