@@ -121,10 +121,16 @@ class RunResults:
         )
 
     def construction(self) -> str:
-        detect = self.config.detect
+        detect, config = self.config.detect, self.config
         if detect.extent == "square":
-            return f"detector `{detect.method}` in {detect.square_m:g} × {detect.square_m:g} m squares"
-        return f"detector `{detect.method}` in a {detect.max_range:g} m disc"
+            text = f"detector `{detect.method}` in {detect.square_m:g} × {detect.square_m:g} m squares"
+        else:
+            text = f"detector `{detect.method}` in a {detect.max_range:g} m disc"
+        if config.data.source == "twin" and config.twin.scan_stride == 1:
+            text += ", every 10 Hz scan tracked"
+        if config.track.view_spacing_m > 0:
+            text += f", one view per {config.track.view_spacing_m:g} m of travel"
+        return text
 
     def _headline(self, name: str) -> pd.DataFrame:
         from spl.stages.evaluate import summary

@@ -51,10 +51,10 @@ def test_the_readme_headline_is_what_the_snapshots_give(results, rendered):
 
 
 def test_every_snapshot_is_a_paper_profile_run_of_committed_code(loaded):
-    """The docs' results are the study's (paper profile, three training seeds) from a commit, not a
-    working tree; each says which kernels computed it."""
+    """The docs' results are the study's (paper profile, or the same study at 10 Hz: fullrate; three
+    training seeds) from a commit, not a working tree; each says which kernels computed it."""
     for run in loaded[0] + loaded[1]:
-        assert run.manifest["profile"] == "paper", run.run_id
+        assert run.manifest["profile"] in ("paper", "fullrate"), run.run_id
         assert run.config.train.seeds == 3, run.run_id
         assert not run.manifest["git"].get("dirty"), f"{run.run_id} was computed with uncommitted changes"
         assert run.manifest["platform"]["mode"] in ("portable", "native")
