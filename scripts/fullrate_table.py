@@ -98,7 +98,9 @@ def markdown(rows: list[dict]) -> str:
         "03 + 04 s | 05 s (training jobs, summed) | 06 s | peak, 03-06 | seeds | SL R@1 | CL R@1 | CL − SL R@1 |"
     )
     lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
-    for r in sorted(rows, key=lambda r: -r["view_spacing_m"] if r["view_spacing_m"] else float("-inf")):
+    for r in sorted(
+        rows, key=lambda r: -r["view_spacing_m"] if r["view_spacing_m"] else float("inf")
+    ):  # every scan last
         spacing = f"{r['view_spacing_m']:g} m" if r["view_spacing_m"] else "every scan"
         peak = max(r[f"{s[:2]}_peak_GB"] or 0 for s in COSTED)
         lines.append(

@@ -631,3 +631,32 @@ def test_the_results_script_prints_the_runs_own_numbers(study, tmp_path):
     kept = results.snapshot(cfg.run_dir, tmp_path / "runs")
     assert results.document([results.RunResults(kept)], studies=False) == text
     assert sum(f.stat().st_size for f in kept.rglob("*") if f.is_file()) < 2_000_000
+
+
+def test_the_fullrate_table_reads_the_runs_counts_costs_and_verdict(study):
+    """scripts/fullrate_table.py: a row per run, each number the run's own (here every scan kept)."""
+    import importlib.util
+
+    cfg, _ = study
+    path = Path(__file__).resolve().parents[1] / "scripts" / "fullrate_table.py"
+    spec = importlib.util.spec_from_file_location("spl_fullrate_table", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    row = script.run_row(cfg.run_dir)
+    manifest = json.loads((cfg.run_dir / "manifest.json").read_text())["stages"]
+    track = manifest["03_track"]["counts"]
+    assert row["view_spacing_m"] == 0.0 and row["dataset_scans"] == row["scans"]
+    assert row["scans"] == sum(manifest["01_decode"]["counts"].values())
+    assert row["observations"] == sum(track[s]["observations"] for s in cfg.data.sessions)
+    assert row["05_s"] == manifest["05_train"]["seconds"] and row["train_seeds"] == cfg.train.seeds
+    paired = pd.read_csv(cfg.run_dir / "06_range_analysis" / "recall_paired.csv")
+    pair = paired[
+        (paired["method_a"] == "cl")
+        & (paired["method_b"] == "sl")
+        & (paired["database"] == 0)
+        & (paired["landmarks"] == "all")
+        & (paired["range_bin"] == "all")
+    ]
+    assert row["cl_minus_sl"] == pair["diff_R@1"].iloc[0]
+    table = script.markdown([row])
+    assert "| every scan |" in table and f"{row['cl_minus_sl']:+.1f}" in table
