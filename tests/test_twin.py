@@ -280,7 +280,7 @@ def test_workers_write_the_same_bytes(twin_out, tmp_path):
 
 
 def test_unknown_profile_lists_known_ones():
-    with pytest.raises(ConfigError, match="known profiles: paper, quick"):
+    with pytest.raises(ConfigError, match="known profiles: fullrate, paper, quick, seasons"):
         twin_profile("huge")
 
 
