@@ -6,7 +6,7 @@ Each RUN_DIR is a run of the `fullrate` profile (or of real 10 Hz sessions) with
 `track.view_spacing_m`, e.g. the base run and the variants of `spl ablate --profile fullrate --vary
 track.view_spacing_m=2.4,1.2,0.6`. A row says what 03 cut the dataset from (dataset scans of all
 scans, observations, SPL observations of the test session), what it cost (04's images on disk,
-seconds and peak memory of 03-06, 05's training seconds summed over its jobs; a stage a variant
+seconds and peak memory of 03-06, 05's seconds summed over its trained encoders' jobs; a stage a variant
 linked from its base run is the base's) and what it gave: SL and CL Recall@1 of the test
 session's SPL queries against every landmark, and CL - SL paired on the same queries with its
 interval over training seeds, database draws and queries (06's tables), with the seeds behind
@@ -17,13 +17,12 @@ into docs/performance.md between its `fullrate:spacing` markers.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 # isort: off
 import spl  # noqa: F401  (first: SPL_PORTABLE=1 caps NumPy as it loads)
 import pandas as pd
-import yaml
+from results import RunResults  # scripts/results.py, beside this file
 
 # isort: on
 
@@ -36,17 +35,17 @@ COSTED = ("03_track", "04_pole_image", "05_train", "06_range_analysis")
 
 def run_row(run_dir: Path) -> dict:
     """One run's row (see the module doc)."""
-    config = yaml.safe_load((run_dir / "config.yaml").read_text())
-    manifest = json.loads((run_dir / "manifest.json").read_text())
-    done = manifest["stages"]
+    from spl.stages.evaluate import summary
+
+    results = RunResults(run_dir)  # the test session's 06 tables, as docs/results.md reads them
+    config, done = results.config, results.manifest["stages"]
     track = done["03_track"]["counts"]
-    test = config["data"]["test_sessions"][0] if config["data"].get("test_sessions") else config["data"]["sessions"][1]
-    sessions = config["data"]["sessions"]
+    test = config.test_sessions[0]
     row = {
-        "view_spacing_m": float(config["track"]["view_spacing_m"]),
-        "dataset_scans": sum(track[s]["dataset_scans"] for s in sessions),
-        "scans": sum(track[s]["scans"] for s in sessions),
-        "observations": sum(track[s]["observations"] for s in sessions),
+        "view_spacing_m": float(config.track.view_spacing_m),
+        "dataset_scans": sum(track[s]["dataset_scans"] for s in config.data.sessions),
+        "scans": sum(track[s]["scans"] for s in config.data.sessions),
+        "observations": sum(track[s]["observations"] for s in config.data.sessions),
         "spl_observations_test": track[test]["spl_observations"],
         "images_GB": (run_dir / "04_pole_image" / "images.npy").stat().st_size / 1e9,
     }
@@ -56,22 +55,8 @@ def run_row(run_dir: Path) -> dict:
         row[f"{stage[:2]}_peak_GB"] = record.get("peak_rss_bytes", 0) / 1e9 if record else None
     counts = done.get("05_train", {}).get("counts", {})
     row["train_job_s"] = sum(v for k, v in counts.items() if k.endswith("_seconds") and not k.startswith("random"))
-    overall = pd.read_csv(run_dir / "06_range_analysis" / "recall_overall.csv")
-    mine = overall[
-        (overall["session"] == test)
-        & (overall["database"] == 0)
-        & (overall["landmarks"] == "all")
-        & (overall["range_bin"] == "all")
-    ].set_index("method")
-    paired = pd.read_csv(run_dir / "06_range_analysis" / "recall_paired.csv")
-    pair = paired[
-        (paired["session"] == test)
-        & (paired["method_a"] == "cl")
-        & (paired["method_b"] == "sl")
-        & (paired["database"] == 0)
-        & (paired["landmarks"] == "all")
-        & (paired["range_bin"] == "all")
-    ].iloc[0]
+    mine = summary.headline(results.tables["recall_overall"], results.size).set_index("method")
+    pair = results.cl_sl()
     row.update(
         landmarks=int(mine.loc["sl", "database_entries"]),
         spl_queries_per_draw=float(mine.loc["sl", "n_query"]),

@@ -547,12 +547,15 @@ def test_the_quick_run_exported_and_cl_rescored_elsewhere_gives_06s_numbers(stud
         pd.testing.assert_frame_equal(ours, cl, check_exact=True)
 
 
-def _results_script():
-    """scripts/results.py as a module (scripts/ is not a package)."""
+def _script(name: str = "results"):
+    """scripts/<name>.py as a module (scripts/ is not a package; its scripts import each other as
+    they do when run, from their own folder)."""
     import importlib.util
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / "results.py"
-    spec = importlib.util.spec_from_file_location("spl_results_script", path)
+    folder = Path(__file__).resolve().parents[1] / "scripts"
+    if str(folder) not in sys.path:
+        sys.path.append(str(folder))
+    spec = importlib.util.spec_from_file_location(f"spl_{name}_script", folder / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
@@ -581,7 +584,7 @@ def test_the_results_script_prints_the_runs_own_numbers(study, tmp_path):
     from spl.stages.evaluate.tables import PAPER
 
     cfg, _ = study
-    results = _results_script()
+    results = _script()
     text = results.document([results.RunResults(cfg.run_dir)], studies=False)
     tables = {
         name: pd.read_csv(cfg.run_dir / "06_range_analysis" / f"{name}.csv")
@@ -635,13 +638,8 @@ def test_the_results_script_prints_the_runs_own_numbers(study, tmp_path):
 
 def test_the_fullrate_table_reads_the_runs_counts_costs_and_verdict(study):
     """scripts/fullrate_table.py: a row per run, each number the run's own (here every scan kept)."""
-    import importlib.util
-
     cfg, _ = study
-    path = Path(__file__).resolve().parents[1] / "scripts" / "fullrate_table.py"
-    spec = importlib.util.spec_from_file_location("spl_fullrate_table", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _script("fullrate_table")
     row = script.run_row(cfg.run_dir)
     manifest = json.loads((cfg.run_dir / "manifest.json").read_text())["stages"]
     track = manifest["03_track"]["counts"]

@@ -1,6 +1,7 @@
 """Where the robot localises: places along a test session's route and the poles it observes there.
 
-A place is a test-session scan, one every `localize.stride_m` of travelled distance (the first scan
+A place is a test-session scan (of those 03 cut observations from, `track.view_spacing_m`; the
+stage passes only those), one every `localize.stride_m` of travelled distance (the first scan
 of the session, then the first scan at least `stride_m` further along the route than the last
 place). The poles observed there are 03_track's observations of that scan and of the
 `localize.window - 1` scans before it, or of every scan of the last `localize.window_m` metres of
