@@ -92,7 +92,11 @@ def test_growth_beyond_the_margin_is_read_at_the_next_tick():
     with PeakMemory(interval=0.01, refresh=60.0) as peak:
         time.sleep(0.05)
         block = np.ones(200 * 1024 * 1024 // 8)  # 200 MB, touched
-        time.sleep(0.1)
+        # The next tick is due in 0.01 s; on a loaded machine the sampler's thread may run later
+        # (a CI run beside a study read once in 0.1 s), so wait for it, up to a bound, not a fixed time.
+        deadline = time.monotonic() + 10.0
+        while peak.reads < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
         reads_while_held, held = peak.reads, peak.bytes
         del block
         time.sleep(0.05)
